@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Create (once) and refresh the project environment: a virtualenv at .venv with every Python
+# dependency from PyPI, and the Rust extension built in release mode into python/bevloc/.
+# Idempotent: dependencies are reinstalled only when pyproject.toml changes; the extension is
+# rebuilt incrementally by cargo. Source it (`. scripts/env.sh`) or run it.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${BEVLOC_VENV:-$ROOT/.venv}"
+PY="${PYTHON:-$(command -v python3.11 || command -v python3)}"
+
+command -v cargo >/dev/null || { echo "error: cargo not found (install Rust with rustup)" >&2; exit 1; }
+if [ ! -x "$VENV/bin/python" ]; then
+  echo "[env] creating virtualenv $VENV with $PY"
+  "$PY" -m venv "$VENV"
+fi
+STAMP="$VENV/.bevloc-deps-$(sha256sum "$ROOT/pyproject.toml" | cut -c1-16)"
+if [ ! -f "$STAMP" ]; then
+  echo "[env] installing Python dependencies (first run: torch from PyPI is a CUDA build, ~3 GB; it runs on the CPU)"
+  "$VENV/bin/python" -m pip install -q --upgrade pip
+  "$VENV/bin/python" -m pip install -q -e "$ROOT[test]"
+  rm -f "$VENV"/.bevloc-deps-*
+  touch "$STAMP"
+fi
+echo "[env] building the Rust extension (release)"
+( cd "$ROOT" && VIRTUAL_ENV="$VENV" "$VENV/bin/maturin" develop --release --skip-install -q 2>&1 | grep -vE '^(📦|🔗|🐍|💻|📖|🛠|✏️|⚠️ +Warning: .*is not a valid)' || true )
+"$VENV/bin/python" -c "import bevloc; print('[env] bevloc', bevloc.__version__, 'ready')"
