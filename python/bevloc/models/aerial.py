@@ -1,0 +1,50 @@
+"""Aerial encoders: AeroBEV (coarse, map-aligned cells) and AeroBEVFine (robot-aligned chips).
+
+Both are the same architecture — image backbone -> spatial embedding head — and differ only in the
+loss they are trained with (paper §III-C). Inputs are chips in the BEV layout of ``rust/src/lib.rs``
+(axis 1 = the chip frame's +x, axis 2 = +y), as ``bevloc.maps`` cuts them, channels first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from ..errors import ConfigError, ShapeError
+from .backbones import BackboneConfig, build_backbone
+from .heads import EmbeddingHead
+
+__all__ = ["AerialConfig", "AerialEncoder"]
+
+
+@dataclass(frozen=True)
+class AerialConfig:
+    """An aerial encoder. Paper: coarse DINOv2 (G best) + linear; fine ResNet-101 or DINOv2-B."""
+
+    backbone: BackboneConfig = field(default_factory=lambda: BackboneConfig(name="dinov2_vitb14", out_channels=64))
+    embedding_dim: int = 256  #: D, must equal the ground embedding's
+    head_grid: int = 4  #: spatial cells kept by the embedding head
+    chip_px: int = 112  #: chip side fed to the network (pixels after resizing)
+
+    def __post_init__(self) -> None:
+        if self.embedding_dim < 1 or self.head_grid < 1 or self.chip_px < 8:
+            raise ConfigError(f"AerialConfig: embedding_dim, head_grid >= 1 and chip_px >= 8 required, got {self}")
+
+
+class AerialEncoder(nn.Module):
+    """chips [N x 3 x S x S] RGB in [0, 1] -> embeddings [N x D] (L2-normalised)."""
+
+    def __init__(self, cfg: AerialConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.backbone = build_backbone(cfg.backbone)
+        self.head = EmbeddingHead(cfg.backbone.out_channels, cfg.embedding_dim, cfg.head_grid)
+
+    def forward(self, chips: torch.Tensor) -> torch.Tensor:
+        if chips.ndim != 4 or chips.shape[1] != 3:
+            raise ShapeError(f"chips: expected shape (N, 3, S, S), got {tuple(chips.shape)}")
+        if chips.shape[-1] != self.cfg.chip_px or chips.shape[-2] != self.cfg.chip_px:
+            chips = nn.functional.interpolate(chips, size=(self.cfg.chip_px, self.cfg.chip_px), mode="bilinear", align_corners=False)
+        return self.head(self.backbone(chips))

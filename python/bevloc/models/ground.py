@@ -1,0 +1,89 @@
+"""The ground branch (paper §III-B): images -> features -> lifted BEV per frame -> temporal stack
+-> BEV encoder -> embedding E_G.
+
+Gradients reach the image backbone: lifting pools the backbone's features with differentiable
+torch ops (``bevloc.lift``); only the voxel indices come from the Rust kernels. (The paper's public
+code detached the features, so its image encoder never trained.)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from ..errors import ConfigError, ShapeError
+from ..grid import GridSpec
+from ..lift import lift_to_bev_batch, temporal_stack_torch
+from .backbones import BackboneConfig, build_backbone
+from .heads import BevEncoder, EmbeddingHead
+
+__all__ = ["GroundConfig", "GroundEncoder"]
+
+
+@dataclass(frozen=True)
+class GroundConfig:
+    """The ground encoder. Defaults follow the paper: ResNet-101 layers 2-3 -> 64 channels."""
+
+    backbone: BackboneConfig = field(default_factory=lambda: BackboneConfig(name="resnet101", out_channels=64))
+    grid: GridSpec = field(default_factory=GridSpec)  #: the lifting voxel grid
+    frames: int = 8  #: B, frames stacked into BEV_G
+    min_depth: float = 0.0  #: m; shorter depths are ignored
+    max_depth: float = 40.0  #: m; longer depths are ignored (stereo is unreliable beyond)
+    bev_width: int = 64  #: channels of the BEV trunk's first stage
+    bev_out: int = 128  #: channels out of the BEV trunk
+    embedding_dim: int = 256  #: D of E_G
+    head_grid: int = 4  #: spatial cells kept by the embedding head
+
+    def __post_init__(self) -> None:
+        if self.frames < 1:
+            raise ConfigError(f"GroundConfig.frames: must be >= 1, got {self.frames}")
+        if not 0.0 <= self.min_depth < self.max_depth:
+            raise ConfigError(f"GroundConfig: need 0 <= min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
+
+
+class GroundEncoder(nn.Module):
+    """Ground RGB-D window -> E_G.
+
+    forward(images [N x B x 3 x H x W] RGB in [0, 1], depth [N x B x H x W] float32 metres,
+    K [N x B x 3 x 3] float64 of the image grid, T_base_cam [N x B x 4 x 4] float64 camera optical ->
+    base (FLU), poses [N x B x 3] odometry T_odom_base as [x, y, yaw]) -> E_G [N x D], using the
+    LAST frame of each window as the reference.
+    """
+
+    def __init__(self, cfg: GroundConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.backbone = build_backbone(cfg.backbone)
+        c = cfg.backbone.out_channels
+        self.bev_encoder = BevEncoder(cfg.frames * c, cfg.bev_width, cfg.bev_out)
+        self.head = EmbeddingHead(cfg.bev_out, cfg.embedding_dim, cfg.head_grid)
+
+    def bev(self, images: torch.Tensor, depth: torch.Tensor, K: torch.Tensor, T_base_cam: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        """The stacked BEV_G [N x (B*C) x nx x ny] (arguments as in ``forward``)."""
+        if images.ndim != 5 or images.shape[2] != 3:
+            raise ShapeError(f"images: expected shape (N, B, 3, H, W), got {tuple(images.shape)}")
+        n, b, _, h, w = images.shape
+        if b != self.cfg.frames:
+            raise ShapeError(f"images: expected {self.cfg.frames} frames per window (GroundConfig.frames), got {b}")
+        if tuple(depth.shape) != (n, b, h, w):
+            raise ShapeError(f"depth: expected shape {(n, b, h, w)}, got {tuple(depth.shape)}")
+        s = self.backbone.stride
+        feats = self.backbone(images.reshape(n * b, 3, h, w))[:, :, : h // s, : w // s]
+        bevs, _ = lift_to_bev_batch(
+            feats,
+            depth.reshape(n * b, h, w).to(torch.float32),
+            K.reshape(n * b, 3, 3).to(torch.float64),
+            T_base_cam.reshape(n * b, 4, 4).to(torch.float64),
+            self.cfg.grid,
+            stride=s,
+            min_depth=self.cfg.min_depth,
+            max_depth=self.cfg.max_depth if math.isfinite(self.cfg.max_depth) else math.inf,
+        )
+        bevs = bevs.reshape(n, b, *bevs.shape[1:])
+        return torch.stack([temporal_stack_torch(bevs[i], poses[i].to(torch.float64), self.cfg.grid) for i in range(n)])
+
+    def forward(self, images: torch.Tensor, depth: torch.Tensor, K: torch.Tensor, T_base_cam: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
+        return self.head(self.bev_encoder(self.bev(images, depth, K, T_base_cam, poses)))
