@@ -16,7 +16,6 @@ from torch import nn
 
 from ..errors import ConfigError, ShapeError
 from ..grid import GridSpec
-from ..lift import lift_to_bev_batch, temporal_stack_torch
 from .backbones import BackboneConfig, build_backbone
 from .heads import BevEncoder, EmbeddingHead
 
@@ -70,6 +69,8 @@ class GroundEncoder(nn.Module):
             raise ShapeError(f"images: expected {self.cfg.frames} frames per window (GroundConfig.frames), got {b}")
         if tuple(depth.shape) != (n, b, h, w):
             raise ShapeError(f"depth: expected shape {(n, b, h, w)}, got {tuple(depth.shape)}")
+        from ..lift import lift_to_bev_batch, temporal_stack_torch
+
         s = self.backbone.stride
         feats = self.backbone(images.reshape(n * b, 3, h, w))[:, :, : h // s, : w // s]
         bevs, _ = lift_to_bev_batch(
