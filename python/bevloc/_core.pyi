@@ -30,3 +30,122 @@ def get_num_threads() -> int:
     else the core count (1 in a forked child such as a DataLoader worker)."""
 
 # --- geometry -------------------------------------------------------------------------------
+# Grid arguments are ``GridSpec.core_args()``: ``voxel_size = (vx, vy, vz)`` m, ``shape =
+# (nx, ny, nz)`` voxel counts, ``origin = (x0, y0, z0)`` m (min corner of voxel (0, 0, 0)) in the
+# grid frame = robot body frame ``base`` (FLU). Flat voxel index ``(i * ny + j) * nz + k`` with
+# ``i = floor((x - x0) / vx)`` etc.; ``-1`` = invalid or outside. Float results are computed in
+# float64 from the float32 inputs and rounded once to float32; per-voxel sums accumulate in float64.
+
+def unproject(
+    depth: npt.NDArray[np.float32],
+    K: npt.NDArray[np.float64],
+    stride: int = 1,
+    min_depth: float = 0.0,
+    max_depth: float = float("inf"),
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+    """Depth image -> 3-D points in the camera optical frame (x right, y down, z forward).
+
+    ``depth``: (H, W) float32, metres along the optical axis (a 16UC1 millimetre image is converted
+    by the caller: ``depth_mm.astype(np.float32) / 1000``; 0 is then invalid). ``K``: (3, 3)
+    float64 ``[[fx, skew, cx], [0, fy, cy], [0, 0, 1]]`` in pixels, pixel centres at integers.
+    Feature cell ``(u', v')`` of a stride-``s`` map uses pixel ``(s*u' + s//2, s*v' + s//2)``:
+    ``Y = (v - cy) z / fy``, ``X = (u - cx - skew * Y / z) z / fx``, ``Z = z``.
+    Returns ``points`` (H//s, W//s, 3) float32 (NaN where invalid) and ``valid`` (H//s, W//s) bool:
+    finite, ``> 0`` and ``min_depth <= z <= max_depth``.
+    Raises ``DtypeError``/``ShapeError`` for bad arrays, ``EmptyInputError`` for H or W = 0,
+    ``InvalidValueError`` for non-finite K, fx or fy <= 0, a bad last row, stride outside
+    [1, min(H, W)] or min_depth > max_depth (or NaN).
+    """
+
+def voxelize(
+    points: npt.NDArray[np.float32],
+    T_grid_cam: npt.NDArray[np.float64],
+    voxel_size: Voxel3,
+    shape: Shape3,
+    origin: Voxel3,
+    valid: npt.NDArray[np.bool_] | None = None,
+) -> npt.NDArray[np.int64]:
+    """Camera-frame points (N, 3) float32 -> flat voxel index (N,) int64 of ``T_grid_cam @ p``.
+
+    ``T_grid_cam``: (4, 4) float64 rigid (finite, last row [0, 0, 0, 1], max|R^T R - I| < 1e-4,
+    det R > 0; ``InvalidValueError`` naming T_grid_cam otherwise). Non-finite points,
+    ``valid == False`` (``valid``: (N,) bool) and points outside the grid give -1: invalid depth
+    never lands in the robot's voxel. N = 0 gives an empty array. Bad grid values (voxel sizes
+    <= 0, counts < 1, non-finite origin) raise ``InvalidValueError``.
+    """
+
+def pool_bev(
+    features: npt.NDArray[np.float32], voxel_idx: npt.NDArray[np.int64], shape: Shape3
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+    """Per-voxel mean of point features, then max over each z pillar -> BEV.
+
+    ``features``: (N, C) float32, C >= 1 (``EmptyInputError`` otherwise); ``voxel_idx``: (N,)
+    int64, -1 = ignored, any other value outside [0, nx*ny*nz) -> ``OutOfBoundsError``.
+    Returns ``bev`` (C, nx, ny) float32 (grid frame: axis 1 along +x forward, axis 2 along +y left)
+    and ``occupancy`` (nx, ny) bool. The mean is count-aware; the pillar max runs over occupied
+    voxels only (so it can be negative) and propagates NaN like numpy; an empty pillar is 0 and
+    False. N = 0 gives zeros.
+    """
+
+def voxel_segments(
+    voxel_idx: npt.NDArray[np.int64],
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Sorted segments of the entries ``>= 0`` of ``voxel_idx`` (N,) int64 (negatives dropped).
+
+    Returns ``order`` (M,) (indices of those entries, stably sorted by voxel id), ``starts``
+    (S + 1,) and ``voxels`` (S,) ascending: ``order[starts[s]:starts[s+1]]`` all lie in voxel
+    ``voxels[s]``. What the differentiable torch path (cumsum trick) needs.
+    """
+
+def lift_bev(
+    features: npt.NDArray[np.float32],
+    depth: npt.NDArray[np.float32],
+    K: npt.NDArray[np.float64],
+    T_grid_cam: npt.NDArray[np.float64],
+    voxel_size: Voxel3,
+    shape: Shape3,
+    origin: Voxel3,
+    stride: int = 1,
+    min_depth: float = 0.0,
+    max_depth: float = float("inf"),
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
+    """Fused ``unproject -> voxelize -> pool_bev`` (bit-identical to composing them).
+
+    ``features``: (C, H//stride, W//stride) float32 feature map, cell (v', u') = features[:, v', u'];
+    ``depth``: (H, W) float32 metres; ``K``, ``T_grid_cam`` and the grid as in ``unproject`` /
+    ``voxelize``. Returns ``bev`` (C, nx, ny) float32 and ``occupancy`` (nx, ny) bool.
+    """
+
+def warp_bev(
+    bev: npt.NDArray[np.float32],
+    T_src_dst: npt.NDArray[np.float64],
+    voxel_xy: tuple[float, float],
+    origin_xy: tuple[float, float],
+) -> npt.NDArray[np.float32]:
+    """Warp a BEV (C, X, Y) float32 by the SE(2) pose ``T_src_dst`` = [x, y, yaw] (3,) float64
+    (m, m, rad: the destination frame's pose in the source frame).
+
+    ``out[c, i, j]`` = bilinear sample of ``bev[c]`` at ``T_src_dst * p_dst(i, j)``, with
+    ``p_dst(i, j) = (x0 + (i + 0.5) vx, y0 + (j + 0.5) vy)`` and continuous index
+    ``fi = (p.x - x0)/vx - 0.5``; neighbours outside the array contribute 0 (= torch
+    ``grid_sample(padding_mode="zeros", align_corners=False)``). An exactly zero pose copies.
+    Empty extents raise ``EmptyInputError``; a non-finite pose or cell size <= 0 ``InvalidValueError``.
+    """
+
+def relative_poses(poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """``poses`` (B, 3) float64, ``poses[k] = T_odom_base_k`` as [x, y, yaw] -> (B, 3)
+    ``T_k_ref = inv(T_odom_k) * T_odom_ref`` with ref = the LAST pose (last row [0, 0, 0]); yaw
+    wrapped to (-pi, pi]. B = 0 raises ``EmptyInputError``, non-finite values ``InvalidValueError``.
+    """
+
+def temporal_stack(
+    bevs: npt.NDArray[np.float32],
+    poses: npt.NDArray[np.float64],
+    voxel_xy: tuple[float, float],
+    origin_xy: tuple[float, float],
+) -> npt.NDArray[np.float32]:
+    """The paper's ``BEV_G``: each of ``bevs`` (B, C, X, Y) float32 warped with
+    ``warp_bev(bevs[k], relative_poses(poses)[k])`` into the frame of the last pose, stacked
+    channel-wise in frame order -> (B*C, X, Y) (frame 0's channels first, the reference's last).
+    ``poses``: (B, 3) float64 odometry poses [x, y, yaw].
+    """
