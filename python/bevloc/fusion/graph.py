@@ -1,0 +1,321 @@
+"""The Pose2 factor graph fusing odometry, registrations and GPS (the paper's pose estimation).
+
+World frame: the map's projected CRS (ENU, metres); one ``gtsam.Pose2`` per keyframe (every frame
+given to :meth:`FusionGraph.add_frame`), keys ``0, 1, 2, ...`` from P0. Factors:
+
+* P0: a world-frame position prior (the first GPS fix) and a heading prior;
+* ``BetweenFactorPose2`` from consecutive odometry poses (body-frame increment and noise);
+* registrations: world-frame position factors (robust kernel), optionally a yaw factor, admitted
+  through a Mahalanobis gate against the current iSAM2 marginal;
+* GPS fixes: world-frame position factors on the configured schedule.
+
+Online, ``gtsam.ISAM2`` is updated per keyframe; :meth:`FusionGraph.smooth` runs a final
+Levenberg-Marquardt pass over everything for the batch result.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from ..errors import ConfigError, InvalidValueError, ShapeError
+from ..types import Estimate, Registration
+from .config import FusionConfig
+from .factors import (
+    as_covariance,
+    body_to_world_covariance,
+    configured_odometry_covariance,
+    message_increment_covariance,
+    position_factor,
+    yaw_factor,
+)
+from .initial import GpsLike, InitialPose, InitialPoseFinder, ToWorld, WorldFix, gps_to_world
+from .schedule import GpsSchedule, RateLimiter
+
+__all__ = ["FusionGraph", "RegistrationRecord"]
+
+
+@dataclass(frozen=True)
+class RegistrationRecord:
+    """What the graph did with one registration."""
+
+    stamp: float  #: s
+    key: int | None  #: the keyframe it was attached to (None when it found none)
+    x: float  #: world m
+    y: float  #: world m
+    accepted: bool  #: True when it became a factor
+    reason: str  #: "ok", or why it was refused ("matcher: ...", "gate: ...", ...)
+    mahalanobis2: float | None  #: squared Mahalanobis distance to the prediction (None if not computed)
+
+
+@dataclass
+class _Frame:
+    stamp: float
+    odom: np.ndarray
+    odom_cov: np.ndarray | None
+    inc_cov: np.ndarray | None
+    fix: WorldFix | None
+
+
+def _pose(v: np.ndarray) -> gtsam.Pose2:
+    return gtsam.Pose2(float(v[0]), float(v[1]), float(v[2]))
+
+
+class FusionGraph:
+    """Online (iSAM2) and batch (LM) fusion of odometry, registrations and GPS.
+
+    ``to_world`` projects (latitude, longitude) in degrees to world (x, y) metres, e.g.
+    ``AerialMap.latlon_to_world``; it is only needed when GPS fixes are given as lat/lon.
+    """
+
+    def __init__(self, config: FusionConfig | None = None, to_world: ToWorld | None = None) -> None:
+        self.config = config or FusionConfig()
+        self.to_world = to_world
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(self.config.isam.relinearize_threshold)
+        params.relinearizeSkip = self.config.isam.relinearize_skip
+        params.setFactorization(self.config.isam.factorization)
+        self._isam = gtsam.ISAM2(params)
+        self._all_factors = gtsam.NonlinearFactorGraph()  # every factor, for smooth()
+        self._new_factors = gtsam.NonlinearFactorGraph()  # not yet given to iSAM2
+        self._new_values = gtsam.Values()
+        self._schedule = GpsSchedule(self.config.gps_mode, self.config.gps_outages)
+        self._rate = RateLimiter(self.config.registration_rate_hz)
+        self._finder = InitialPoseFinder(self.config)
+        self._buffer: list[_Frame] = []  # frames waiting for P0
+        self._stamps: list[float] = []  # stamp of keyframe k
+        self._last: _Frame | None = None  # the latest keyframe's inputs
+        self._latest_pose: gtsam.Pose2 | None = None  # current estimate of the latest keyframe
+        self._consecutive_gated = 0
+        self._prev_stamp: float | None = None
+        self.initial_pose: InitialPose | None = None  #: P0 once known
+        self.registrations: list[RegistrationRecord] = []  #: every registration offered, in order
+        self.n_dropped_frames = 0  #: frames before P0's keyframe (no position known yet)
+        self.n_gps_factors = 0  #: GPS fixes that became factors (P0's fix not counted)
+
+    # ----------------------------------------------------------------------------- inputs
+    @property
+    def initialized(self) -> bool:
+        """True once P0 is known and keyframes are being added."""
+        return self.initial_pose is not None
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def add_frame(
+        self,
+        stamp: float,
+        odom: np.ndarray,
+        odom_covariance: np.ndarray | None = None,
+        gps: GpsLike | WorldFix | None = None,
+        increment_covariance: np.ndarray | None = None,
+    ) -> int | None:
+        """Add a keyframe; return its key, or None while P0 is not yet known.
+
+        ``odom`` (3,): ``[x, y, yaw]`` = T_odom_base as SE(2) (m, rad); ``odom_covariance`` (3, 3):
+        the message's accumulated covariance in the odometry frame; ``increment_covariance`` (3, 3):
+        body-frame covariance of the motion since the previous frame (e.g. from ``bevloc.vo``),
+        which takes precedence; ``gps``: a fix in lat/lon (needs ``to_world``) or a ``WorldFix``.
+        """
+        stamp = float(stamp)
+        if not math.isfinite(stamp):
+            raise InvalidValueError(f"stamp: expected a finite time in s, got {stamp!r}")
+        if self._prev_stamp is not None and stamp <= self._prev_stamp:
+            raise InvalidValueError(
+                f"stamp: frames must come in increasing time order, got {stamp} after {self._prev_stamp}"
+            )
+        frame = _Frame(stamp, self._check_odom(odom), None, None, None)
+        if odom_covariance is not None:
+            frame.odom_cov = as_covariance(odom_covariance, "odom_covariance", 3)
+        if increment_covariance is not None:
+            frame.inc_cov = as_covariance(increment_covariance, "increment_covariance", 3)
+        if self._schedule.t0 is None:
+            self._schedule.t0 = stamp
+        frame.fix = self._project(stamp, gps)
+        self._prev_stamp = stamp
+        if self.initialized:
+            self._append(frame)
+            return len(self._stamps) - 1
+        self._buffer.append(frame)
+        fix = None if frame.fix is None or self._schedule.in_outage(stamp) else frame.fix
+        if self._schedule.spec.kind == "none":
+            fix = None
+        p0 = self._finder.offer(stamp, frame.odom, fix)
+        if p0 is None:
+            if not self._finder.anchored:
+                self._buffer.clear()
+                self.n_dropped_frames += 1
+            return None
+        self._initialize(p0)
+        return len(self._stamps) - 1
+
+    def registration_due(self, stamp: float) -> bool:
+        """Whether the matcher should run for the frame at ``stamp`` (configured rate, after P0)."""
+        return self.initialized and self._rate.due(float(stamp))
+
+    def add_registration(self, reg: Registration) -> RegistrationRecord:
+        """Gate a registration and, if it passes, add it as a world-frame position factor."""
+        cfg = self.config
+        self._rate.mark(float(reg.stamp))
+        key = self._key_at(float(reg.stamp))
+        if not reg.accepted:
+            return self._record(reg, key, False, f"matcher: {reg.reason or 'rejected'}", None)
+        if not (math.isfinite(reg.x) and math.isfinite(reg.y)):
+            raise InvalidValueError(f"registration: position must be finite, got ({reg.x}, {reg.y})")
+        cov = as_covariance(reg.covariance, "registration.covariance", 2) + np.eye(2) * cfg.registration_sigma_floor_m**2
+        if key is None:
+            return self._record(reg, None, False, f"no keyframe within {cfg.stamp_tolerance_s} s of stamp {reg.stamp}", None)
+        self._flush()
+        z = np.array([reg.x, reg.y])
+        pose = self._isam.calculateEstimatePose2(key)
+        marginal = body_to_world_covariance(self._isam.marginalCovariance(key), pose.theta())
+        nu = z - np.array([pose.x(), pose.y()])
+        d2 = float(nu @ np.linalg.solve(marginal[:2, :2] + cov, nu))
+        threshold = cfg.gate_threshold
+        if threshold is not None and d2 > threshold:
+            if cfg.gate_reset_after == 0 or self._consecutive_gated < cfg.gate_reset_after:
+                self._consecutive_gated += 1
+                return self._record(reg, key, False, f"gate: mahalanobis^2 {d2:.2f} > {threshold:.2f}", d2)
+        self._consecutive_gated = 0
+        self._add_factor(position_factor(key, z, cov, cfg.robust_kernel, cfg.robust_param))
+        if cfg.use_registration_yaw and reg.yaw_variance is not None and math.isfinite(reg.yaw):
+            if not (math.isfinite(reg.yaw_variance) and reg.yaw_variance >= 0.0):
+                raise InvalidValueError(f"registration.yaw_variance: expected a finite value >= 0, got {reg.yaw_variance!r}")
+            sigma = math.sqrt(reg.yaw_variance + cfg.registration_yaw_sigma_floor_rad**2)
+            if sigma > 0.0:
+                self._add_factor(yaw_factor(key, reg.yaw, sigma, cfg.robust_kernel, cfg.robust_param))
+        return self._record(reg, key, True, "ok", d2)
+
+    # ----------------------------------------------------------------------------- outputs
+    def estimate(self, key: int | None = None) -> Estimate | None:
+        """The online (iSAM2) estimate of keyframe ``key`` (default: the latest), world frame."""
+        if not self._stamps:
+            return None
+        self._flush()
+        k = len(self._stamps) - 1 if key is None else int(key)
+        if not 0 <= k < len(self._stamps):
+            raise InvalidValueError(f"key: expected 0 <= key < {len(self._stamps)}, got {key}")
+        pose = self._isam.calculateEstimatePose2(k)
+        cov = body_to_world_covariance(self._isam.marginalCovariance(k), pose.theta())
+        return Estimate(self._stamps[k], pose.x(), pose.y(), pose.theta(), cov)
+
+    def trajectory(self) -> np.ndarray:
+        """(N, 4) online estimate of every keyframe: ``[stamp s, x m, y m, yaw rad]``."""
+        self._flush()
+        return self._as_array(self._isam.calculateEstimate())
+
+    def smooth(self, covariances: bool = True, max_iterations: int = 100) -> list[Estimate]:
+        """Batch result: Levenberg-Marquardt over the whole graph, started from iSAM2's estimate.
+
+        Covariances come from ``gtsam.Marginals`` (rotated into the world frame); with
+        ``covariances=False`` they are NaN, which is much faster on long runs.
+        """
+        if not self._stamps:
+            return []
+        self._flush()
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(int(max_iterations))
+        result = gtsam.LevenbergMarquardtOptimizer(self._all_factors, self._isam.calculateEstimate(), params).optimize()
+        marginals = gtsam.Marginals(self._all_factors, result) if covariances else None
+        out = []
+        for k, stamp in enumerate(self._stamps):
+            p = result.atPose2(k)
+            cov = body_to_world_covariance(marginals.marginalCovariance(k), p.theta()) if marginals else np.full((3, 3), np.nan)
+            out.append(Estimate(stamp, p.x(), p.y(), p.theta(), cov))
+        return out
+
+    # ----------------------------------------------------------------------------- internals
+    def _check_odom(self, odom: np.ndarray) -> np.ndarray:
+        if odom is None:
+            raise InvalidValueError("odom: every frame needs odometry; without an odometry topic use bevloc.vo")
+        o = np.asarray(odom, dtype=np.float64)
+        if o.shape != (3,):
+            raise ShapeError(f"odom: expected shape (3,) [x, y, yaw], got {o.shape}")
+        if not np.all(np.isfinite(o)):
+            raise InvalidValueError(f"odom: expected finite [x, y, yaw], got {o.tolist()}")
+        return o
+
+    def _project(self, stamp: float, gps: GpsLike | WorldFix | None) -> WorldFix | None:
+        if gps is None:
+            return None
+        if isinstance(gps, WorldFix):
+            return WorldFix(gps.stamp, np.asarray(gps.xy, dtype=np.float64).reshape(2), as_covariance(gps.covariance, "gps.covariance", 2))
+        if self.to_world is None:
+            raise ConfigError("to_world: a lat/lon GPS fix was given but FusionGraph has no projection function")
+        return gps_to_world(stamp, gps, self.to_world, self.config)
+
+    def _initialize(self, p0: InitialPose) -> None:
+        self.initial_pose = p0
+        frames = [f for f in self._buffer if f.stamp >= p0.stamp]
+        self.n_dropped_frames += len(self._buffer) - len(frames)
+        self._buffer = []
+        anchor = frames[0]
+        self._stamps.append(anchor.stamp)
+        self._new_values.insert(0, gtsam.Pose2(p0.x, p0.y, p0.yaw))
+        self._add_factor(position_factor(0, np.array([p0.x, p0.y]), p0.position_covariance))
+        self._add_factor(yaw_factor(0, p0.yaw, p0.yaw_sigma))
+        if self.config.initial_position is None and self._schedule.spec.kind != "none":
+            self._schedule.use(anchor.stamp)  # P0's fix is the first one the schedule uses
+        self._last = anchor
+        self._latest_pose = gtsam.Pose2(p0.x, p0.y, p0.yaw)
+        for f in frames[1:]:
+            self._append(f)
+        self._flush()
+
+    def _append(self, f: _Frame) -> None:
+        prev = self._last
+        k = len(self._stamps)
+        inc = _pose(prev.odom).between(_pose(f.odom))
+        cov = None
+        if f.inc_cov is not None:
+            cov = f.inc_cov
+        elif self.config.odom_covariance == "message" and f.odom_cov is not None and prev.odom_cov is not None:
+            cov = message_increment_covariance(prev.odom_cov, f.odom_cov, float(prev.odom[2]), self.config)
+        if cov is None:
+            cov = configured_odometry_covariance(inc, self.config)
+        self._add_factor(gtsam.BetweenFactorPose2(k - 1, k, inc, gtsam.noiseModel.Gaussian.Covariance(cov)))
+        self._latest_pose = self._latest_pose.compose(inc)
+        self._new_values.insert(k, self._latest_pose)
+        self._stamps.append(f.stamp)
+        if f.fix is not None and self._schedule.use(f.stamp):
+            self._add_factor(position_factor(k, f.fix.xy, f.fix.covariance))
+            self.n_gps_factors += 1
+        self._last = f
+        self._flush()
+
+    def _add_factor(self, factor) -> None:
+        self._new_factors.add(factor)
+        self._all_factors.add(factor)
+
+    def _flush(self) -> None:
+        if self._new_factors.size() == 0 and self._new_values.size() == 0:
+            return
+        self._isam.update(self._new_factors, self._new_values)
+        for _ in range(self.config.isam.extra_updates):
+            self._isam.update()
+        self._new_factors = gtsam.NonlinearFactorGraph()
+        self._new_values = gtsam.Values()
+        self._latest_pose = self._isam.calculateEstimatePose2(len(self._stamps) - 1)
+
+    def _key_at(self, stamp: float) -> int | None:
+        if not self._stamps:
+            return None
+        i = bisect.bisect_left(self._stamps, stamp)
+        best = min((j for j in (i - 1, i) if 0 <= j < len(self._stamps)), key=lambda j: abs(self._stamps[j] - stamp))
+        return best if abs(self._stamps[best] - stamp) <= self.config.stamp_tolerance_s else None
+
+    def _record(self, reg: Registration, key, accepted: bool, reason: str, d2) -> RegistrationRecord:
+        rec = RegistrationRecord(float(reg.stamp), key, float(reg.x), float(reg.y), accepted, reason, d2)
+        self.registrations.append(rec)
+        return rec
+
+    def _as_array(self, values: gtsam.Values) -> np.ndarray:
+        out = np.empty((len(self._stamps), 4))
+        for k, stamp in enumerate(self._stamps):
+            p = values.atPose2(k)
+            out[k] = (stamp, p.x(), p.y(), p.theta())
+        return out
