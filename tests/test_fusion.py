@@ -1,0 +1,496 @@
+"""bevloc.fusion: the GTSAM graph on a simulated drive, its factors, the GPS schedule and P0."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bevloc import errors
+from bevloc.fusion import (
+    FusionConfig,
+    FusionGraph,
+    GpsSchedule,
+    IsamConfig,
+    RateLimiter,
+    WorldFix,
+    chi2_2dof_threshold,
+    heading_from_track,
+    parse_gps_mode,
+    parse_outages,
+)
+from bevloc.fusion.factors import (
+    body_to_world_covariance,
+    configured_odometry_covariance,
+    message_increment_covariance,
+    position_factor,
+    world_to_body_covariance,
+    yaw_factor,
+)
+from bevloc.types import Registration, wrap_angle
+
+E0, N0 = 500_000.0, 4_400_000.0  # a UTM-like world origin (m)
+
+
+# ------------------------------------------------------------------------------- simulation
+@dataclass
+class Drive:
+    t: np.ndarray  # (N,) s
+    gt: np.ndarray  # (N, 3) world [x, y, yaw]
+    odom: np.ndarray  # (N, 3) T_odom_base [x, y, yaw]
+
+
+def simulate_drive(
+    seed: int,
+    duration: float = 60.0,
+    hz: float = 10.0,
+    odom_yaw_offset: float = 0.0,
+    noise_model: FusionConfig | None = None,
+) -> Drive:
+    """A curvy loop; odometry with 3 % scale error, a 0.01 rad/s yaw-rate bias and noise.
+
+    ``odom_yaw_offset`` rotates the odometry frame against the world (0: ENU-aligned). With
+    ``noise_model`` the odometry is unbiased instead, its increments perturbed by exactly that
+    config's odometry noise (for covariance consistency checks).
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration + 1e-9, 1.0 / hz)
+    s = 2.0 * np.pi * t / duration
+    x = E0 + 60.0 * np.cos(s) + 10.0 * np.cos(3.0 * s)
+    y = N0 + 40.0 * np.sin(s) + 8.0 * np.sin(2.0 * s)
+    yaw = np.arctan2(np.gradient(y, t), np.gradient(x, t))
+    gt = np.stack([x, y, yaw], axis=1)
+    odom = [np.array([3.0, -7.0, wrap_angle(yaw[0] + odom_yaw_offset)])]
+    for k in range(1, len(t)):
+        inc = gtsam.Pose2(*gt[k - 1]).between(gtsam.Pose2(*gt[k]))
+        if noise_model is not None:
+            xi = rng.multivariate_normal(np.zeros(3), configured_odometry_covariance(inc, noise_model))
+            q = gtsam.Pose2(*odom[-1]).compose(inc.retract(xi))
+            odom.append(np.array([q.x(), q.y(), q.theta()]))
+            continue
+        d = np.array([inc.x(), inc.y()]) * 1.03 + rng.normal(0.0, 0.01, 2)
+        th = inc.theta() + 0.01 / hz + rng.normal(0.0, 0.002)
+        q = gtsam.Pose2(*odom[-1]).compose(gtsam.Pose2(d[0], d[1], th))
+        odom.append(np.array([q.x(), q.y(), q.theta()]))
+    return Drive(t, gt, np.array(odom))
+
+
+def odometry_only(drive: Drive, p0: np.ndarray) -> np.ndarray:
+    """(N, 2) dead reckoning from P0 with the odometry increments."""
+    start, base = gtsam.Pose2(*p0), gtsam.Pose2(*drive.odom[0])
+    out = []
+    for o in drive.odom:
+        p = start.compose(base.between(gtsam.Pose2(*o)))
+        out.append((p.x(), p.y()))
+    return np.array(out)
+
+
+def rmse(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+
+
+SIGMA_REG = 1.5  # registration noise, m per axis
+
+
+def run_fused_drive():
+    """Run the graph over a simulated drive with noisy registrations and ~6 % gross outliers."""
+    drive = simulate_drive(seed=1)
+    rng = np.random.default_rng(7)
+    graph = FusionGraph(FusionConfig(gps_mode="first"))
+    truth = []  # (is_outlier, record)
+    online = []
+    for k, stamp in enumerate(drive.t):
+        fix = WorldFix(stamp, drive.gt[k, :2] + rng.normal(0.0, 1.0, 2), np.eye(2)) if k == 0 else None
+        graph.add_frame(stamp, drive.odom[k], gps=fix)
+        if graph.registration_due(stamp):
+            outlier = len(truth) % 16 == 5
+            if outlier:
+                a = rng.uniform(-np.pi, np.pi)
+                z = drive.gt[k, :2] + rng.uniform(25.0, 60.0) * np.array([np.cos(a), np.sin(a)])
+            else:
+                z = drive.gt[k, :2] + rng.normal(0.0, SIGMA_REG, 2)
+            reg = Registration(stamp, z[0], z[1], 0.0, np.eye(2) * SIGMA_REG**2, None, 1.0, True, "ok")
+            truth.append((outlier, graph.add_registration(reg)))
+        online.append(graph.estimate())
+    return drive, graph, truth, online
+
+
+@pytest.fixture(scope="module")
+def fused():
+    return run_fused_drive()
+
+
+def test_fused_trajectory_beats_odometry(fused):
+    drive, graph, _, online = fused
+    traj = graph.trajectory()
+    fused_rmse = rmse(traj[:, 1:3], drive.gt[:, :2])
+    odom_rmse = rmse(odometry_only(drive, traj[0, 1:]), drive.gt[:, :2])
+    assert odom_rmse > 10.0  # the drift is real
+    assert fused_rmse < 1.0
+    assert fused_rmse < odom_rmse / 10.0
+    # the online (filtered) estimates, one per frame, also stay close
+    online_xy = np.array([[e.x, e.y] for e in online])
+    assert rmse(online_xy, drive.gt[:, :2]) < 1.5
+    yaw_err = np.abs(wrap_angle(traj[:, 3] - drive.gt[:, 2]))
+    assert np.sqrt(np.mean(yaw_err**2)) < 0.05
+
+
+def test_gross_outliers_are_gated(fused):
+    _, graph, truth, _ = fused
+    outliers = [r for o, r in truth if o]
+    inliers = [r for o, r in truth if not o]
+    assert len(outliers) >= 10
+    assert all(not r.accepted and r.reason.startswith("gate:") for r in outliers)
+    assert all(r.mahalanobis2 > chi2_2dof_threshold(0.997) for r in outliers)
+    assert sum(not r.accepted for r in inliers) <= 0.03 * len(inliers)
+    assert graph.registrations == [r for _, r in truth]
+
+
+def test_registrations_at_the_configured_rate(fused):
+    drive, _, truth, _ = fused
+    stamps = np.array([r.stamp for _, r in truth])
+    assert len(stamps) == pytest.approx(len(drive.t) / 2, abs=1)  # 10 Hz frames, 5 Hz registrations
+    assert np.allclose(np.diff(stamps), 0.2, atol=1e-6)
+
+
+def test_isam2_and_levenberg_marquardt_agree(fused):
+    drive, graph, _, _ = fused
+    traj = graph.trajectory()
+    smoothed = graph.smooth()
+    lm = np.array([[e.x, e.y, e.yaw] for e in smoothed])
+    assert len(smoothed) == len(drive.t)
+    assert np.max(np.hypot(*(lm[:, :2] - traj[:, 1:3]).T)) < 0.25
+    assert np.max(np.abs(wrap_angle(lm[:, 2] - traj[:, 3]))) < 0.01
+    assert rmse(lm[:, :2], drive.gt[:, :2]) < 1.0
+    for e in smoothed[::50]:
+        assert e.covariance.shape == (3, 3)
+        assert np.all(np.linalg.eigvalsh(e.covariance) > 0)
+    assert np.isnan(graph.smooth(covariances=False)[0].covariance).all()
+
+
+def test_online_covariance_is_consistent():
+    """With noise that matches the models, the normalised position error is ~ chi2(2) (mean 2)."""
+    cfg = FusionConfig(gps_mode="first", robust_kernel=None, registration_sigma_floor_m=0.0)
+    drive = simulate_drive(seed=5, duration=40.0, noise_model=cfg)
+    rng = np.random.default_rng(11)
+    graph = FusionGraph(cfg)
+    d2, d2_yaw = [], []
+    for k, stamp in enumerate(drive.t):
+        fix = WorldFix(stamp, drive.gt[k, :2] + rng.normal(0.0, 1.0, 2), np.eye(2)) if k == 0 else None
+        graph.add_frame(stamp, drive.odom[k], gps=fix)
+        if graph.registration_due(stamp):
+            z = drive.gt[k, :2] + rng.normal(0.0, SIGMA_REG, 2)
+            graph.add_registration(Registration(stamp, z[0], z[1], 0.0, np.eye(2) * SIGMA_REG**2, None, 1.0, True))
+        e = graph.estimate()
+        nu = np.array([e.x, e.y]) - drive.gt[k, :2]
+        d2.append(nu @ np.linalg.solve(e.covariance[:2, :2], nu))
+        d2_yaw.append(wrap_angle(e.yaw - drive.gt[k, 2]) ** 2 / e.covariance[2, 2])
+    assert 1.0 < np.mean(d2) < 3.5
+    assert 0.3 < np.mean(d2_yaw) < 2.5
+
+
+# ------------------------------------------------------------------------------- factors
+def _numerical_jacobian(err, pose: gtsam.Pose2, h: float = 1e-6) -> np.ndarray:
+    cols = []
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = h
+        cols.append((err(pose.retract(d)) - err(pose.retract(-d))) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
+@given(
+    x=st.floats(-100, 100), y=st.floats(-100, 100), th=st.floats(-3.1, 3.1),
+    zx=st.floats(-100, 100), zy=st.floats(-100, 100),
+)
+@settings(max_examples=25, deadline=None)
+def test_position_factor_error_and_jacobian_are_world_frame(x, y, th, zx, zy):
+    pose = gtsam.Pose2(x, y, th)
+    factor = position_factor(0, np.array([zx, zy]), np.eye(2))
+
+    def err(p: gtsam.Pose2) -> np.ndarray:
+        v = gtsam.Values()
+        v.insert(0, p)
+        return factor.unwhitenedError(v)
+
+    np.testing.assert_allclose(err(pose), [x - zx, y - zy], atol=1e-9)
+    values = gtsam.Values()
+    values.insert(0, pose)
+    jac, b = factor.linearize(values).jacobian()  # unit noise: whitened == raw
+    np.testing.assert_allclose(jac, _numerical_jacobian(err, pose), atol=1e-5)
+    c, s = math.cos(th), math.sin(th)
+    np.testing.assert_allclose(jac, [[c, -s, 0.0], [s, c, 0.0]], atol=1e-9)
+    np.testing.assert_allclose(b, -err(pose), atol=1e-9)
+
+
+def test_pose_prior_error_is_body_frame_unlike_translation_prior():
+    """PriorFactorPose2 measures the offset along the robot's axes; the translation prior in ENU."""
+    pose = gtsam.Pose2(10.0, 20.0, math.pi / 2)  # facing north
+    z = np.array([11.0, 20.0])  # measured 1 m east of the pose
+    values = gtsam.Values()
+    values.insert(0, pose)
+    world = position_factor(0, z, np.eye(2)).unwhitenedError(values)
+    body = gtsam.PriorFactorPose2(0, gtsam.Pose2(z[0], z[1], math.pi / 2), gtsam.noiseModel.Unit.Create(3))
+    body_err = body.unwhitenedError(values)
+    np.testing.assert_allclose(world, [-1.0, 0.0], atol=1e-12)  # 1 m west of z, east axis
+    np.testing.assert_allclose(body_err[:2], [0.0, 1.0], atol=1e-9)  # the same 1 m on the robot's left axis
+    # hence an anisotropic world covariance (tight east, loose north) weighs them differently
+    cov = np.diag([0.1**2, 10.0**2])
+    w_world = position_factor(0, z, cov).error(values)
+    w_body = gtsam.PriorFactorPose2(
+        0, gtsam.Pose2(z[0], z[1], math.pi / 2), gtsam.noiseModel.Diagonal.Sigmas([0.1, 10.0, 1.0])
+    ).error(values)
+    assert w_world == pytest.approx(0.5 * 1.0 / 0.1**2)  # 50: a 10-sigma error east
+    assert w_body == pytest.approx(0.5 * 1.0 / 10.0**2, rel=1e-6)  # 0.005: wrongly read as north
+
+
+def test_yaw_factor_error_wraps_and_jacobian():
+    factor = yaw_factor(0, math.pi - 0.05, 0.1)
+    pose = gtsam.Pose2(1.0, 2.0, -math.pi + 0.05)
+
+    def err(p: gtsam.Pose2) -> np.ndarray:
+        v = gtsam.Values()
+        v.insert(0, p)
+        return factor.unwhitenedError(v)
+
+    np.testing.assert_allclose(err(pose), [0.1], atol=1e-9)  # across the +-pi seam
+    values = gtsam.Values()
+    values.insert(0, pose)
+    jac, _ = factor.linearize(values).jacobian()
+    np.testing.assert_allclose(jac / 10.0, _numerical_jacobian(err, pose), atol=1e-6)  # whitened by 1/0.1
+
+
+@given(th=st.floats(-math.pi, math.pi), a=st.floats(0.01, 10), b=st.floats(0.01, 10), c=st.floats(1e-4, 1))
+@settings(max_examples=25, deadline=None)
+def test_covariance_rotation_round_trip(th, a, b, c):
+    body = np.diag([a, b, c])
+    world = body_to_world_covariance(body, th)
+    np.testing.assert_allclose(world_to_body_covariance(world, th), body, atol=1e-9)
+    assert np.trace(world) == pytest.approx(np.trace(body))
+
+
+def test_estimate_covariance_is_rotated_into_the_world_frame():
+    # P0 facing north with a GPS covariance loose east (9 m^2), tight north (1 m^2)
+    graph = FusionGraph(FusionConfig(gps_mode="first", initial_yaw=math.pi / 2, initial_yaw_sigma_rad=0.1))
+    graph.add_frame(0.0, np.zeros(3), gps=WorldFix(0.0, np.array([E0, N0]), np.diag([9.0, 1.0])))
+    est = graph.estimate()
+    np.testing.assert_allclose(est.covariance, np.diag([9.0, 1.0, 0.01]), atol=1e-9)
+    body = graph._isam.marginalCovariance(0)  # gtsam's own marginal: body axes (forward=north, left=west)
+    np.testing.assert_allclose(body, np.diag([1.0, 9.0, 0.01]), atol=1e-9)
+
+
+def test_message_covariance_growth_rotated_into_body_frame():
+    cfg = FusionConfig()
+    prev = np.diag([1.0, 1.0, 0.01])
+    cur = prev + np.diag([0.04, 0.0, 0.0])  # grew along east
+    body = message_increment_covariance(prev, cur, math.pi / 2, cfg)  # robot faces north: east is its right
+    floor = np.diag([cfg.odom_sigma_floor_m**2] * 2 + [cfg.odom_sigma_floor_rad**2])
+    np.testing.assert_allclose(body - floor, np.diag([0.0, 0.04, 0.0]), atol=1e-12)
+    assert message_increment_covariance(prev, prev, 0.3, cfg) is None  # constant covariance: no growth
+
+
+# ------------------------------------------------------------------------------- GPS schedule
+def test_parse_gps_mode():
+    assert parse_gps_mode("first").kind == "first"
+    assert parse_gps_mode(" NONE ").kind == "none"
+    assert parse_gps_mode("all").kind == "all"
+    spec = parse_gps_mode("every:10")
+    assert (spec.kind, spec.period_s) == ("every", 10.0)
+    assert parse_gps_mode("every:0.5").period_s == 0.5
+    for bad in ("every:0", "every:-3", "every:", "every:x", "sometimes", ""):
+        with pytest.raises(errors.ConfigError, match="gps_mode"):
+            parse_gps_mode(bad)
+
+
+def test_parse_outages():
+    assert parse_outages("60-120, 10-20") == ((10.0, 20.0), (60.0, 120.0))
+    assert parse_outages("") == ()
+    for bad in ("5-3", "1-2-3", "a-b", "7"):
+        with pytest.raises(errors.ConfigError, match="gps_outages"):
+            parse_outages(bad)
+
+
+def _used(schedule: GpsSchedule, stamps) -> list[float]:
+    return [float(s) for s in stamps if schedule.use(float(s))]
+
+
+def test_gps_schedule_decisions():
+    stamps = 100.0 + np.arange(0, 351) / 10.0  # 35 s of fixes at 10 Hz
+    assert _used(GpsSchedule("every:10"), stamps) == pytest.approx([100.0, 110.0, 120.0, 130.0])
+    assert _used(GpsSchedule("first"), stamps) == [100.0]
+    assert _used(GpsSchedule("none"), stamps) == []
+    assert len(_used(GpsSchedule("all"), stamps)) == len(stamps)
+    # an outage from 15 s to 25 s: the 120 s fix is lost, the first one after the outage is used
+    assert _used(GpsSchedule("every:10", ((15.0, 25.0),)), stamps) == pytest.approx([100.0, 110.0, 125.0, 135.0])
+    # an outage at the start delays the first fix
+    assert _used(GpsSchedule("first", ((0.0, 5.0),)), stamps) == pytest.approx([105.0])
+
+
+def test_rate_limiter_tolerates_jitter():
+    rate = RateLimiter(5.0)
+    stamps = np.arange(0, 50) / 10.0 + np.random.default_rng(0).normal(0, 0.004, 50)
+    passed = []
+    for s in stamps:
+        if rate.due(s):
+            rate.mark(s)
+            passed.append(s)
+    assert len(passed) == 25
+
+
+def test_gps_every_10s_in_the_graph():
+    drive = simulate_drive(seed=2, duration=35.0)
+    graph = FusionGraph(FusionConfig(gps_mode="every:10"))
+    for k, stamp in enumerate(drive.t):
+        graph.add_frame(stamp, drive.odom[k], gps=WorldFix(stamp, drive.gt[k, :2], np.eye(2) * 0.25))
+    assert graph.n_gps_factors == 3  # 10, 20, 30 s; the 0 s fix is P0's prior
+    traj = graph.trajectory()
+    assert rmse(traj[:, 1:3], drive.gt[:, :2]) < rmse(odometry_only(drive, traj[0, 1:]), drive.gt[:, :2])
+
+
+# ------------------------------------------------------------------------------- initial pose
+@dataclass
+class Fix:
+    latitude: float
+    longitude: float
+    position_covariance: np.ndarray
+    status: int = 0
+
+
+def test_initial_pose_from_latlon_fix_and_odometry_yaw():
+    pyproj = pytest.importorskip("pyproj")
+    to_utm = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32617", always_xy=True)
+    to_ll = pyproj.Transformer.from_crs("EPSG:32617", "EPSG:4326", always_xy=True)
+    lon, lat = to_ll.transform(E0 + 12.0, N0 - 5.0)
+    graph = FusionGraph(FusionConfig(gps_mode="first"), to_world=lambda la, lo: to_utm.transform(lo, la))
+    cov = np.diag([0.5, 0.5, 4.0])
+    assert graph.add_frame(0.0, np.array([1.0, 2.0, 0.7]), gps=Fix(lat, lon, cov)) == 0
+    p0 = graph.initial_pose
+    assert (p0.x, p0.y, p0.heading_source) == (pytest.approx(E0 + 12.0), pytest.approx(N0 - 5.0), "odometry")
+    assert p0.yaw == pytest.approx(0.7)
+    np.testing.assert_allclose(p0.position_covariance, np.diag([0.5, 0.5]))
+    # no fix (status -1) gives no P0 and the frame is dropped
+    g2 = FusionGraph(FusionConfig(), to_world=lambda la, lo: to_utm.transform(lo, la))
+    assert g2.add_frame(0.0, np.zeros(3), gps=Fix(lat, lon, cov, status=-1)) is None
+    assert g2.n_dropped_frames == 1 and not g2.initialized
+
+
+def test_initial_heading_from_gps_track():
+    # odometry frame rotated 1 rad against the world, so its yaw is useless for the heading
+    drive = simulate_drive(seed=3, duration=30.0, odom_yaw_offset=1.0)
+    rng = np.random.default_rng(4)
+    graph = FusionGraph(FusionConfig(gps_mode="first", yaw_from_odometry=False, heading_min_travel_m=8.0))
+    keys = []
+    for k, stamp in enumerate(drive.t):
+        fix = WorldFix(stamp, drive.gt[k, :2] + rng.normal(0.0, 0.3, 2), np.eye(2) * 0.09)
+        keys.append(graph.add_frame(stamp, drive.odom[k], gps=fix))
+    p0 = graph.initial_pose
+    assert p0.heading_source == "gps_track"
+    assert abs(wrap_angle(p0.yaw - drive.gt[0, 2])) < 0.05
+    first = next(i for i, key in enumerate(keys) if key is not None)
+    assert first > 0 and keys[first] == first  # buffered frames became keyframes 0..first
+    assert len(graph) == len(drive.t) and graph.n_dropped_frames == 0
+    assert graph.n_gps_factors == 0  # "first": the track only gave the heading
+
+
+@given(yaw=st.floats(-3.1, 3.1), reverse=st.booleans())
+@settings(max_examples=25, deadline=None)
+def test_heading_from_track_noise_free(yaw, reverse):
+    # a curve in the body frame of P0, driven forwards or backwards
+    s = np.linspace(0.5, 10.0, 12)
+    path = np.stack([s, 0.05 * s**2], axis=1) * (-1.0 if reverse else 1.0)
+    c, si = math.cos(yaw), math.sin(yaw)
+    gps = path @ np.array([[c, si], [-si, c]])  # rows rotated by R(yaw)
+    est, sigma = heading_from_track(path, gps, 1.0)
+    assert abs(wrap_angle(est - yaw)) < 1e-9
+    assert 0.0 < sigma < 0.5
+
+
+# ------------------------------------------------------------------------------- registrations
+def _straight(graph: FusionGraph, n: int = 20) -> None:
+    for k in range(n):
+        fix = WorldFix(0.0, np.array([E0, N0]), np.eye(2) * 0.01) if k == 0 else None
+        graph.add_frame(0.1 * k, np.array([0.1 * k, 0.0, 0.0]), gps=fix)
+
+
+def test_registration_records_and_gate_reset():
+    graph = FusionGraph(FusionConfig(gps_mode="first", gate_reset_after=3))
+    _straight(graph)
+    rej = Registration(1.9, E0, N0, 0.0, np.full((2, 2), np.nan), None, 0.1, False, "ambiguous peak")
+    assert graph.add_registration(rej).reason == "matcher: ambiguous peak"
+    far = Registration(5.0, E0, N0, 0.0, np.eye(2), None, 1.0, True)
+    rec = graph.add_registration(far)
+    assert (rec.accepted, rec.key) == (False, None) and rec.reason.startswith("no keyframe")
+    offset = [graph.add_registration(Registration(1.9, E0 + 51.9, N0, 0.0, np.eye(2), None, 1.0, True)) for _ in range(4)]
+    assert [r.accepted for r in offset] == [False, False, False, True]  # the 4th passes after 3 gated
+    assert all(r.key == 19 for r in offset)
+
+
+def test_registration_yaw_factor_corrects_heading():
+    cfg = FusionConfig(gps_mode="first", use_registration_yaw=True, initial_yaw=0.3, initial_yaw_sigma_rad=0.5)
+    graph = FusionGraph(cfg)
+    for k in range(10):
+        fix = WorldFix(0.0, np.array([E0, N0]), np.eye(2) * 0.01) if k == 0 else None
+        graph.add_frame(0.1 * k, np.array([0.1 * k, 0.0, 0.0]), gps=fix)
+        graph.add_registration(Registration(0.1 * k, E0 + 0.1 * k, N0, 0.0, np.eye(2) * 0.01, 1e-4, 1.0, True))
+    assert abs(graph.estimate().yaw) < 0.03
+
+
+def test_bad_inputs_raise_typed_errors():
+    graph = FusionGraph(FusionConfig(gps_mode="first"))
+    with pytest.raises(errors.ShapeError, match=r"odom: expected shape \(3,\)"):
+        graph.add_frame(0.0, np.zeros(2))
+    with pytest.raises(errors.InvalidValueError, match="odom: expected finite"):
+        graph.add_frame(0.0, np.array([0.0, np.nan, 0.0]))
+    with pytest.raises(errors.InvalidValueError, match="odom: every frame needs odometry"):
+        graph.add_frame(0.0, None)
+    with pytest.raises(errors.ShapeError, match="odom_covariance"):
+        graph.add_frame(0.0, np.zeros(3), odom_covariance=np.eye(2))
+    with pytest.raises(errors.ConfigError, match="to_world"):
+        graph.add_frame(0.0, np.zeros(3), gps=Fix(40.0, -80.0, np.eye(3)))
+    _straight(graph, 3)
+    with pytest.raises(errors.InvalidValueError, match="stamp: frames must come in increasing time order"):
+        graph.add_frame(0.1, np.zeros(3))
+    with pytest.raises(errors.InvalidValueError, match="registration.covariance: covariance has non-finite"):
+        graph.add_registration(Registration(0.2, E0, N0, 0.0, np.full((2, 2), np.nan), None, 1.0, True))
+    with pytest.raises(errors.InvalidValueError, match="not positive semidefinite"):
+        graph.add_registration(Registration(0.2, E0, N0, 0.0, np.diag([1.0, -1.0]), None, 1.0, True))
+    with pytest.raises(errors.ShapeError, match=r"registration.covariance: expected shape \(2, 2\)"):
+        graph.add_registration(Registration(0.2, E0, N0, 0.0, np.eye(3), None, 1.0, True))
+    with pytest.raises(errors.InvalidValueError, match="key"):
+        graph.estimate(99)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"robust_kernel": "tukey"}, "robust_kernel"),
+        ({"gate_probability": 1.5}, "gate_probability"),
+        ({"gps_mode": "every:-1"}, "gps_mode"),
+        ({"gps_mode": "none"}, "initial_position"),
+        ({"gps_mode": "none", "initial_position": (1.0, 2.0), "yaw_from_odometry": False}, "initial_yaw"),
+        ({"gps_outages": ((5.0, 1.0),)}, "gps_outages"),
+        ({"odom_sigma_floor_m": 0.0}, "odom_sigma_floor_m"),
+        ({"odom_covariance": "bag"}, "odom_covariance"),
+        ({"registration_rate_hz": float("nan")}, "registration_rate_hz"),
+    ],
+)
+def test_config_validation(kwargs, field):
+    with pytest.raises(errors.ConfigError, match=field):
+        FusionConfig(**kwargs)
+
+
+def test_isam_config_validation():
+    with pytest.raises(errors.ConfigError, match="isam.factorization"):
+        IsamConfig(factorization="LU")
+    with pytest.raises(errors.ConfigError, match="isam.relinearize_skip"):
+        IsamConfig(relinearize_skip=0)
+
+
+def test_chi2_threshold():
+    assert chi2_2dof_threshold(0.997) == pytest.approx(11.6183, abs=1e-3)
+    assert chi2_2dof_threshold(0.95) == pytest.approx(5.9915, abs=1e-3)
