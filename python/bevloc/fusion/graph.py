@@ -271,8 +271,8 @@ class FusionGraph:
         k = len(self._stamps)
         inc = _pose(prev.odom).between(_pose(f.odom))
         cov = None
-        if f.inc_cov is not None:
-            cov = f.inc_cov
+        if f.inc_cov is not None:  # plus the floor, so a zero covariance cannot make the factor singular
+            cov = f.inc_cov + np.diag([self.config.odom_sigma_floor_m**2] * 2 + [self.config.odom_sigma_floor_rad**2])
         elif self.config.odom_covariance == "message" and f.odom_cov is not None and prev.odom_cov is not None:
             cov = message_increment_covariance(prev.odom_cov, f.odom_cov, float(prev.odom[2]), self.config)
         if cov is None:
