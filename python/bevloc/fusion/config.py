@@ -35,12 +35,16 @@ class IsamConfig:
 
     relinearize_threshold: float = 0.1  #: relinearize a variable when its delta exceeds this (m, rad; gtsam default)
     relinearize_skip: int = 10  #: check for relinearization every this many updates (gtsam default)
+    wildfire_threshold: float = 0.001  #: back-substitution stops where the change drops below this (m, rad)
+    partial_relinearization_check: bool = True  #: check only the top of the Bayes tree for relinearization (keeps the cost per keyframe from growing with the run)
     factorization: str = "CHOLESKY"  #: "CHOLESKY" (fast) or "QR" (more robust when ill-conditioned)
     extra_updates: int = 0  #: additional empty update() calls per keyframe (more relinearization)
 
     def __post_init__(self) -> None:
         if not self.relinearize_threshold > 0.0:
             raise ConfigError(f"isam.relinearize_threshold: expected > 0, got {self.relinearize_threshold!r}")
+        if not self.wildfire_threshold >= 0.0:
+            raise ConfigError(f"isam.wildfire_threshold: expected >= 0, got {self.wildfire_threshold!r}")
         if self.relinearize_skip < 1:
             raise ConfigError(f"isam.relinearize_skip: expected >= 1, got {self.relinearize_skip!r}")
         if self.factorization not in ("CHOLESKY", "QR"):

@@ -79,6 +79,8 @@ class FusionGraph:
         params.setRelinearizeThreshold(self.config.isam.relinearize_threshold)
         params.relinearizeSkip = self.config.isam.relinearize_skip
         params.setFactorization(self.config.isam.factorization)
+        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.config.isam.wildfire_threshold))
+        params.enablePartialRelinearizationCheck = self.config.isam.partial_relinearization_check
         self._isam = gtsam.ISAM2(params)
         self._all_factors = gtsam.NonlinearFactorGraph()  # every factor, for smooth()
         self._new_factors = gtsam.NonlinearFactorGraph()  # not yet given to iSAM2
@@ -91,6 +93,7 @@ class FusionGraph:
         self._last: _Frame | None = None  # the latest keyframe's inputs
         self._latest_pose: gtsam.Pose2 | None = None  # current estimate of the latest keyframe
         self._consecutive_gated = 0
+        self._pending_odometry: tuple[gtsam.Pose2, np.ndarray] | None = None  # newest increment, its covariance
         self._prev_stamp: float | None = None
         self.initial_pose: InitialPose | None = None  #: P0 once known
         self.registrations: list[RegistrationRecord] = []  #: every registration offered, in order
@@ -169,10 +172,9 @@ class FusionGraph:
         cov = as_covariance(reg.covariance, "registration.covariance", 2) + np.eye(2) * cfg.registration_sigma_floor_m**2
         if key is None:
             return self._record(reg, None, False, f"no keyframe within {cfg.stamp_tolerance_s} s of stamp {reg.stamp}", None)
-        self._flush()
         z = np.array([reg.x, reg.y])
-        pose = self._isam.calculateEstimatePose2(key)
-        marginal = body_to_world_covariance(self._isam.marginalCovariance(key), pose.theta())
+        pose, marginal_body = self._predict(key)
+        marginal = body_to_world_covariance(marginal_body, pose.theta())
         nu = z - np.array([pose.x(), pose.y()])
         d2 = float(nu @ np.linalg.solve(marginal[:2, :2] + cov, nu))
         threshold = cfg.gate_threshold
@@ -199,7 +201,7 @@ class FusionGraph:
         k = len(self._stamps) - 1 if key is None else int(key)
         if not 0 <= k < len(self._stamps):
             raise InvalidValueError(f"key: expected 0 <= key < {len(self._stamps)}, got {key}")
-        pose = self._isam.calculateEstimatePose2(k)
+        pose = self._latest_pose if k == len(self._stamps) - 1 else self._isam.calculateEstimatePose2(k)
         cov = body_to_world_covariance(self._isam.marginalCovariance(k), pose.theta())
         return Estimate(self._stamps[k], pose.x(), pose.y(), pose.theta(), cov)
 
@@ -267,6 +269,9 @@ class FusionGraph:
         self._flush()
 
     def _append(self, f: _Frame) -> None:
+        # iSAM2 gets one update per keyframe, one frame late (or when an output is read): the
+        # newest keyframe may wait in _new_values so its registration joins the same update
+        self._flush()
         prev = self._last
         k = len(self._stamps)
         inc = _pose(prev.odom).between(_pose(f.odom))
@@ -285,7 +290,7 @@ class FusionGraph:
             self._add_factor(position_factor(k, f.fix.xy, f.fix.covariance))
             self.n_gps_factors += 1
         self._last = f
-        self._flush()
+        self._pending_odometry = (inc, cov)
 
     def _add_factor(self, factor) -> None:
         self._new_factors.add(factor)
@@ -300,6 +305,21 @@ class FusionGraph:
         self._new_factors = gtsam.NonlinearFactorGraph()
         self._new_values = gtsam.Values()
         self._latest_pose = self._isam.calculateEstimatePose2(len(self._stamps) - 1)
+
+    def _predict(self, key: int) -> tuple[gtsam.Pose2, np.ndarray]:
+        """Estimate and body-frame marginal covariance (3, 3) of keyframe ``key``.
+
+        When ``key`` is the newest keyframe and not yet in iSAM2, both are predicted from its
+        predecessor through the odometry increment (saving an iSAM2 update): with gtsam's right
+        perturbation, ``x_k = x_{k-1} inc`` gives ``Sigma_k = Ad(inc^-1) Sigma_{k-1} Ad(inc^-1)^T + Q``.
+        """
+        if key == len(self._stamps) - 1 and key > 0 and self._new_values.exists(key) and not self._new_values.exists(key - 1):
+            inc, q = self._pending_odometry
+            ad = inc.inverse().AdjointMap()
+            return self._latest_pose, ad @ self._isam.marginalCovariance(key - 1) @ ad.T + q
+        self._flush()
+        pose = self._latest_pose if key == len(self._stamps) - 1 else self._isam.calculateEstimatePose2(key)
+        return pose, self._isam.marginalCovariance(key)
 
     def _key_at(self, stamp: float) -> int | None:
         if not self._stamps:
