@@ -494,3 +494,52 @@ def test_isam_config_validation():
 def test_chi2_threshold():
     assert chi2_2dof_threshold(0.997) == pytest.approx(11.6183, abs=1e-3)
     assert chi2_2dof_threshold(0.95) == pytest.approx(5.9915, abs=1e-3)
+
+
+def test_gate_prediction_matches_the_isam2_marginal():
+    """The gate's predicted covariance of a not-yet-added keyframe equals iSAM2's after the update."""
+    drive = simulate_drive(seed=6, duration=5.0)
+    graph = FusionGraph(FusionConfig(gps_mode="first"))
+    for k, stamp in enumerate(drive.t):
+        fix = WorldFix(stamp, drive.gt[k, :2], np.eye(2)) if k == 0 else None
+        graph.add_frame(stamp, drive.odom[k], gps=fix)
+        if k in (10, 30):
+            graph.add_registration(Registration(stamp, *drive.gt[k, :2], 0.0, np.eye(2), None, 1.0, True))
+    key = len(graph) - 1
+    pose, predicted = graph._predict(key)
+    assert graph._new_values.exists(key)  # it really was a prediction
+    graph._flush()
+    np.testing.assert_allclose(predicted, graph._isam.marginalCovariance(key), rtol=1e-6, atol=1e-12)
+    updated = graph._isam.calculateEstimatePose2(key)
+    assert np.hypot(pose.x() - updated.x(), pose.y() - updated.y()) < 1e-6
+
+
+def test_gps_outage_and_no_gps_in_the_graph():
+    drive = simulate_drive(seed=2, duration=35.0)
+    fixes = [WorldFix(s, drive.gt[k, :2], np.eye(2) * 0.25) for k, s in enumerate(drive.t)]
+    outage = FusionGraph(FusionConfig(gps_mode="every:10", gps_outages=((5.0, 25.0),)))
+    for k, stamp in enumerate(drive.t):
+        outage.add_frame(stamp, drive.odom[k], gps=fixes[k])
+    assert outage.n_gps_factors == 2  # 25 s (first after the outage) and 35 s
+    start = tuple(drive.gt[0, :2])
+    none = FusionGraph(FusionConfig(gps_mode="none", initial_position=start, initial_position_sigma_m=0.5))
+    for k, stamp in enumerate(drive.t):
+        none.add_frame(stamp, drive.odom[k], gps=fixes[k])
+    assert none.n_gps_factors == 0 and none.initial_pose.heading_source == "odometry"
+    np.testing.assert_allclose(none.trajectory()[0, 1:3], start, atol=1e-6)
+
+
+def test_odometry_message_covariance_is_used():
+    """A growing message covariance makes the odometry weak, so a registration pulls harder."""
+    def run(odom_cov_growth: float | None) -> float:
+        graph = FusionGraph(FusionConfig(gps_mode="first", initial_yaw=0.0, gate_probability=None))
+        for k in range(11):
+            fix = WorldFix(0.0, np.array([E0, N0]), np.eye(2) * 1e-4) if k == 0 else None
+            cov = None if odom_cov_growth is None else np.eye(3) * (1e-4 + odom_cov_growth * k)
+            graph.add_frame(0.1 * k, np.array([0.1 * k, 0.0, 0.0]), odom_covariance=cov, gps=fix)
+        graph.add_registration(Registration(1.0, E0 + 1.0, N0 + 2.0, 0.0, np.eye(2) * 0.25, None, 1.0, True))
+        return graph.estimate().y - N0
+
+    configured, constant, growing = run(None), run(0.0), run(0.5)
+    assert constant == pytest.approx(configured, abs=1e-9)  # no growth: the configured model
+    assert growing > 1.5 > configured  # loose odometry: the registration wins

@@ -36,7 +36,7 @@ class IsamConfig:
     relinearize_threshold: float = 0.1  #: relinearize a variable when its delta exceeds this (m, rad; gtsam default)
     relinearize_skip: int = 10  #: check for relinearization every this many updates (gtsam default)
     wildfire_threshold: float = 0.001  #: back-substitution stops where the change drops below this (m, rad)
-    partial_relinearization_check: bool = True  #: check only the top of the Bayes tree for relinearization (keeps the cost per keyframe from growing with the run)
+    partial_relinearization_check: bool = True  #: check only the top of the Bayes tree for relinearization (much cheaper on long runs)
     factorization: str = "CHOLESKY"  #: "CHOLESKY" (fast) or "QR" (more robust when ill-conditioned)
     extra_updates: int = 0  #: additional empty update() calls per keyframe (more relinearization)
 
