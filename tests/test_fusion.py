@@ -26,74 +26,17 @@ from bevloc.fusion import (
 )
 from bevloc.fusion.factors import (
     body_to_world_covariance,
-    configured_odometry_covariance,
     message_increment_covariance,
     position_factor,
     world_to_body_covariance,
     yaw_factor,
 )
+from bevloc.fusion.simulate import E0, N0, dead_reckoning, position_rmse, simulate_drive, simulate_registration
 from bevloc.types import Registration, wrap_angle
 
-E0, N0 = 500_000.0, 4_400_000.0  # a UTM-like world origin (m)
 
 
 # ------------------------------------------------------------------------------- simulation
-@dataclass
-class Drive:
-    t: np.ndarray  # (N,) s
-    gt: np.ndarray  # (N, 3) world [x, y, yaw]
-    odom: np.ndarray  # (N, 3) T_odom_base [x, y, yaw]
-
-
-def simulate_drive(
-    seed: int,
-    duration: float = 60.0,
-    hz: float = 10.0,
-    odom_yaw_offset: float = 0.0,
-    noise_model: FusionConfig | None = None,
-) -> Drive:
-    """A curvy loop; odometry with 3 % scale error, a 0.01 rad/s yaw-rate bias and noise.
-
-    ``odom_yaw_offset`` rotates the odometry frame against the world (0: ENU-aligned). With
-    ``noise_model`` the odometry is unbiased instead, its increments perturbed by exactly that
-    config's odometry noise (for covariance consistency checks).
-    """
-    rng = np.random.default_rng(seed)
-    t = np.arange(0.0, duration + 1e-9, 1.0 / hz)
-    s = 2.0 * np.pi * t / duration
-    x = E0 + 60.0 * np.cos(s) + 10.0 * np.cos(3.0 * s)
-    y = N0 + 40.0 * np.sin(s) + 8.0 * np.sin(2.0 * s)
-    yaw = np.arctan2(np.gradient(y, t), np.gradient(x, t))
-    gt = np.stack([x, y, yaw], axis=1)
-    odom = [np.array([3.0, -7.0, wrap_angle(yaw[0] + odom_yaw_offset)])]
-    for k in range(1, len(t)):
-        inc = gtsam.Pose2(*gt[k - 1]).between(gtsam.Pose2(*gt[k]))
-        if noise_model is not None:
-            xi = rng.multivariate_normal(np.zeros(3), configured_odometry_covariance(inc, noise_model))
-            q = gtsam.Pose2(*odom[-1]).compose(inc.retract(xi))
-            odom.append(np.array([q.x(), q.y(), q.theta()]))
-            continue
-        d = np.array([inc.x(), inc.y()]) * 1.03 + rng.normal(0.0, 0.01, 2)
-        th = inc.theta() + 0.01 / hz + rng.normal(0.0, 0.002)
-        q = gtsam.Pose2(*odom[-1]).compose(gtsam.Pose2(d[0], d[1], th))
-        odom.append(np.array([q.x(), q.y(), q.theta()]))
-    return Drive(t, gt, np.array(odom))
-
-
-def odometry_only(drive: Drive, p0: np.ndarray) -> np.ndarray:
-    """(N, 2) dead reckoning from P0 with the odometry increments."""
-    start, base = gtsam.Pose2(*p0), gtsam.Pose2(*drive.odom[0])
-    out = []
-    for o in drive.odom:
-        p = start.compose(base.between(gtsam.Pose2(*o)))
-        out.append((p.x(), p.y()))
-    return np.array(out)
-
-
-def rmse(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
-
-
 SIGMA_REG = 1.5  # registration noise, m per axis
 
 
@@ -109,12 +52,7 @@ def run_fused_drive():
         graph.add_frame(stamp, drive.odom[k], gps=fix)
         if graph.registration_due(stamp):
             outlier = len(truth) % 16 == 5
-            if outlier:
-                a = rng.uniform(-np.pi, np.pi)
-                z = drive.gt[k, :2] + rng.uniform(25.0, 60.0) * np.array([np.cos(a), np.sin(a)])
-            else:
-                z = drive.gt[k, :2] + rng.normal(0.0, SIGMA_REG, 2)
-            reg = Registration(stamp, z[0], z[1], 0.0, np.eye(2) * SIGMA_REG**2, None, 1.0, True, "ok")
+            reg = simulate_registration(drive, k, rng, SIGMA_REG, outlier)
             truth.append((outlier, graph.add_registration(reg)))
         online.append(graph.estimate())
     return drive, graph, truth, online
@@ -128,14 +66,14 @@ def fused():
 def test_fused_trajectory_beats_odometry(fused):
     drive, graph, _, online = fused
     traj = graph.trajectory()
-    fused_rmse = rmse(traj[:, 1:3], drive.gt[:, :2])
-    odom_rmse = rmse(odometry_only(drive, traj[0, 1:]), drive.gt[:, :2])
+    fused_rmse = position_rmse(traj[:, 1:3], drive.gt[:, :2])
+    odom_rmse = position_rmse(dead_reckoning(drive, traj[0, 1:]), drive.gt[:, :2])
     assert odom_rmse > 10.0  # the drift is real
     assert fused_rmse < 1.0
     assert fused_rmse < odom_rmse / 10.0
     # the online (filtered) estimates, one per frame, also stay close
     online_xy = np.array([[e.x, e.y] for e in online])
-    assert rmse(online_xy, drive.gt[:, :2]) < 1.5
+    assert position_rmse(online_xy, drive.gt[:, :2]) < 1.5
     yaw_err = np.abs(wrap_angle(traj[:, 3] - drive.gt[:, 2]))
     assert np.sqrt(np.mean(yaw_err**2)) < 0.05
 
@@ -166,7 +104,7 @@ def test_isam2_and_levenberg_marquardt_agree(fused):
     assert len(smoothed) == len(drive.t)
     assert np.max(np.hypot(*(lm[:, :2] - traj[:, 1:3]).T)) < 0.25
     assert np.max(np.abs(wrap_angle(lm[:, 2] - traj[:, 3]))) < 0.01
-    assert rmse(lm[:, :2], drive.gt[:, :2]) < 1.0
+    assert position_rmse(lm[:, :2], drive.gt[:, :2]) < 1.0
     for e in smoothed[::50]:
         assert e.covariance.shape == (3, 3)
         assert np.all(np.linalg.eigvalsh(e.covariance) > 0)
@@ -349,7 +287,7 @@ def test_gps_every_10s_in_the_graph():
         graph.add_frame(stamp, drive.odom[k], gps=WorldFix(stamp, drive.gt[k, :2], np.eye(2) * 0.25))
     assert graph.n_gps_factors == 3  # 10, 20, 30 s; the 0 s fix is P0's prior
     traj = graph.trajectory()
-    assert rmse(traj[:, 1:3], drive.gt[:, :2]) < rmse(odometry_only(drive, traj[0, 1:]), drive.gt[:, :2])
+    assert position_rmse(traj[:, 1:3], drive.gt[:, :2]) < position_rmse(dead_reckoning(drive, traj[0, 1:]), drive.gt[:, :2])
 
 
 # ------------------------------------------------------------------------------- initial pose
