@@ -481,3 +481,17 @@ def test_odometry_message_covariance_is_used():
     configured, constant, growing = run(None), run(0.0), run(0.5)
     assert constant == pytest.approx(configured, abs=1e-9)  # no growth: the configured model
     assert growing > 1.5 > configured  # loose odometry: the registration wins
+
+
+def test_heading_from_a_gps_track_that_starts_after_p0():
+    """P0's position given by the user, GPS only from 3 s on: the track's heading is carried back to P0."""
+    drive = simulate_drive(seed=8, duration=30.0, odom_yaw_offset=-2.0)
+    cfg = FusionConfig(gps_mode="first", yaw_from_odometry=False, initial_position=tuple(drive.gt[0, :2]))
+    graph = FusionGraph(cfg)
+    for k, stamp in enumerate(drive.t):
+        fix = WorldFix(stamp, drive.gt[k, :2], np.eye(2) * 0.01) if stamp >= 3.0 else None
+        graph.add_frame(stamp, drive.odom[k], gps=fix)
+    p0 = graph.initial_pose
+    assert p0.heading_source == "gps_track" and p0.stamp == 0.0
+    assert abs(wrap_angle(p0.yaw - drive.gt[0, 2])) < 0.03
+    assert len(graph) == len(drive.t)

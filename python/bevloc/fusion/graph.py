@@ -194,7 +194,10 @@ class FusionGraph:
 
     # ----------------------------------------------------------------------------- outputs
     def estimate(self, key: int | None = None) -> Estimate | None:
-        """The online (iSAM2) estimate of keyframe ``key`` (default: the latest), world frame."""
+        """The online (iSAM2) estimate of keyframe ``key`` (default: the latest), world frame.
+
+        None before P0 is known (no GPS fix yet, or the GPS track is still too short).
+        """
         if not self._stamps:
             return None
         self._flush()

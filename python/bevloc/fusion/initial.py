@@ -112,6 +112,7 @@ class InitialPoseFinder:
         self._anchor_xy: np.ndarray | None = None
         self._anchor_cov: np.ndarray | None = None
         self._anchor_odom: np.ndarray | None = None
+        self._track_ref: tuple[np.ndarray, np.ndarray] | None = None  # odometry and world xy of the first fix
         self._odom_body: list[np.ndarray] = []
         self._gps_delta: list[np.ndarray] = []
 
@@ -137,20 +138,34 @@ class InitialPoseFinder:
                 return self._pose(float(wrap_angle(cfg.initial_yaw)), cfg.initial_yaw_sigma_rad, "initial_yaw")
             if cfg.yaw_from_odometry:
                 return self._pose(float(wrap_angle(odom[2])), cfg.initial_yaw_sigma_rad, "odometry")
-            return None
+            return None if fix is None else self._track(odom, fix)
         if fix is None:
             return None
-        a = self._anchor_odom
-        c, s = math.cos(a[2]), math.sin(a[2])
-        dx, dy = odom[0] - a[0], odom[1] - a[1]
+        return self._track(odom, fix)
+
+    def _track(self, odom: np.ndarray, fix: WorldFix) -> InitialPose | None:
+        """Accumulate the GPS track; P0 once it is ``heading_min_travel_m`` long.
+
+        The track starts at the first fix (which may come after P0's keyframe when P0's position
+        was given by the user); the fitted heading is that of the track's first frame, carried
+        to P0's keyframe with the odometry's relative yaw.
+        """
+        cfg = self.config
+        if self._track_ref is None:
+            self._track_ref = (np.asarray(odom, dtype=np.float64), fix.xy)
+            return None
+        ref_odom, ref_xy = self._track_ref
+        c, s = math.cos(ref_odom[2]), math.sin(ref_odom[2])
+        dx, dy = odom[0] - ref_odom[0], odom[1] - ref_odom[1]
         self._odom_body.append(np.array([c * dx + s * dy, -s * dx + c * dy]))
-        self._gps_delta.append(fix.xy - self._anchor_xy)
+        self._gps_delta.append(fix.xy - ref_xy)
         if np.hypot(*self._gps_delta[-1]) < cfg.heading_min_travel_m:
             return None
         if np.hypot(*self._odom_body[-1]) < 0.5 * cfg.heading_min_travel_m:
             return None  # GPS moved but odometry did not (a jump): wait for a consistent track
         gps_sigma = math.sqrt(max(float(np.trace(fix.covariance)) / 2.0, 1e-12))
-        yaw, sigma = heading_from_track(np.array(self._odom_body), np.array(self._gps_delta), gps_sigma)
+        yaw_ref, sigma = heading_from_track(np.array(self._odom_body), np.array(self._gps_delta), gps_sigma)
+        yaw = float(wrap_angle(yaw_ref + self._anchor_odom[2] - ref_odom[2]))
         return self._pose(yaw, max(sigma, cfg.initial_yaw_sigma_rad), "gps_track")
 
     def _pose(self, yaw: float, sigma: float, source: str) -> InitialPose:
