@@ -51,6 +51,9 @@ def main() -> None:
     smoothed = graph.smooth(covariances=False)
     smooth_s = time.perf_counter() - t0
     lm = np.array([[e.x, e.y] for e in smoothed])
+    t0 = time.perf_counter()
+    graph.smooth(covariances=True)
+    smooth_cov_s = time.perf_counter() - t0
     last_min = ms[-int(60 * args.hz):]
     out = {
         "frames": len(drive.t),
@@ -59,6 +62,7 @@ def main() -> None:
         "online_ms_per_frame_first_minute": float(ms[: int(60 * args.hz)].mean()),
         "online_ms_per_frame_last_minute": float(last_min.mean()),
         "smooth_s": smooth_s,
+        "smooth_with_covariances_s": smooth_cov_s,
         "rmse_odometry_m": position_rmse(dead_reckoning(drive, traj[0, 1:]), drive.gt),
         "rmse_online_m": position_rmse(traj[:, 1:3], drive.gt),
         "rmse_smoothed_m": position_rmse(lm, drive.gt),
@@ -70,7 +74,8 @@ def main() -> None:
     load = os.getloadavg()[0]
     print(f"{out['frames']} frames ({args.duration:.0f} s at {args.hz:g} Hz); machine: {os.cpu_count()} cores, load {load:.1f}")
     print(f"online: {out['online_ms_per_frame_mean']:.2f} ms/frame mean (first minute {out['online_ms_per_frame_first_minute']:.2f}, "
-          f"last minute {out['online_ms_per_frame_last_minute']:.2f}, p95 {out['online_ms_per_frame_p95']:.2f}); LM pass {smooth_s:.2f} s")
+          f"last minute {out['online_ms_per_frame_last_minute']:.2f}, p95 {out['online_ms_per_frame_p95']:.2f}); "
+          f"LM pass {smooth_s:.2f} s ({smooth_cov_s:.2f} s with marginal covariances)")
     print(f"APE RMSE: odometry {out['rmse_odometry_m']:.2f} m, online {out['rmse_online_m']:.2f} m, smoothed {out['rmse_smoothed_m']:.2f} m; "
           f"outliers accepted {out['outliers_accepted']}/{out['outliers']}, inliers rejected {out['inliers_rejected']}")
     print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in out.items()}))
