@@ -126,12 +126,12 @@ def drive_arc(world: BoxWorld, n: int = 21, step=(0.3, 0.0, math.radians(2.0))):
 
 
 def test_trajectory_drift_is_small(world):
-    """An arc of 20 steps (6 m, 40 degrees): the accumulated odometry drifts under 2.5 % of the path."""
+    """An arc of 20 steps (6 m, 40 degrees): the accumulated odometry drifts under 1 % of the path."""
     steps, truth = drive_arc(world)
     assert not any(s.fallback for s in steps)
     odom = np.array([s.odom for s in steps])
     err = np.hypot(*(odom[:, :2] - truth[:, :2]).T)
-    assert err[-1] < 0.025 * 6.0  # measured: 0.09 m (1.5 %), yaw 0.04 degrees
+    assert err[-1] < 0.01 * 6.0  # measured: 0.016 m (0.3 %), yaw 0.07 degrees
     assert np.max(np.abs(wrap_angle(odom[:, 2] - truth[:, 2]))) < math.radians(0.5)
 
 
@@ -184,3 +184,14 @@ def test_bad_inputs():
     vo.step(1.0, np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.float32))
     with pytest.raises(errors.InvalidValueError, match="stamp"):
         vo.step(0.5, np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.float32))
+
+
+def test_fallback_when_the_previous_depth_is_invalid(world):
+    T_bc = base_T_cam()
+    vo = RgbdOdometry(K, T_bc)
+    img, _ = _frame(world, (0.0, 0.0, 0.0), T_bc)
+    vo.step(0.0, img, np.full((H, W), np.nan, np.float32))  # no usable depth at all
+    step = vo.step(0.1, *_frame(world, (0.3, 0.0, 0.0), T_bc))
+    assert step.fallback and "corners with depth" in step.reason
+    np.testing.assert_allclose(step.increment, 0.0)  # no velocity known yet: standing still
+    assert np.all(np.diag(step.increment_covariance) > 0)

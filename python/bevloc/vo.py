@@ -31,10 +31,10 @@ __all__ = ["VoConfig", "VoStep", "RgbdOdometry", "se2_from_se3"]
 class VoConfig:
     """Settings of :class:`RgbdOdometry`."""
 
-    n_features: int = 1000  #: corners detected per image (cv2.goodFeaturesToTrack maxCorners)
+    n_features: int = 500  #: corners detected per image (cv2.goodFeaturesToTrack maxCorners)
     corner_quality: float = 0.01  #: corner response relative to the best one (qualityLevel)
     corner_min_distance_px: float = 7.0  #: minimum spacing of corners (px)
-    lk_window_px: int = 21  #: Lucas-Kanade window side (px)
+    lk_window_px: int = 15  #: Lucas-Kanade window side (px)
     lk_levels: int = 3  #: Lucas-Kanade pyramid levels above the image (large motions)
     fb_max_px: float = 1.0  #: forward-backward tracking error above which a track is dropped (px)
     min_depth_m: float = 0.3  #: nearer depth is ignored (m)
