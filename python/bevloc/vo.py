@@ -36,6 +36,7 @@ class VoConfig:
     corner_min_distance_px: float = 7.0  #: minimum spacing of corners (px)
     lk_window_px: int = 15  #: Lucas-Kanade window side (px)
     lk_levels: int = 3  #: Lucas-Kanade pyramid levels above the image (large motions)
+    lk_iterations: int = 30  #: Lucas-Kanade iterations per level at most (stops earlier below 0.01 px; OpenCV default)
     fb_max_px: float = 1.0  #: forward-backward tracking error above which a track is dropped (px)
     min_depth_m: float = 0.3  #: nearer depth is ignored (m)
     max_depth_m: float = 40.0  #: farther depth is ignored (m): too noisy for PnP
@@ -59,6 +60,8 @@ class VoConfig:
                 raise ConfigError(f"{name}: expected >= 4, got {getattr(self, name)!r}")
         if not 0.0 < self.corner_quality < 1.0:
             raise ConfigError(f"corner_quality: expected in (0, 1), got {self.corner_quality!r}")
+        if self.lk_iterations < 1:
+            raise ConfigError(f"lk_iterations: expected >= 1, got {self.lk_iterations!r}")
         if self.lk_window_px < 3 or self.lk_levels < 0:
             raise ConfigError(f"lk_window_px/lk_levels: expected >= 3 and >= 0, got {self.lk_window_px}, {self.lk_levels}")
         if not self.max_depth_jump > 0.0:
@@ -184,7 +187,10 @@ class RgbdOdometry:
         )
         if corners is None or len(corners) < cfg.min_inliers:
             return None, 0, 0, "fallback: too few corners with depth"
-        lk = dict(winSize=(cfg.lk_window_px, cfg.lk_window_px), maxLevel=cfg.lk_levels)
+        lk = dict(
+            winSize=(cfg.lk_window_px, cfg.lk_window_px), maxLevel=cfg.lk_levels,
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, cfg.lk_iterations, 0.01),
+        )
         fwd, st_f, _ = cv2.calcOpticalFlowPyrLK(prev_gray, gray, corners, None, **lk)
         back, st_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev_gray, fwd, None, **lk)
         fb = np.linalg.norm((back - corners).reshape(-1, 2), axis=1)
