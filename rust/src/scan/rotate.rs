@@ -1,0 +1,204 @@
+//! Rotating a BEV template about its centre, OrienterNet-style: the multiples of 90 degrees are
+//! exact index permutations and only the residual angle in (-45, 45] degrees is interpolated.
+//!
+//! The template `(C, h, w)` is first placed at the centre of a square `S x S` canvas (`S >= h, w`,
+//! same parity so the centres coincide). A rotation by `yaw` (CCW, axis 0 -> axis 1) gives
+//! `out[c + d] = in[c + R(-yaw) d]` with `c = (S - 1) / 2` the canvas centre and `d` the index
+//! offset from it: a template whose axis 0 (forward) points along the target's axis 1 (north)
+//! is the template rotated by +90 degrees.
+//!
+//! Interpolation is mask-normalised: the rotated weight is the bilinear interpolation of the mask
+//! (samples outside the canvas weigh 0) and the rotated feature is the bilinear interpolation of
+//! `mask * feature` divided by that weight, so invalid cells never bleed into valid ones.
+
+use std::f64::consts::FRAC_PI_2;
+
+/// Residual angles below this (rad) are treated as zero: a pure index permutation.
+const EXACT_EPS: f64 = 1e-9;
+
+/// A rotated template on its square canvas.
+#[derive(Debug, Clone)]
+pub struct Rotated {
+    /// Canvas side `S`.
+    pub side: usize,
+    /// Mask-normalised features, `(C, S, S)` row-major; 0 where `weight == 0`.
+    pub features: Vec<f32>,
+    /// Validity weight in `[0, 1]`, `(S, S)`.
+    pub weight: Vec<f32>,
+}
+
+/// Split `yaw` (rad) into `k` quarter turns and a residual in `(-pi/4, pi/4]`:
+/// `yaw = k * pi/2 + residual`, `k` taken modulo 4 (in `0..4`).
+pub fn split_yaw(yaw: f64) -> (usize, f64) {
+    let k = (yaw / FRAC_PI_2 - 0.5).ceil();
+    let mut residual = yaw - k * FRAC_PI_2;
+    if residual.abs() < EXACT_EPS {
+        residual = 0.0;
+    }
+    (k.rem_euclid(4.0) as usize, residual)
+}
+
+/// Rotate `features (C, h, w)` with `mask (h, w)` by `yaw` (rad, CCW) onto an `S x S` canvas.
+/// Shapes and parity must have been validated by the caller (`S >= h, w`, `S - h` and `S - w`
+/// even); masks are weights in `[0, 1]`, features may hold anything where the mask is 0.
+pub fn rotate_template(features: &[f32], mask: &[f32], c: usize, h: usize, w: usize, side: usize, yaw: f64) -> Rotated {
+    let s = side;
+    let (oi, oj) = ((s - h) / 2, (s - w) / 2);
+    // Canvas with weighted features m*f and weights m.
+    let mut mf = vec![0.0f32; c * s * s];
+    let mut m = vec![0.0f32; s * s];
+    for i in 0..h {
+        for j in 0..w {
+            let wt = mask[i * w + j];
+            if wt <= 0.0 {
+                continue;
+            }
+            let dst = (i + oi) * s + (j + oj);
+            m[dst] = wt;
+            for ch in 0..c {
+                mf[ch * s * s + dst] = wt * features[ch * h * w + i * w + j];
+            }
+        }
+    }
+    let (k, residual) = split_yaw(yaw);
+    if residual != 0.0 {
+        let (mf2, m2) = rotate_bilinear(&mf, &m, c, s, residual);
+        mf = mf2;
+        m = m2;
+    }
+    for _ in 0..k {
+        mf = rot90_stack(&mf, c, s);
+        m = rot90_stack(&m, 1, s);
+    }
+    // Normalise: features = (m f) / m where the weight is positive.
+    let mut feats = mf;
+    for ch in 0..c {
+        let plane = &mut feats[ch * s * s..(ch + 1) * s * s];
+        for (v, &wt) in plane.iter_mut().zip(&m) {
+            *v = if wt > 0.0 { *v / wt } else { 0.0 };
+        }
+    }
+    Rotated { side: s, features: feats, weight: m }
+}
+
+/// One exact CCW quarter turn of each `S x S` plane: `out[i][j] = in[j][S - 1 - i]`.
+fn rot90_stack(a: &[f32], planes: usize, s: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; a.len()];
+    for p in 0..planes {
+        let src = &a[p * s * s..(p + 1) * s * s];
+        let dst = &mut out[p * s * s..(p + 1) * s * s];
+        for i in 0..s {
+            for j in 0..s {
+                dst[i * s + j] = src[j * s + (s - 1 - i)];
+            }
+        }
+    }
+    out
+}
+
+/// Bilinear CCW rotation by `angle` of weighted features `mf (C, S, S)` and weights `m (S, S)`
+/// about the canvas centre; samples outside the canvas are 0.
+fn rotate_bilinear(mf: &[f32], m: &[f32], c: usize, s: usize, angle: f64) -> (Vec<f32>, Vec<f32>) {
+    let ctr = (s as f64 - 1.0) / 2.0;
+    let (sn, cs) = angle.sin_cos();
+    let mut out_mf = vec![0.0f32; mf.len()];
+    let mut out_m = vec![0.0f32; m.len()];
+    let at = |i: i64, j: i64| -> Option<usize> {
+        if i >= 0 && j >= 0 && (i as usize) < s && (j as usize) < s {
+            Some(i as usize * s + j as usize)
+        } else {
+            None
+        }
+    };
+    for i in 0..s {
+        for j in 0..s {
+            let (di, dj) = (i as f64 - ctr, j as f64 - ctr);
+            // Source = centre + R(-angle) d.
+            let si = ctr + cs * di + sn * dj;
+            let sj = ctr - sn * di + cs * dj;
+            let (i0, j0) = (si.floor(), sj.floor());
+            let (fi, fj) = ((si - i0) as f32, (sj - j0) as f32);
+            let (i0, j0) = (i0 as i64, j0 as i64);
+            let taps = [
+                (i0, j0, (1.0 - fi) * (1.0 - fj)),
+                (i0, j0 + 1, (1.0 - fi) * fj),
+                (i0 + 1, j0, fi * (1.0 - fj)),
+                (i0 + 1, j0 + 1, fi * fj),
+            ];
+            let dst = i * s + j;
+            let mut acc_m = 0.0f32;
+            for &(ti, tj, wt) in &taps {
+                if wt == 0.0 {
+                    continue;
+                }
+                if let Some(src) = at(ti, tj) {
+                    acc_m += wt * m[src];
+                    for ch in 0..c {
+                        out_mf[ch * s * s + dst] += wt * mf[ch * s * s + src];
+                    }
+                }
+            }
+            out_m[dst] = acc_m;
+        }
+    }
+    (out_mf, out_m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn split_yaw_covers_the_quadrants() {
+        assert_eq!(split_yaw(0.0), (0, 0.0));
+        assert_eq!(split_yaw(FRAC_PI_2), (1, 0.0));
+        assert_eq!(split_yaw(-FRAC_PI_2), (3, 0.0));
+        assert_eq!(split_yaw(PI), (2, 0.0));
+        let (k, r) = split_yaw(PI / 4.0);
+        assert_eq!(k, 0);
+        assert!((r - PI / 4.0).abs() < 1e-12);
+        let (k, r) = split_yaw(-PI / 4.0);
+        assert_eq!(k, 3);
+        assert!((r - PI / 4.0).abs() < 1e-12);
+        let (k, r) = split_yaw(100f64.to_radians());
+        assert_eq!(k, 1);
+        assert!((r - 10f64.to_radians()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn quarter_turn_sends_forward_to_north() {
+        // A 5x5 template with a single hot cell ahead of the centre (+x, axis 0).
+        let mut f = vec![0.0f32; 25];
+        f[4 * 5 + 2] = 1.0;
+        let m = vec![1.0f32; 25];
+        let r = rotate_template(&f, &m, 1, 5, 5, 5, FRAC_PI_2);
+        // After +90 deg the hot cell points along +y (axis 1): index (2, 4).
+        assert_eq!(r.features[2 * 5 + 4], 1.0);
+        assert_eq!(r.features.iter().filter(|&&v| v != 0.0).count(), 1);
+        assert!(r.weight.iter().all(|&v| v == 1.0));
+    }
+
+    #[test]
+    fn small_rotations_stay_close_and_full_turns_are_exact() {
+        let (c, s) = (2usize, 7usize);
+        let f: Vec<f32> = (0..c * s * s).map(|i| (i as f32 * 0.37).sin()).collect();
+        let m = vec![1.0f32; s * s];
+        let r0 = rotate_template(&f, &m, c, s, s, s, 2.0 * PI);
+        assert_eq!(r0.features, f);
+        let r = rotate_template(&f, &m, c, s, s, s, 1e-4);
+        let centre = (s / 2) * s + s / 2;
+        assert!((r.features[centre] - f[centre]).abs() < 1e-3);
+    }
+
+    #[test]
+    fn template_is_centred_on_a_larger_canvas() {
+        let f = vec![2.0f32; 3 * 5];
+        let m = vec![1.0f32; 3 * 5];
+        let r = rotate_template(&f, &m, 1, 3, 5, 7, 0.0);
+        assert_eq!(r.weight.iter().filter(|&&v| v > 0.0).count(), 15);
+        assert_eq!(r.weight[2 * 7 + 1], 1.0);
+        assert_eq!(r.weight[1 * 7 + 1], 0.0);
+        assert_eq!(r.features[3 * 7 + 3], 2.0);
+    }
+}
