@@ -1,6 +1,3 @@
-"""Plain numpy implementations of the native kernels: the truth tests and benchmarks check the
-Rust code against. Written for clarity (vectorised, float64 internally), not speed."""
-
-from . import geometry
-
-__all__ = ["geometry"]
+"""Plain numpy (and OpenCV) implementations of the native kernels: the truth that tests and
+benchmarks check the Rust code against. Written for clarity, not speed. Import the submodule you
+need (``bevloc.reference.geometry``, ``.scan``, ``.tiling``)."""
