@@ -1,0 +1,204 @@
+"""``AerialMap``: a north-up aerial image with its georeference.
+
+Frames and conventions (``rust/src/lib.rs``):
+
+* **World** = the map's projected CRS (e.g. UTM): x = easting, y = northing, metres, float64.
+  A map loaded from a YAML sidecar without ``crs`` uses the sidecar's own map frame instead.
+* **Pixels** ``(u, v)`` = (column, row); the centre of pixel ``(u, v)`` is at integer ``(u, v)``;
+  u grows east, v grows south (north-up images only).
+* ``T_world_pixel`` maps homogeneous pixel coordinates ``(u, v, 1)`` to ``(x, y, 1)``:
+  ``x = x0 + res * (u + 0.5)``, ``y = y0 - res * (v + 0.5)`` with ``(x0, y0) = top_left``, the world
+  position of the upper-left outer corner of pixel ``(0, 0)`` (GDAL's geotransform origin).
+* Yaw in the world frame is counter-clockwise from grid east. In a UTM CRS grid north differs
+  from true north by the meridian convergence (up to ~2 deg at a zone edge).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from pyproj import CRS, Transformer
+
+from ..errors import DtypeError, EmptyInputError, InvalidValueError, MapError, ShapeError
+
+__all__ = ["AerialMap", "as_points"]
+
+_WGS84 = "EPSG:4326"
+
+
+def as_points(xy: npt.ArrayLike, name: str) -> np.ndarray:
+    """``xy`` as a finite float64 ``(N, 2)`` array (a single ``(2,)`` point becomes ``(1, 2)``)."""
+    a = np.asarray(xy, dtype=np.float64)
+    if a.ndim == 1 and a.shape[0] == 2:
+        a = a[None, :]
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise ShapeError(f"{name}: expected shape (N, 2) or (2,), got {a.shape}")
+    if not np.isfinite(a).all():
+        bad = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
+        raise InvalidValueError(f"{name}: row {bad} is not finite: {tuple(a[bad])}")
+    return a
+
+
+def _as_crs(crs: Any) -> CRS | None:
+    if crs is None:
+        return None
+    try:
+        c = CRS.from_user_input(crs)
+    except Exception as e:  # pyproj raises CRSError (a subclass of its own base), keep the text
+        raise MapError(f"crs: cannot interpret {crs!r} as a coordinate reference system: {e}") from e
+    if not c.is_projected:
+        raise MapError(f"crs: {c.to_string()} is not a projected CRS; maps need metric easting/northing")
+    units = {a.unit_name for a in c.axis_info[:2]}
+    if not units <= {"metre", "meter"}:
+        raise MapError(f"crs: {c.to_string()} axes are in {sorted(units)}, expected metres")
+    return c
+
+
+@lru_cache(maxsize=32)
+def _transformer(src_wkt: str, dst_wkt: str) -> Transformer:
+    return Transformer.from_crs(CRS.from_wkt(src_wkt), CRS.from_wkt(dst_wkt), always_xy=True)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class AerialMap:
+    """A georeferenced, north-up aerial image. Arrays are stored read-only."""
+
+    #: (H, W, C) pixels, uint8 (RGB or more bands, e.g. NAIP's R, G, B, NIR) or float32.
+    image: np.ndarray
+    #: ground sampling distance in metres per pixel (square pixels).
+    resolution: float
+    #: world (x, y) in metres of the upper-left outer corner of pixel (0, 0).
+    top_left: tuple[float, float]
+    #: projected CRS of the world frame (anything pyproj accepts: CRS, 26914, "EPSG:26914"); None
+    #: for a map in a local metric frame without georeference (lat/lon methods then raise).
+    crs: CRS | None = None
+    #: nodata value of the bands (a pixel whose every band equals it is invalid), or None.
+    nodata: float | None = None
+    #: (H, W) bool, True where the pixel holds data; None = derive from ``nodata`` (else all True).
+    valid: np.ndarray | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        img = np.asarray(self.image)
+        if img.ndim == 2:
+            img = img[:, :, None]
+        if img.ndim != 3:
+            raise ShapeError(f"image: expected shape (H, W, C), got {img.shape}")
+        if img.dtype not in (np.uint8, np.float32):
+            raise DtypeError(f"image: expected dtype uint8 or float32, got {img.dtype}")
+        if 0 in img.shape:
+            raise EmptyInputError(f"image: must not be empty, got shape {img.shape}")
+        res = float(self.resolution)
+        if not (np.isfinite(res) and res > 0):
+            raise InvalidValueError(f"resolution: must be finite and > 0 m/px, got {self.resolution}")
+        tl = tuple(float(t) for t in self.top_left)
+        if len(tl) != 2 or not all(np.isfinite(tl)):
+            raise InvalidValueError(f"top_left: expected two finite metres (x, y), got {self.top_left}")
+        nodata = None if self.nodata is None else float(self.nodata)
+        if self.valid is None:
+            if nodata is None:
+                valid = np.ones(img.shape[:2], dtype=bool)
+            elif np.isnan(nodata):
+                valid = ~np.isnan(img).all(axis=2)
+            else:
+                valid = ~(img == nodata).all(axis=2)
+        else:
+            valid = np.asarray(self.valid)
+            if valid.shape != img.shape[:2]:
+                raise ShapeError(f"valid: expected shape {img.shape[:2]} (H, W of image), got {valid.shape}")
+            if valid.dtype != np.bool_:
+                raise DtypeError(f"valid: expected dtype bool, got {valid.dtype}")
+        object.__setattr__(self, "image", _readonly(img))
+        object.__setattr__(self, "resolution", res)
+        object.__setattr__(self, "top_left", tl)
+        object.__setattr__(self, "crs", _as_crs(self.crs))
+        object.__setattr__(self, "nodata", nodata)
+        object.__setattr__(self, "valid", _readonly(valid))
+
+    # --- shape ------------------------------------------------------------------------------
+    @property
+    def height(self) -> int:
+        return int(self.image.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.image.shape[1])
+
+    @property
+    def channels(self) -> int:
+        return int(self.image.shape[2])
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(x_min, y_min, x_max, y_max) in world metres: the outer edges of the image."""
+        x0, y0 = self.top_left
+        return x0, y0 - self.height * self.resolution, x0 + self.width * self.resolution, y0
+
+    @property
+    def T_world_pixel(self) -> np.ndarray:
+        """(3, 3) float64 affine: homogeneous pixel (u, v, 1) -> world (x, y, 1)."""
+        r, (x0, y0) = self.resolution, self.top_left
+        return np.array([[r, 0.0, x0 + 0.5 * r], [0.0, -r, y0 - 0.5 * r], [0.0, 0.0, 1.0]])
+
+    @property
+    def T_pixel_world(self) -> np.ndarray:
+        """(3, 3) float64 affine: world (x, y, 1) -> pixel (u, v, 1)."""
+        return np.linalg.inv(self.T_world_pixel)
+
+    # --- transforms ---------------------------------------------------------------------------
+    def world_to_pixel(self, xy: npt.ArrayLike) -> np.ndarray:
+        """World (N, 2) metres -> continuous pixel (N, 2) ``(u, v)``, pixel centres at integers."""
+        p = as_points(xy, "xy")
+        x0, y0 = self.top_left
+        return np.stack([(p[:, 0] - x0) / self.resolution - 0.5, (y0 - p[:, 1]) / self.resolution - 0.5], axis=1)
+
+    def pixel_to_world(self, uv: npt.ArrayLike) -> np.ndarray:
+        """Pixel (N, 2) ``(u, v)`` -> world (N, 2) metres."""
+        p = as_points(uv, "uv")
+        x0, y0 = self.top_left
+        return np.stack([x0 + (p[:, 0] + 0.5) * self.resolution, y0 - (p[:, 1] + 0.5) * self.resolution], axis=1)
+
+    def _require_crs(self, what: str) -> CRS:
+        if self.crs is None:
+            raise MapError(f"{what}: this map has no CRS (a local map frame), so lat/lon are undefined")
+        return self.crs
+
+    def latlon_to_world(self, lat: npt.ArrayLike, lon: npt.ArrayLike) -> np.ndarray:
+        """WGS84 latitude/longitude in degrees (N,) -> world (N, 2) metres, through pyproj."""
+        crs = self._require_crs("latlon_to_world")
+        la, lo = np.atleast_1d(np.asarray(lat, np.float64)), np.atleast_1d(np.asarray(lon, np.float64))
+        if la.shape != lo.shape or la.ndim != 1:
+            raise ShapeError(f"lat, lon: expected two (N,) arrays of equal length, got {la.shape} and {lo.shape}")
+        if not (np.isfinite(la).all() and np.isfinite(lo).all() and (np.abs(la) <= 90).all()):
+            raise InvalidValueError("lat, lon: expected finite degrees with |lat| <= 90")
+        x, y = _transformer(CRS.from_user_input(_WGS84).to_wkt(), crs.to_wkt()).transform(lo, la)
+        return np.stack([np.asarray(x, np.float64), np.asarray(y, np.float64)], axis=1)
+
+    def world_to_latlon(self, xy: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """World (N, 2) metres -> (lat (N,), lon (N,)) WGS84 degrees, through pyproj."""
+        crs = self._require_crs("world_to_latlon")
+        p = as_points(xy, "xy")
+        lon, lat = _transformer(crs.to_wkt(), CRS.from_user_input(_WGS84).to_wkt()).transform(p[:, 0], p[:, 1])
+        return np.asarray(lat, np.float64), np.asarray(lon, np.float64)
+
+    def contains(self, xy: npt.ArrayLike, margin_m: float = 0.0) -> np.ndarray:
+        """(N,) bool: the points lie inside the image's outer edges shrunk by ``margin_m`` metres."""
+        p = as_points(xy, "xy")
+        x_min, y_min, x_max, y_max = self.bounds
+        m = float(margin_m)
+        return (p[:, 0] >= x_min + m) & (p[:, 0] <= x_max - m) & (p[:, 1] >= y_min + m) & (p[:, 1] <= y_max - m)
+
+    def describe_bounds(self) -> str:
+        """The bounds as text for error messages, with the CRS."""
+        x_min, y_min, x_max, y_max = self.bounds
+        crs = self.crs.to_string() if self.crs is not None else "local map frame"
+        return f"x in [{x_min:.2f}, {x_max:.2f}] m, y in [{y_min:.2f}, {y_max:.2f}] m ({crs})"
