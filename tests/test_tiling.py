@@ -251,3 +251,115 @@ def test_bad_values_raise_typed_errors():
         _core.extract_cells(img, (np.nan, 5.0), 64, 32)
     chips, valid = _core.extract_chips(img, np.zeros((0, 2)), np.zeros(0), 4)
     assert chips.shape == (0, 4, 4, 3) and valid.shape == (0, 4, 4)
+
+
+# --- world-coordinate wrappers (bevloc.maps.tiling) ------------------------------------------
+def blob_map(res=0.5) -> AerialMap:
+    """A 101 x 101 map, robot cell in the middle (pixel 50, 50), a bright 3 x 3 blob 10 m east
+    and 5 m north of it."""
+    img = np.zeros((101, 101, 3), np.uint8)
+    u, v = 50 + int(10 / res), 50 - int(5 / res)
+    img[v - 1 : v + 2, u - 1 : u + 2] = 255
+    return AerialMap(img, res, (1000.0, 2000.0), "EPSG:32617")
+
+
+@pytest.mark.parametrize(
+    "yaw_deg,forward,left",
+    [(0, 10, 5), (90, 5, -10), (180, -10, -5), (-90, -5, 10), (45, 7.5 * np.sqrt(2), -2.5 * np.sqrt(2))],
+)
+def test_blob_appears_where_the_body_frame_says(yaw_deg, forward, left):
+    """chip[i, j]: i forward, j left. A blob 10 m east / 5 m north of the robot is (forward, left)
+    = (10, 5) m facing east, (5, -10) facing north, and so on."""
+    m = blob_map()
+    robot = m.pixel_to_world([50.0, 50.0])[0]
+    s = 61  # odd: sample (30, 30) is the robot
+    chips = extract_chips(m, robot, [np.deg2rad(yaw_deg)], s)
+    img = chips.images[0, :, :, 0]
+    i, j = np.unravel_index(np.argmax(img), img.shape)
+    cy, cx = np.average(np.indices(img.shape), axis=(1, 2), weights=img)
+    assert abs(cy - (30 + forward / m.resolution)) < 0.5 and abs(cx - (30 + left / m.resolution)) < 0.5, (i, j)
+
+
+def test_orientation_picture(tmp_path):
+    """Render the map and chips at four headings (a picture for a human check, in tmp_path) and
+    assert the blob's quadrant in each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m = blob_map()
+    robot = m.pixel_to_world([50.0, 50.0])[0]
+    yaws = np.deg2rad([0, 90, 180, 270])
+    chips = extract_chips(m, np.tile(robot, (4, 1)), yaws, 61)
+    fig, axes = plt.subplots(1, 5, figsize=(15, 3))
+    axes[0].imshow(m.image)
+    axes[0].set_title("map (north up)")
+    for ax, chip, yaw in zip(axes[1:], chips.images, yaws):
+        # Show the chip as a BEV: forward (i) up, left (j) to the left.
+        ax.imshow(chip[::-1, ::-1].astype(np.uint8))
+        ax.set_title(f"yaw {np.rad2deg(yaw):.0f} deg (forward up)")
+    fig.savefig(tmp_path / "orientation.png")
+    plt.close(fig)
+    # (is the blob ahead?, is it to the left?) for each heading.
+    sides = []
+    for chip in chips.images[..., 0]:
+        i, j = np.average(np.indices(chip.shape), axis=(1, 2), weights=chip)
+        sides.append((bool(i > 30), bool(j > 30)))
+    assert sides == [(True, True), (True, False), (False, False), (False, True)]
+
+
+def test_wrapper_matches_kernel_in_pixels():
+    m = synthetic_map = AerialMap(np.random.default_rng(0).integers(0, 256, (80, 90, 3), dtype=np.uint8), 0.3, (5e5, 4e6), 32617)
+    xy = m.pixel_to_world([[20.25, 30.5], [60.0, 10.0]])
+    chips = extract_chips(m, xy, [0.2, -1.0], 16, chip_resolution=0.6)
+    ref = _core.extract_chips(m.image, m.world_to_pixel(xy), np.array([0.2, -1.0]), 16, 2.0)
+    np.testing.assert_array_equal(chips.images, ref[0])
+    np.testing.assert_array_equal(chips.valid, ref[1])
+    crop = rotate_crop(synthetic_map, xy[0], 0.2, 16)
+    np.testing.assert_array_equal(crop.images, _core.rotate_crop(m.image, tuple(m.world_to_pixel(xy)[0]), 0.2, 16)[0])
+
+
+def test_cells_in_world_metres():
+    m = AerialMap(np.zeros((400, 400, 3), np.uint8), 0.3, (5e5, 4e6), 32617)
+    robot = m.pixel_to_world([200.0, 200.0])[0]
+    cells = extract_cells(m, robot, 378, 32)
+    assert cells.per_axis == 11 and cells.images.shape == (121, 32, 32, 3)
+    np.testing.assert_allclose(cells.centers[60], robot, atol=1e-9)
+    # a (first index) steps east, b north, 32 px = 9.6 m apart.
+    np.testing.assert_allclose(cells.centers[61] - cells.centers[60], [0.0, 9.6], atol=1e-9)
+    np.testing.assert_allclose(cells.centers[71] - cells.centers[60], [9.6, 0.0], atol=1e-9)
+    assert cells.valid.all()
+
+
+def test_robot_off_the_map_is_an_error_and_partial_crops_are_padded():
+    m = blob_map()
+    x_min, y_min, x_max, y_max = m.bounds
+    with pytest.raises(errors.OutOfBoundsError, match=r"xy\[1\] = \(1060\.000, 2000\.000\) m lies outside the map: x in \[1000\.00, 1050\.50\]"):
+        extract_chips(m, [[1001.0, 1999.0], [1060.0, 2000.0]], [0.0, 0.0], 8)
+    with pytest.raises(errors.OutOfBoundsError, match="EPSG:32617"):
+        extract_cells(m, [990.0, 1990.0], 40, 8)
+    with pytest.raises(errors.OutOfBoundsError):
+        rotate_crop(m, [1020.0, 2010.0], 0.0, 8)
+    corner = extract_chips(m, [x_min + 1.0, y_max - 1.0], [0.0], 40)  # north-west corner
+    assert 0.05 < corner.valid.mean() < 0.5
+    assert not corner.images[~corner.valid].any()
+    with pytest.raises(errors.ShapeError, match=r"yaws: expected shape \(2,\)"):
+        extract_chips(m, [[1001.0, 1999.0], [1002.0, 1999.0]], [0.0], 8)
+    with pytest.raises(errors.InvalidValueError, match="chip_resolution"):
+        extract_chips(m, [1001.0, 1999.0], [0.0], 8, chip_resolution=0.0)
+
+
+def test_nodata_pixels_are_invalid_in_chips_and_cells():
+    img = np.full((60, 60, 3), 100, np.uint8)
+    img[:, 30:] = 0  # the east half has no data
+    m = AerialMap(img, 1.0, (0.0, 60.0), 32617, nodata=0)
+    chips = extract_chips(m, m.pixel_to_world([30.0, 30.0]), [0.0], 20)
+    # yaw 0: i runs east; u = 30 + (i - 9.5) reaches the nodata column 30 from i = 9 (u = 29.5).
+    assert chips.valid[0, :9].all() and not chips.valid[0, 9:].any()
+    assert np.all(chips.images[0][chips.valid[0]] == 100) and not chips.images[0][~chips.valid[0]].any()
+    cells = extract_cells(m, m.pixel_to_world([30.0, 30.0]), 40, 10)
+    # Cell centres at u = 15, 25, 35, 45; the u = 25 cell's last column (u = 29.5) touches u = 30.
+    u = m.world_to_pixel(cells.centers)[:, 0]
+    assert cells.valid[u == 15].all() and not cells.valid[u >= 35].any()
+    assert cells.valid[u == 25][:, :9].all() and not cells.valid[u == 25][:, 9:].any()
