@@ -170,6 +170,11 @@ class FusionGraph:
         if not (math.isfinite(reg.x) and math.isfinite(reg.y)):
             raise InvalidValueError(f"registration: position must be finite, got ({reg.x}, {reg.y})")
         cov = as_covariance(reg.covariance, "registration.covariance", 2) + np.eye(2) * cfg.registration_sigma_floor_m**2
+        yaw_sigma = None
+        if cfg.use_registration_yaw and reg.yaw_variance is not None and math.isfinite(reg.yaw):
+            if not (math.isfinite(reg.yaw_variance) and reg.yaw_variance >= 0.0):
+                raise InvalidValueError(f"registration.yaw_variance: expected a finite value >= 0, got {reg.yaw_variance!r}")
+            yaw_sigma = math.sqrt(reg.yaw_variance + cfg.registration_yaw_sigma_floor_rad**2)
         if key is None:
             return self._record(reg, None, False, f"no keyframe within {cfg.stamp_tolerance_s} s of stamp {reg.stamp}", None)
         z = np.array([reg.x, reg.y])
@@ -184,12 +189,8 @@ class FusionGraph:
                 return self._record(reg, key, False, f"gate: mahalanobis^2 {d2:.2f} > {threshold:.2f}", d2)
         self._consecutive_gated = 0
         self._add_factor(position_factor(key, z, cov, cfg.robust_kernel, cfg.robust_param))
-        if cfg.use_registration_yaw and reg.yaw_variance is not None and math.isfinite(reg.yaw):
-            if not (math.isfinite(reg.yaw_variance) and reg.yaw_variance >= 0.0):
-                raise InvalidValueError(f"registration.yaw_variance: expected a finite value >= 0, got {reg.yaw_variance!r}")
-            sigma = math.sqrt(reg.yaw_variance + cfg.registration_yaw_sigma_floor_rad**2)
-            if sigma > 0.0:
-                self._add_factor(yaw_factor(key, reg.yaw, sigma, cfg.robust_kernel, cfg.robust_param))
+        if yaw_sigma is not None and yaw_sigma > 0.0:
+            self._add_factor(yaw_factor(key, reg.yaw, yaw_sigma, cfg.robust_kernel, cfg.robust_param))
         return self._record(reg, key, True, "ok", d2)
 
     # ----------------------------------------------------------------------------- outputs
