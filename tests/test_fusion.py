@@ -20,6 +20,7 @@ from bevloc.fusion import (
     RateLimiter,
     WorldFix,
     chi2_2dof_threshold,
+    gps_to_world,
     heading_from_track,
     parse_gps_mode,
     parse_outages,
@@ -495,3 +496,40 @@ def test_heading_from_a_gps_track_that_starts_after_p0():
     assert p0.heading_source == "gps_track" and p0.stamp == 0.0
     assert abs(wrap_angle(p0.yaw - drive.gt[0, 2])) < 0.03
     assert len(graph) == len(drive.t)
+
+
+@pytest.mark.parametrize(
+    "kernel, expected",
+    [
+        (None, 0.5 * 10.0**2),  # Gaussian: 0.5 d^2
+        ("huber", 1.345 * 10.0 - 0.5 * 1.345**2),  # linear beyond k
+        ("cauchy", 0.5 * 1.345**2 * math.log1p((10.0 / 1.345) ** 2)),  # logarithmic
+    ],
+)
+def test_robust_kernels_bound_a_10_sigma_registration(kernel, expected):
+    values = gtsam.Values()
+    values.insert(0, gtsam.Pose2(0.0, 0.0, 0.3))
+    factor = position_factor(0, np.array([0.0, 20.0]), np.eye(2) * 4.0, kernel, 1.345)  # 10 sigma north
+    assert factor.error(values) == pytest.approx(expected, rel=1e-6)
+
+
+def test_gps_fix_covariance_fallbacks():
+    cfg = FusionConfig(gps_sigma_m=3.0)
+    to_world = lambda la, lo: (lo * 1000.0, la * 1000.0)  # noqa: E731 (a toy projection)
+    unknown = gps_to_world(1.0, Fix(2.0, 1.0, np.zeros((3, 3))), to_world, cfg)
+    np.testing.assert_allclose(unknown.xy, [1000.0, 2000.0])
+    np.testing.assert_allclose(unknown.covariance, np.eye(2) * 9.0)  # all-zero: "unknown" in NavSatFix
+    given_cov = gps_to_world(1.0, Fix(2.0, 1.0, np.diag([0.5, 0.7, 9.0])), to_world, cfg)
+    np.testing.assert_allclose(given_cov.covariance, np.diag([0.5, 0.7]))
+    assert gps_to_world(1.0, Fix(float("nan"), 1.0, np.eye(3)), to_world, cfg) is None
+    ignored = gps_to_world(1.0, Fix(2.0, 1.0, np.eye(3)), to_world, FusionConfig(gps_use_message_covariance=False))
+    np.testing.assert_allclose(ignored.covariance, np.eye(2) * 4.0)
+
+
+def test_stats_summarise_the_run(fused):
+    _, graph, truth, _ = fused
+    st = graph.stats()
+    assert st["keyframes"] == len(graph) and st["registrations"] == len(truth)
+    assert st["registration_outcomes"]["accepted"] == sum(r.accepted for _, r in truth)
+    assert st["registration_outcomes"]["gate"] == sum(r.reason.startswith("gate") for _, r in truth)
+    assert st["heading_source"] == "odometry" and st["gps_factors"] == 0

@@ -214,6 +214,21 @@ class FusionGraph:
         self._flush()
         return self._as_array(self._isam.calculateEstimate())
 
+    def stats(self) -> dict:
+        """Counts for a run summary: keyframes, registrations by outcome, GPS factors, P0's source."""
+        outcomes: dict[str, int] = {}
+        for r in self.registrations:
+            kind = "accepted" if r.accepted else r.reason.split(":", 1)[0].split(" ", 1)[0]
+            outcomes[kind] = outcomes.get(kind, 0) + 1
+        return {
+            "keyframes": len(self._stamps),
+            "dropped_frames": self.n_dropped_frames,
+            "registrations": len(self.registrations),
+            "registration_outcomes": outcomes,
+            "gps_factors": self.n_gps_factors,
+            "heading_source": None if self.initial_pose is None else self.initial_pose.heading_source,
+        }
+
     def smooth(self, covariances: bool = True, max_iterations: int = 100) -> list[Estimate]:
         """Batch result: Levenberg-Marquardt over the whole graph, started from iSAM2's estimate.
 
