@@ -533,3 +533,32 @@ def test_stats_summarise_the_run(fused):
     assert st["registration_outcomes"]["accepted"] == sum(r.accepted for _, r in truth)
     assert st["registration_outcomes"]["gate"] == sum(r.reason.startswith("gate") for _, r in truth)
     assert st["heading_source"] == "odometry" and st["gps_factors"] == 0
+
+
+def test_command_line_options():
+    import argparse
+
+    from bevloc.fusion.args import add_arguments, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    cfg = config_from_args(parser.parse_args(
+        ["--gps", "First", "--gps-outage", "60-120", "--initial-yaw", "90", "--odom-not-enu", "--robust", "none"]
+    ))
+    assert (cfg.gps_mode, cfg.gps_outages, cfg.yaw_from_odometry, cfg.robust_kernel) == ("first", ((60.0, 120.0),), False, None)
+    assert cfg.initial_yaw == pytest.approx(math.pi / 2)
+    base = FusionConfig(gps_sigma_m=4.0)
+    assert config_from_args(parser.parse_args([]), base) == base  # nothing given: the base unchanged
+    with pytest.raises(errors.ConfigError, match="gps_mode"):
+        config_from_args(parser.parse_args(["--gps", "every:0"]))
+    with pytest.raises(errors.ConfigError, match="registration_rate_hz"):
+        config_from_args(parser.parse_args(["--registration-rate", "-5"]))
+
+
+def test_settings_import_without_gtsam():
+    import subprocess
+    import sys
+
+    code = "import sys, bevloc.fusion.args, bevloc.fusion as f; f.FusionConfig(); print('gtsam' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
