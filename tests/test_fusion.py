@@ -315,7 +315,9 @@ def test_initial_pose_from_latlon_fix_and_odometry_yaw():
     # no fix (status -1) gives no P0 and the frame is dropped
     g2 = FusionGraph(FusionConfig(), to_world=lambda la, lo: to_utm.transform(lo, la))
     assert g2.add_frame(0.0, np.zeros(3), gps=Fix(lat, lon, cov, status=-1)) is None
-    assert g2.n_dropped_frames == 1 and not g2.initialized
+    assert g2.n_dropped_frames == 1 and not g2.initialized and g2.n_gps_invalid == 1
+    g3 = FusionGraph(FusionConfig(), to_world=lambda la, lo: (float("inf"), float("inf")))  # outside the CRS
+    assert g3.add_frame(0.0, np.zeros(3), gps=Fix(lat, lon, cov)) is None and g3.stats()["gps_invalid"] == 1
 
 
 def test_initial_heading_from_gps_track():

@@ -125,6 +125,16 @@ def drive_arc(world: BoxWorld, n: int = 21, step=(0.3, 0.0, math.radians(2.0))):
     return steps, np.array(truth)
 
 
+def test_zero_distortion_path_matches(world):
+    """Given distortion coefficients (all zero here), the undistortion path gives the same motion."""
+    T_bc = base_T_cam()
+    a, b = _frame(world, (-6.0, 1.0, 0.3), T_bc), _frame(world, (-5.7, 1.1, 0.33), T_bc)
+    plain, with_d = RgbdOdometry(K, T_bc), RgbdOdometry(K, T_bc, D=np.zeros(5))
+    plain.step(0.0, *a)
+    with_d.step(0.0, *a)
+    np.testing.assert_allclose(with_d.step(0.1, *b).increment, plain.step(0.1, *b).increment, atol=1e-6)
+
+
 def test_trajectory_drift_is_small(world):
     """An arc of 20 steps (6 m, 40 degrees): the accumulated odometry drifts under 1 % of the path."""
     steps, truth = drive_arc(world)

@@ -99,6 +99,7 @@ class FusionGraph:
         self.registrations: list[RegistrationRecord] = []  #: every registration offered, in order
         self.n_dropped_frames = 0  #: frames before P0's keyframe (no position known yet)
         self.n_gps_factors = 0  #: GPS fixes that became factors (P0's fix not counted)
+        self.n_gps_invalid = 0  #: GPS fixes without a usable position (no fix, NaN, outside the projection)
 
     # ----------------------------------------------------------------------------- inputs
     @property
@@ -226,6 +227,7 @@ class FusionGraph:
             "registrations": len(self.registrations),
             "registration_outcomes": outcomes,
             "gps_factors": self.n_gps_factors,
+            "gps_invalid": self.n_gps_invalid,
             "heading_source": None if self.initial_pose is None else self.initial_pose.heading_source,
         }
 
@@ -267,7 +269,10 @@ class FusionGraph:
             return WorldFix(gps.stamp, np.asarray(gps.xy, dtype=np.float64).reshape(2), as_covariance(gps.covariance, "gps.covariance", 2))
         if self.to_world is None:
             raise ConfigError("to_world: a lat/lon GPS fix was given but FusionGraph has no projection function")
-        return gps_to_world(stamp, gps, self.to_world, self.config)
+        fix = gps_to_world(stamp, gps, self.to_world, self.config)
+        if fix is None:
+            self.n_gps_invalid += 1
+        return fix
 
     def _initialize(self, p0: InitialPose) -> None:
         self.initial_pose = p0

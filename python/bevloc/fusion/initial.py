@@ -56,7 +56,7 @@ class InitialPose:
 
 
 def gps_to_world(stamp: float, fix: GpsLike, to_world: ToWorld, config: FusionConfig) -> WorldFix | None:
-    """Project a fix with ``to_world``; None for a fix without a position (status < 0 or NaN).
+    """Project a fix with ``to_world``; None for a fix without a position (status < 0, NaN, unprojectable).
 
     The NavSatFix covariance is ENU; the map's projected CRS is ENU up to the grid convergence
     (a degree or two in UTM), which is ignored here.
@@ -67,6 +67,8 @@ def gps_to_world(stamp: float, fix: GpsLike, to_world: ToWorld, config: FusionCo
     if not (math.isfinite(lat) and math.isfinite(lon)):
         return None
     xy = np.asarray(to_world(lat, lon), dtype=np.float64).reshape(2)
+    if not np.all(np.isfinite(xy)):
+        return None  # outside the projection's domain (pyproj gives inf)
     cov = None
     raw = getattr(fix, "position_covariance", None)
     if config.gps_use_message_covariance and raw is not None:
