@@ -20,6 +20,7 @@ from bevloc.fusion import (
     RateLimiter,
     WorldFix,
     chi2_2dof_threshold,
+    gps_to_world,
     heading_from_track,
     parse_gps_mode,
     parse_outages,
@@ -314,7 +315,9 @@ def test_initial_pose_from_latlon_fix_and_odometry_yaw():
     # no fix (status -1) gives no P0 and the frame is dropped
     g2 = FusionGraph(FusionConfig(), to_world=lambda la, lo: to_utm.transform(lo, la))
     assert g2.add_frame(0.0, np.zeros(3), gps=Fix(lat, lon, cov, status=-1)) is None
-    assert g2.n_dropped_frames == 1 and not g2.initialized
+    assert g2.n_dropped_frames == 1 and not g2.initialized and g2.n_gps_invalid == 1
+    g3 = FusionGraph(FusionConfig(), to_world=lambda la, lo: (float("inf"), float("inf")))  # outside the CRS
+    assert g3.add_frame(0.0, np.zeros(3), gps=Fix(lat, lon, cov)) is None and g3.stats()["gps_invalid"] == 1
 
 
 def test_initial_heading_from_gps_track():
@@ -495,3 +498,69 @@ def test_heading_from_a_gps_track_that_starts_after_p0():
     assert p0.heading_source == "gps_track" and p0.stamp == 0.0
     assert abs(wrap_angle(p0.yaw - drive.gt[0, 2])) < 0.03
     assert len(graph) == len(drive.t)
+
+
+@pytest.mark.parametrize(
+    "kernel, expected",
+    [
+        (None, 0.5 * 10.0**2),  # Gaussian: 0.5 d^2
+        ("huber", 1.345 * 10.0 - 0.5 * 1.345**2),  # linear beyond k
+        ("cauchy", 0.5 * 1.345**2 * math.log1p((10.0 / 1.345) ** 2)),  # logarithmic
+    ],
+)
+def test_robust_kernels_bound_a_10_sigma_registration(kernel, expected):
+    values = gtsam.Values()
+    values.insert(0, gtsam.Pose2(0.0, 0.0, 0.3))
+    factor = position_factor(0, np.array([0.0, 20.0]), np.eye(2) * 4.0, kernel, 1.345)  # 10 sigma north
+    assert factor.error(values) == pytest.approx(expected, rel=1e-6)
+
+
+def test_gps_fix_covariance_fallbacks():
+    cfg = FusionConfig(gps_sigma_m=3.0)
+    to_world = lambda la, lo: (lo * 1000.0, la * 1000.0)  # noqa: E731 (a toy projection)
+    unknown = gps_to_world(1.0, Fix(2.0, 1.0, np.zeros((3, 3))), to_world, cfg)
+    np.testing.assert_allclose(unknown.xy, [1000.0, 2000.0])
+    np.testing.assert_allclose(unknown.covariance, np.eye(2) * 9.0)  # all-zero: "unknown" in NavSatFix
+    given_cov = gps_to_world(1.0, Fix(2.0, 1.0, np.diag([0.5, 0.7, 9.0])), to_world, cfg)
+    np.testing.assert_allclose(given_cov.covariance, np.diag([0.5, 0.7]))
+    assert gps_to_world(1.0, Fix(float("nan"), 1.0, np.eye(3)), to_world, cfg) is None
+    ignored = gps_to_world(1.0, Fix(2.0, 1.0, np.eye(3)), to_world, FusionConfig(gps_use_message_covariance=False))
+    np.testing.assert_allclose(ignored.covariance, np.eye(2) * 4.0)
+
+
+def test_stats_summarise_the_run(fused):
+    _, graph, truth, _ = fused
+    st = graph.stats()
+    assert st["keyframes"] == len(graph) and st["registrations"] == len(truth)
+    assert st["registration_outcomes"]["accepted"] == sum(r.accepted for _, r in truth)
+    assert st["registration_outcomes"]["gate"] == sum(r.reason.startswith("gate") for _, r in truth)
+    assert st["heading_source"] == "odometry" and st["gps_factors"] == 0
+
+
+def test_command_line_options():
+    import argparse
+
+    from bevloc.fusion.args import add_arguments, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    cfg = config_from_args(parser.parse_args(
+        ["--gps", "First", "--gps-outage", "60-120", "--initial-yaw", "90", "--odom-not-enu", "--robust", "none"]
+    ))
+    assert (cfg.gps_mode, cfg.gps_outages, cfg.yaw_from_odometry, cfg.robust_kernel) == ("first", ((60.0, 120.0),), False, None)
+    assert cfg.initial_yaw == pytest.approx(math.pi / 2)
+    base = FusionConfig(gps_sigma_m=4.0)
+    assert config_from_args(parser.parse_args([]), base) == base  # nothing given: the base unchanged
+    with pytest.raises(errors.ConfigError, match="gps_mode"):
+        config_from_args(parser.parse_args(["--gps", "every:0"]))
+    with pytest.raises(errors.ConfigError, match="registration_rate_hz"):
+        config_from_args(parser.parse_args(["--registration-rate", "-5"]))
+
+
+def test_settings_import_without_gtsam():
+    import subprocess
+    import sys
+
+    code = "import sys, bevloc.fusion.args, bevloc.fusion as f; f.FusionConfig(); print('gtsam' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

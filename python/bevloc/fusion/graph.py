@@ -99,6 +99,7 @@ class FusionGraph:
         self.registrations: list[RegistrationRecord] = []  #: every registration offered, in order
         self.n_dropped_frames = 0  #: frames before P0's keyframe (no position known yet)
         self.n_gps_factors = 0  #: GPS fixes that became factors (P0's fix not counted)
+        self.n_gps_invalid = 0  #: GPS fixes without a usable position (no fix, NaN, outside the projection)
 
     # ----------------------------------------------------------------------------- inputs
     @property
@@ -170,6 +171,11 @@ class FusionGraph:
         if not (math.isfinite(reg.x) and math.isfinite(reg.y)):
             raise InvalidValueError(f"registration: position must be finite, got ({reg.x}, {reg.y})")
         cov = as_covariance(reg.covariance, "registration.covariance", 2) + np.eye(2) * cfg.registration_sigma_floor_m**2
+        yaw_sigma = None
+        if cfg.use_registration_yaw and reg.yaw_variance is not None and math.isfinite(reg.yaw):
+            if not (math.isfinite(reg.yaw_variance) and reg.yaw_variance >= 0.0):
+                raise InvalidValueError(f"registration.yaw_variance: expected a finite value >= 0, got {reg.yaw_variance!r}")
+            yaw_sigma = math.sqrt(reg.yaw_variance + cfg.registration_yaw_sigma_floor_rad**2)
         if key is None:
             return self._record(reg, None, False, f"no keyframe within {cfg.stamp_tolerance_s} s of stamp {reg.stamp}", None)
         z = np.array([reg.x, reg.y])
@@ -184,12 +190,8 @@ class FusionGraph:
                 return self._record(reg, key, False, f"gate: mahalanobis^2 {d2:.2f} > {threshold:.2f}", d2)
         self._consecutive_gated = 0
         self._add_factor(position_factor(key, z, cov, cfg.robust_kernel, cfg.robust_param))
-        if cfg.use_registration_yaw and reg.yaw_variance is not None and math.isfinite(reg.yaw):
-            if not (math.isfinite(reg.yaw_variance) and reg.yaw_variance >= 0.0):
-                raise InvalidValueError(f"registration.yaw_variance: expected a finite value >= 0, got {reg.yaw_variance!r}")
-            sigma = math.sqrt(reg.yaw_variance + cfg.registration_yaw_sigma_floor_rad**2)
-            if sigma > 0.0:
-                self._add_factor(yaw_factor(key, reg.yaw, sigma, cfg.robust_kernel, cfg.robust_param))
+        if yaw_sigma is not None and yaw_sigma > 0.0:
+            self._add_factor(yaw_factor(key, reg.yaw, yaw_sigma, cfg.robust_kernel, cfg.robust_param))
         return self._record(reg, key, True, "ok", d2)
 
     # ----------------------------------------------------------------------------- outputs
@@ -212,6 +214,22 @@ class FusionGraph:
         """(N, 4) online estimate of every keyframe: ``[stamp s, x m, y m, yaw rad]``."""
         self._flush()
         return self._as_array(self._isam.calculateEstimate())
+
+    def stats(self) -> dict:
+        """Counts for a run summary: keyframes, registrations by outcome, GPS factors, P0's source."""
+        outcomes: dict[str, int] = {}
+        for r in self.registrations:
+            kind = "accepted" if r.accepted else r.reason.split(":", 1)[0].split(" ", 1)[0]
+            outcomes[kind] = outcomes.get(kind, 0) + 1
+        return {
+            "keyframes": len(self._stamps),
+            "dropped_frames": self.n_dropped_frames,
+            "registrations": len(self.registrations),
+            "registration_outcomes": outcomes,
+            "gps_factors": self.n_gps_factors,
+            "gps_invalid": self.n_gps_invalid,
+            "heading_source": None if self.initial_pose is None else self.initial_pose.heading_source,
+        }
 
     def smooth(self, covariances: bool = True, max_iterations: int = 100) -> list[Estimate]:
         """Batch result: Levenberg-Marquardt over the whole graph, started from iSAM2's estimate.
@@ -251,7 +269,10 @@ class FusionGraph:
             return WorldFix(gps.stamp, np.asarray(gps.xy, dtype=np.float64).reshape(2), as_covariance(gps.covariance, "gps.covariance", 2))
         if self.to_world is None:
             raise ConfigError("to_world: a lat/lon GPS fix was given but FusionGraph has no projection function")
-        return gps_to_world(stamp, gps, self.to_world, self.config)
+        fix = gps_to_world(stamp, gps, self.to_world, self.config)
+        if fix is None:
+            self.n_gps_invalid += 1
+        return fix
 
     def _initialize(self, p0: InitialPose) -> None:
         self.initial_pose = p0
