@@ -1,0 +1,153 @@
+"""Classical mode: RGB local-map registration (the paper's baseline, after Litman et al.).
+
+No learned model. The coloured BEV of the last few RGB-D frames (the same lifting as the learned
+path, with RGB as the features) is matched against the aerial RGB crop around the current
+estimate by masked normalised cross-correlation over (x, y, yaw) with the Rust scanner; the volume
+gives a position, a heading, a covariance and the outlier tests.
+
+Frames: the BEV is in the robot body frame (FLU, BEV layout of ``rust/src/lib.rs``); the aerial
+target is cut map-aligned (yaw 0: axis 0 east, axis 1 north) at the BEV's cell size, so a template
+rotated by the robot's world yaw lines up with it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import geometry
+from ..errors import ConfigError
+from ..grid import GridSpec
+from ..maps import AerialMap
+from ..maps.tiling import extract_chips
+from ..types import Registration, wrap_angle
+from .volume import DenseScanConfig, dense_scan, offset_centres, volume_stats
+
+__all__ = ["ClassicalConfig", "LocalBev", "ClassicalMatcher"]
+
+
+@dataclass(frozen=True)
+class ClassicalConfig:
+    """Settings of the classical registration."""
+
+    grid: GridSpec = field(default_factory=GridSpec)  #: lifting grid (0.3 m cells, robot centred)
+    window_frames: int = 10  #: frames accumulated into the local coloured BEV (1 s at 10 Hz)
+    stride: int = 2  #: lifting stride on the image (speed; 2 = every other pixel)
+    min_depth: float = 2.5  #: m, stereo near limit
+    max_depth: float = 25.0  #: m; farther returns are too sparse on the ground to match
+    search_radius_m: float = 16.0  #: x, y searched in [-r, r] around the estimate (paper: G/2)
+    yaw_range_deg: float = 20.0  #: yaw searched in [-range, range] around the estimate (paper)
+    yaw_step_deg: float = 2.5  #: yaw step
+    min_coverage: float = 0.15  #: share of BEV cells with data needed to try a registration
+    min_overlap: float = 0.5  #: offsets overlapping less of the template's data score -inf
+    temperature: float = 0.02  #: softmax temperature on NCC scores (see the calibration note)
+    min_peak_ncc: float = 0.15  #: the best NCC must reach this
+    min_peak_margin: float = 0.03  #: best NCC minus the best NCC more than 2 m away
+    max_sigma_m: float = 6.0  #: reject when the covariance's largest std-dev exceeds this
+    covariance_floor_m: float = 0.5  #: std-dev added in quadrature (cell size, residual bias)
+
+    def __post_init__(self) -> None:
+        if self.window_frames < 1 or self.stride < 1:
+            raise ConfigError(f"ClassicalConfig: window_frames and stride must be >= 1, got {self.window_frames}, {self.stride}")
+        if not (self.search_radius_m > 0 and self.yaw_step_deg > 0 and self.temperature > 0):
+            raise ConfigError("ClassicalConfig: search_radius_m, yaw_step_deg and temperature must be > 0")
+
+
+class LocalBev:
+    """The coloured BEV of the last ``window`` frames, warped into the newest frame.
+
+    Each frame is lifted with features (r, g, b, 1): after the per-voxel mean and pillar max the 4th
+    channel is 1 exactly where the pillar has data, so warping it with the colours and dividing gives
+    the occupancy-weighted mean colour of the window.
+    """
+
+    def __init__(self, cfg: ClassicalConfig) -> None:
+        self.cfg = cfg
+        self._frames: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.window_frames)
+
+    def add(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray, odom: np.ndarray) -> None:
+        """rgb (H, W, 3) uint8, depth (H, W) float32 m, K (3, 3), T_base_cam (4, 4), odom (3,)."""
+        s = self.cfg.stride
+        h, w = depth.shape
+        small = rgb[s // 2 : (h // s) * s : s, s // 2 : (w // s) * s : s].astype(np.float32) / 255.0
+        feats = np.concatenate([small.transpose(2, 0, 1), np.ones((1, *small.shape[:2]), np.float32)])
+        bev, _ = geometry.lift_bev(
+            np.ascontiguousarray(feats), depth.astype(np.float32, copy=False), K, T_base_cam, self.cfg.grid,
+            stride=s, min_depth=self.cfg.min_depth, max_depth=self.cfg.max_depth,
+        )
+        self._frames.append((bev, np.asarray(odom, dtype=np.float64)))
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        """(colour (3, nx, ny) float32 in [0, 1], weight (nx, ny) float32 in [0, 1])."""
+        bevs = np.stack([b for b, _ in self._frames])
+        poses = np.stack([p for _, p in self._frames])
+        stack = geometry.temporal_stack(bevs, poses, self.cfg.grid).reshape(len(bevs), 4, *bevs.shape[2:])
+        wsum = stack[:, 3].sum(axis=0)
+        colour = stack[:, :3].sum(axis=0) / np.maximum(wsum, 1e-6)
+        return colour.astype(np.float32), np.clip(wsum, 0.0, 1.0).astype(np.float32)
+
+
+class ClassicalMatcher:
+    """Registers the local coloured BEV against an aerial map around a prior pose."""
+
+    def __init__(self, aerial_map: AerialMap, cfg: ClassicalConfig | None = None) -> None:
+        self.map = aerial_map
+        self.cfg = cfg or ClassicalConfig()
+        nx, ny, _ = self.cfg.grid.shape
+        if nx != ny:
+            raise ConfigError(f"ClassicalConfig.grid: the scanner needs a square BEV, got {nx} x {ny}")
+        self.cell = float(self.cfg.grid.voxel_size[0])
+        self.radius_px = int(math.ceil(self.cfg.search_radius_m / self.cell))
+        self.target_px = nx + 2 * self.radius_px
+        n = int(round(2 * self.cfg.yaw_range_deg / self.cfg.yaw_step_deg)) + 1
+        self.yaw_offsets = np.deg2rad(np.linspace(-self.cfg.yaw_range_deg, self.cfg.yaw_range_deg, n))
+        self.scan_cfg = DenseScanConfig(normalize="ncc", min_overlap=self.cfg.min_overlap)
+        self.last_volume: np.ndarray | None = None  #: scores of the latest scan (R, U, V), for pictures
+
+    def register(self, stamp: float, colour: np.ndarray, weight: np.ndarray, prior_xy: np.ndarray, prior_yaw: float) -> Registration:
+        """Match a BEV (colour (3, nx, ny), weight (nx, ny)) around the prior (world m, rad)."""
+        cfg = self.cfg
+        coverage = float((weight > 0.5).mean())
+        if coverage < cfg.min_coverage:
+            return self._rejected(stamp, prior_xy, prior_yaw, f"coverage {coverage:.2f} < {cfg.min_coverage}")
+        prior_xy = np.asarray(prior_xy, dtype=np.float64).reshape(2)
+        chips = extract_chips(self.map, prior_xy[None], [0.0], self.target_px, chip_resolution=self.cell)
+        target = np.ascontiguousarray(chips.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
+        target_mask = chips.valid[0].astype(np.float32)
+        yaws = wrap_angle(prior_yaw + self.yaw_offsets)
+        scores = dense_scan(colour, weight, target, target_mask, np.asarray(yaws), self.scan_cfg)
+        self.last_volume = scores
+        if not np.isfinite(scores).any():
+            return self._rejected(stamp, prior_xy, prior_yaw, "no offset overlaps the map enough")
+        cu, cv = offset_centres(target.shape, colour.shape)
+        # target index a -> world offset (a + 0.5 - S/2) * cell from the chip centre (yaw-0 layout)
+        xs = prior_xy[0] + (cu + 0.5 - self.target_px / 2) * self.cell
+        ys = prior_xy[1] + (cv + 0.5 - self.target_px / 2) * self.cell
+        st = volume_stats(scores, xs, ys, np.asarray(yaws, dtype=np.float64), cfg.temperature, top_k=8, nms_radius=int(round(2.0 / self.cell)))
+        best = float(st.peak_score[0])
+        second = float(st.peak_score[1]) if len(st.peak_score) > 1 else -1.0
+        cov = st.cov + np.eye(2) * cfg.covariance_floor_m**2
+        sigma_max = float(np.sqrt(np.linalg.eigvalsh(cov).max()))
+        reason = "ok"
+        if best < cfg.min_peak_ncc:
+            reason = f"peak ncc {best:.3f} < {cfg.min_peak_ncc}"
+        elif best - second < cfg.min_peak_margin:
+            reason = f"ambiguous: peak margin {best - second:.3f} < {cfg.min_peak_margin}"
+        elif sigma_max > cfg.max_sigma_m:
+            reason = f"spread {sigma_max:.1f} m > {cfg.max_sigma_m} m"
+        return Registration(
+            stamp=float(stamp), x=float(st.mean[0]), y=float(st.mean[1]), yaw=float(st.yaw_mean),
+            covariance=cov, yaw_variance=float(st.yaw_var) + math.radians(cfg.yaw_step_deg) ** 2 / 12,
+            score=best, accepted=reason == "ok", reason=reason,
+            extras={"coverage": coverage, "second_peak": second, "peak_xyyaw": st.peak_xyyaw[0].tolist(), "sigma_max": sigma_max},
+        )
+
+    def _rejected(self, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
+        xy = np.asarray(xy, dtype=np.float64).reshape(2)
+        return Registration(float(stamp), float(xy[0]), float(xy[1]), float(yaw), np.eye(2) * 1e6, None, float("-inf"), False, reason)

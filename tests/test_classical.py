@@ -1,0 +1,67 @@
+"""Classical RGB registration: a BEV cut from the map at a known pose is found there."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from bevloc.grid import GridSpec
+from bevloc.maps import AerialMap
+from bevloc.maps.tiling import extract_chips
+from bevloc.matching.classical import ClassicalConfig, ClassicalMatcher
+
+GRID = GridSpec(voxel_size=(0.3, 0.3, 3.0), shape=(64, 64, 3))
+
+
+def textured_map(seed: int = 0, size: int = 700) -> AerialMap:
+    rng = np.random.default_rng(seed)
+    img = np.zeros((size, size, 3), np.float32)
+    for scale, amp in ((64, 1.0), (16, 0.6), (4, 0.3)):
+        n = rng.random((size // scale + 2, size // scale + 2, 3)).astype(np.float32)
+        img += amp * cv2.resize(n, (size, size), interpolation=cv2.INTER_CUBIC)[:size, :size]
+    img = (255 * (img - img.min()) / (img.max() - img.min())).astype(np.uint8)
+    return AerialMap(image=img, resolution=0.3, top_left=(500000.0, 4480000.0 + size * 0.3), crs=32617)
+
+
+def bev_at(m: AerialMap, xy, yaw, rng):
+    """What a perfect ground BEV would hold: the map in the robot frame, some cells missing."""
+    chip = extract_chips(m, np.array([xy]), [yaw], GRID.shape[0], chip_resolution=0.3).images[0]
+    colour = chip.transpose(2, 0, 1) / 255.0
+    colour = 0.8 * colour + 0.1 + rng.normal(0, 0.03, colour.shape)  # another "day": gain, offset, noise
+    weight = (rng.random(GRID.shape[:2]) > 0.3).astype(np.float32)
+    weight[:, : GRID.shape[1] // 3] = 0  # nothing behind-left of the robot
+    return colour.astype(np.float32), weight
+
+
+@pytest.mark.parametrize("true_yaw_deg", [0.0, 37.0, 100.0, -135.0])
+def test_finds_the_true_pose_from_an_offset_prior(true_yaw_deg):
+    rng = np.random.default_rng(1)
+    m = textured_map()
+    x0, y0 = m.pixel_to_world(np.array([[350.0, 350.0]]))[0]
+    truth = np.array([x0 + 4.0, y0 - 2.5])
+    colour, weight = bev_at(m, truth, math.radians(true_yaw_deg), rng)
+    matcher = ClassicalMatcher(m, ClassicalConfig(grid=GRID, search_radius_m=10.0))
+    prior = truth + np.array([-6.0, 5.0])
+    reg = matcher.register(1.0, colour, weight, prior, math.radians(true_yaw_deg + 8.0))
+    assert reg.accepted, reg.reason
+    assert np.hypot(reg.x - truth[0], reg.y - truth[1]) < 0.6
+    assert abs(math.degrees(reg.yaw) - true_yaw_deg) < 3.0
+    assert np.all(np.linalg.eigvalsh(reg.covariance) > 0)
+
+
+def test_little_data_is_rejected_with_a_reason():
+    m = textured_map()
+    xy = m.pixel_to_world(np.array([[350.0, 350.0]]))[0]
+    matcher = ClassicalMatcher(m, ClassicalConfig(grid=GRID))
+    reg = matcher.register(0.0, np.zeros((3, 64, 64), np.float32), np.zeros((64, 64), np.float32), xy, 0.0)
+    assert not reg.accepted and "coverage" in reg.reason
+
+
+def test_featureless_map_is_ambiguous():
+    m = AerialMap(image=np.full((400, 400, 3), 120, np.uint8), resolution=0.3, top_left=(0.0, 120.0))
+    xy = m.pixel_to_world(np.array([[200.0, 200.0]]))[0]
+    rng = np.random.default_rng(0)
+    colour = rng.random((3, 64, 64)).astype(np.float32)
+    reg = ClassicalMatcher(m, ClassicalConfig(grid=GRID, search_radius_m=8.0)).register(0.0, colour, np.ones((64, 64), np.float32), xy, 0.0)
+    assert not reg.accepted
