@@ -14,6 +14,7 @@ import sys
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("bevloc.demo", "lift a generated RGB-D frame to a BEV and write pictures of it"),
+    "inspect": ("bevloc.io.cli", "list a bag's topics and the camera, extrinsics and topics bevloc reads from it"),
 }
 
 

@@ -20,6 +20,7 @@ __all__ = [
     "TopicNotFoundError",
     "EncodingError",
     "CorruptBagError",
+    "TransformNotFoundError",
     "MapError",
     "CheckpointError",
     "ConfigError",
@@ -71,6 +72,10 @@ class EncodingError(BagError, ValueError):
 
 class CorruptBagError(BagError):
     """A bag is truncated or damaged; the message names the file and where the damage starts."""
+
+
+class TransformNotFoundError(BagError, LookupError):
+    """No chain of static transforms connects two frames (e.g. the robot base and the camera)."""
 
 
 class MapError(BevlocError, ValueError):

@@ -7,6 +7,28 @@ mcap); ``BagWriter`` writes the same messages (the synthetic world uses it).
 from __future__ import annotations
 
 from .frame import Frame, GpsFix
+from .reader import BagReader, CameraModel, ReaderStats
+from .summary import BagSummary, bag_summary, read_gps, read_odometry
+from .tf import TfTree
+from .topics import ResolvedTopics, TopicConfig, resolve_topics
+from .tracks import GpsTrack, OdometryTrack
 from .writer import BagWriter
 
-__all__ = ["BagWriter", "Frame", "GpsFix"]
+__all__ = [
+    "BagReader",
+    "BagSummary",
+    "BagWriter",
+    "CameraModel",
+    "Frame",
+    "GpsFix",
+    "GpsTrack",
+    "OdometryTrack",
+    "ReaderStats",
+    "ResolvedTopics",
+    "TfTree",
+    "TopicConfig",
+    "bag_summary",
+    "read_gps",
+    "read_odometry",
+    "resolve_topics",
+]

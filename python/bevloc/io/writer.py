@@ -123,6 +123,7 @@ class BagWriter:
         self._tmp: Path | None = None
         self._connections: dict[str, tuple[Any, str]] = {}
         self._seq: dict[str, int] = {}
+        self._deferred: list[tuple[str, list[tuple[str, str, np.ndarray]]]] = []
         self.counts: dict[str, int] = {}  #: messages written per topic
 
     # ---------------------------------------------------------------- lifecycle
@@ -148,6 +149,8 @@ class BagWriter:
         """Finish the bag and move it to ``path``; returns the final path."""
         if self._writer is None or self._tmp is None or self._tmpdir is None:
             raise BagError(f"{self.path}: writer is not open")
+        if self._deferred:
+            self._flush_tf(0.0)
         writer, self._writer = self._writer, None
         try:
             writer.close()
@@ -199,6 +202,8 @@ class BagWriter:
         """Serialize and append any typestore message (``msgtype`` like ``sensor_msgs/msg/Imu``)."""
         if self._writer is None:
             raise BagError(f"{self.path}: writer is not open (use it as a context manager)")
+        if self._deferred:
+            self._flush_tf(float(stamp))
         if not topic.startswith("/"):
             raise ConfigError(f"topic: expected an absolute name starting with '/', got {topic!r}")
         conn = self._connections.get(topic)
@@ -472,23 +477,40 @@ class BagWriter:
     def write_tf_static(
         self,
         transforms: Sequence[tuple[str, str, np.ndarray]],
-        stamp: float = 0.0,
+        stamp: float | None = None,
         topic: str = "/tf_static",
     ) -> None:
-        """One latched ``tf2_msgs/TFMessage`` with ``(parent, child, T_parent_child (4, 4))`` items."""
+        """One latched ``tf2_msgs/TFMessage`` with ``(parent, child, T_parent_child (4, 4))`` items.
+
+        ``stamp=None`` stamps it with the next message written (the bag's start), so a bag that
+        begins with its static transforms does not start at t = 0.
+        """
         if not transforms:
             raise InvalidValueError("transforms: expected at least one (parent, child, T) entry")
+        checked = []
+        for i, (parent, child, T) in enumerate(transforms):
+            if np.asarray(T).shape != (4, 4):
+                raise ShapeError(f"transforms[{i}] ({parent} -> {child}): expected shape (4, 4), got {np.asarray(T).shape}")
+            checked.append((str(parent), str(child), as_transform(T, f"transforms[{i}] ({parent} -> {child})")))
+        if stamp is None:
+            self._deferred.append((topic, checked))
+            return
+        self._write_tf(topic, checked, float(stamp))
+
+    def _flush_tf(self, stamp: float) -> None:
+        deferred, self._deferred = self._deferred, []
+        for topic, items in deferred:
+            self._write_tf(topic, items, stamp)
+
+    def _write_tf(self, topic: str, transforms: list[tuple[str, str, np.ndarray]], stamp: float) -> None:
         T_ = self._T
         items = []
-        for i, (parent, child, T) in enumerate(transforms):
-            M = as_transform(T, f"transforms[{i}] ({parent} -> {child})")
-            if M.shape != (4, 4) or np.asarray(T).shape != (4, 4):
-                raise ShapeError(f"transforms[{i}]: expected a (4, 4) matrix")
+        for parent, child, M in transforms:
             q = matrix_to_quat(M[:3, :3])
             items.append(
                 T_["geometry_msgs/msg/TransformStamped"](
-                    header=self._header(topic + "#" + str(child), stamp, str(parent)),
-                    child_frame_id=str(child),
+                    header=self._header(topic, stamp, parent),
+                    child_frame_id=child,
                     transform=T_["geometry_msgs/msg/Transform"](
                         translation=T_["geometry_msgs/msg/Vector3"](x=M[0, 3], y=M[1, 3], z=M[2, 3]),
                         rotation=T_["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
