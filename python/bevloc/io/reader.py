@@ -19,7 +19,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from ..errors import ConfigError, CorruptBagError, InvalidValueError, ShapeError, TransformNotFoundError
+from ..errors import ConfigError, CorruptBagError, InvalidValueError, ShapeError, TopicNotFoundError, TransformNotFoundError
 from ._se3 import as_transform
 from .encodings import decode_color, decode_depth
 from .frame import Frame
@@ -118,7 +118,12 @@ class BagReader:
         self.lenient = bool(lenient)
         self.stats = ReaderStats()
         try:
-            self.topics: ResolvedTopics = resolve_topics(self.source.topics, topics, bag=self.source.name)
+            try:
+                self.topics: ResolvedTopics = resolve_topics(self.source.topics, topics, bag=self.source.name)
+            except TopicNotFoundError as err:
+                if self.source.damage is None:
+                    raise
+                raise CorruptBagError(f"{self.source.damage}; the intact part before it lacks a required topic: {err}") from None
             first = self._first(self.topics.image)
             self.camera_frame = str(first.msg.header.frame_id) if first is not None else ""
             self.camera = self._camera(use_projection)

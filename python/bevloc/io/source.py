@@ -168,13 +168,13 @@ class BagSource:
         if d is None:
             return CorruptBagError(f"{self.name}: unreadable bag {where} ({type(err).__name__}: {err})")
         return CorruptBagError(
-            f"{file}: corrupt or truncated bag: {d.reason} at byte offset {d.offset} "
-            f"(message index {d.messages_before} in file order); rosbags: {err}"
+            f"{file}: corrupt or truncated bag at byte offset {d.offset} (message index "
+            f"{d.messages_before} in file order): {d.reason}; rosbags: {err}"
         )
 
     def _open_damaged(self, err: BaseException) -> None:
         error = self._error(err, "(cannot open its index)")
-        if not self.lenient or self.kind == "sqlite3":
+        if not self.lenient or self.kind == "sqlite3":  # sqlite refuses damaged files outright
             raise error from None
         self._record(error)
         self.recovering = True

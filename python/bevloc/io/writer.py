@@ -85,6 +85,7 @@ class BagWriter:
         storage: ROS2 storage plugin, ``"mcap"`` or ``"sqlite3"``.
         jpeg_quality: JPEG quality (0-100) of compressed colour images.
         overwrite: replace an existing bag at ``path`` on close (else refuse to start).
+        chunk_threshold: ROS1 chunk size in bytes before compression (rosbags' default 1 MiB).
     """
 
     def __init__(
@@ -97,6 +98,7 @@ class BagWriter:
         storage: Literal["mcap", "sqlite3"] = "mcap",
         jpeg_quality: int = 90,
         overwrite: bool = False,
+        chunk_threshold: int = 1 << 20,
     ) -> None:
         self.path = Path(path)
         self.ros2 = bool(ros2)
@@ -111,6 +113,9 @@ class BagWriter:
             raise ConfigError(f"jpeg_quality: expected 0..100, got {jpeg_quality!r}")
         if self.path.exists() and not overwrite:
             raise BagError(f"{self.path}: already exists (pass overwrite=True to replace it)")
+        if int(chunk_threshold) < 1:
+            raise ConfigError(f"chunk_threshold: expected >= 1 byte, got {chunk_threshold!r}")
+        self.chunk_threshold = int(chunk_threshold)
         self.compression = compression
         self.storage = storage
         self.jpeg_quality = int(jpeg_quality)
@@ -140,6 +145,7 @@ class BagWriter:
             self._writer = Writer2(self._tmp, version=Writer2.VERSION_LATEST, storage_plugin=plugin)
         else:
             self._writer = Writer1(self._tmp)
+            self._writer.chunk_threshold = self.chunk_threshold
             if self.compression != "none":
                 self._writer.set_compression(Writer1.CompressionFormat[self.compression.upper()])
         self._writer.open()
@@ -198,8 +204,14 @@ class BagWriter:
         self._seq[topic] = seq + 1
         return Header(seq=seq, stamp=self._time(stamp), frame_id=str(frame_id))
 
-    def write_message(self, topic: str, msgtype: str, msg: Any, stamp: float, latched: bool = False) -> None:
-        """Serialize and append any typestore message (``msgtype`` like ``sensor_msgs/msg/Imu``)."""
+    def write_message(
+        self, topic: str, msgtype: str, msg: Any, stamp: float, latched: bool = False, record_time: float | None = None
+    ) -> None:
+        """Serialize and append any typestore message (``msgtype`` like ``sensor_msgs/msg/Imu``).
+
+        ``record_time``: bag record time (s) when it differs from ``stamp`` (a message that
+        reached the recorder late).
+        """
         if self._writer is None:
             raise BagError(f"{self.path}: writer is not open (use it as a context manager)")
         if self._deferred:
@@ -222,7 +234,7 @@ class BagWriter:
             raw = self.typestore.serialize_cdr(msg, msgtype)
         else:
             raw = self.typestore.serialize_ros1(msg, msgtype)
-        sec, nsec = stamp_to_time(float(stamp))
+        sec, nsec = stamp_to_time(float(stamp if record_time is None else record_time))
         self._writer.write(conn[0], sec * 1_000_000_000 + nsec, raw)
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
@@ -315,6 +327,7 @@ class BagWriter:
         frame_id: str,
         is_bigendian: bool = False,
         header: Any = None,
+        record_time: float | None = None,
     ) -> None:
         """A ``sensor_msgs/Image`` from already-laid-out bytes (any encoding, padding, endianness)."""
         buf = np.frombuffer(bytes(data) if not isinstance(data, np.ndarray) else data.tobytes(), dtype=np.uint8)
@@ -329,7 +342,7 @@ class BagWriter:
             step=int(step),
             data=buf,
         )
-        self.write_message(topic, "sensor_msgs/msg/Image", msg, stamp)
+        self.write_message(topic, "sensor_msgs/msg/Image", msg, stamp, record_time=record_time)
 
     def write_depth(
         self,
