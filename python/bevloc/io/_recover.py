@@ -163,16 +163,17 @@ def scan_ros1(path: Path) -> Iterator[ScanConnection | ScanMessage]:
                 if len(op) != 1:
                     raise Damage(where, "record header lacks its 'op' code", count)
                 if dl > size - f.tell():
-                    raise Damage(where, f"record (op {op[0]}) needs {dl} data bytes but the file ends at byte {size} (truncated)", count)
+                    what = "index record" if index_pos is not None and where >= index_pos else "record"
+                    raise Damage(where, f"{what} (op {op[0]}) needs {dl} data bytes but the file ends at byte {size} (truncated)", count)
                 data = f.read(dl)
                 if op[0] == 0x03:  # bag header: remember where the index starts
                     (ip,) = struct.unpack("<Q", fields.get("index_pos", b"\0" * 8)[:8].ljust(8, b"\0"))
                     index_pos = ip if 0 < ip <= size else None
                     continue
-                if index_pos is not None and where >= index_pos:
-                    return  # the index section holds no further messages
-                if op[0] != 0x05:
-                    if op[0] not in (0x04, 0x06, 0x07, 0x02):
+                if index_pos is not None and where >= index_pos and op[0] not in (0x06, 0x07):
+                    raise Damage(where, f"record op {op[0]} inside the index section", count)
+                if op[0] != 0x05:  # index data, chunk info, connection (index) records
+                    if op[0] not in (0x04, 0x06, 0x07):
                         raise Damage(where, f"unknown record op code {op[0]}", count)
                     continue
                 raw = _decompress_chunk(fields, data, where)

@@ -219,6 +219,7 @@ class BagSource:
             except _READ_ERRORS as err:
                 where = f"while reading message #{n} of {sorted(wanted)}" + (f" after t={last / 1e9:.9f}" if last else "")
                 error = self._error(err, where)
+                self._reopen()  # rosbags keeps a half-updated chunk cache after a failure
                 if not self.lenient:
                     raise error from None
                 self._record(error)
@@ -243,6 +244,14 @@ class BagSource:
                     n += 1
         except Damage:
             return
+
+    def _reopen(self) -> None:
+        if self._any is not None:
+            try:
+                self._any.close()
+            finally:
+                self._any = AnyReader(self.paths)
+                self._any.open()
 
     def close(self) -> None:
         if self._any is not None:
