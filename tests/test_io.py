@@ -413,3 +413,42 @@ def test_inspect_command(tmp_path, capsys):
     out = capsys.readouterr().out
     for needle in ("/cam/image", "sensor_msgs/msg/Image", "(auto-detected)", "T_base_cam (base_link <- cam_optical)", "duration:", "32x24"):
         assert needle in out, needle
+
+
+def test_split_ros1_recording(tmp_path):
+    """TartanDrive splits a drive into name_0.bag, name_1.bag, ...: read them as one."""
+    rng = np.random.default_rng(2)
+    paths, stamps = [tmp_path / "drive_0.bag", tmp_path / "drive_1.bag"], []
+    for part, path in enumerate(paths):
+        with BagWriter(path) as w:
+            if part == 0:
+                w.write_tf_static([("base_link", "cam", T_BASE_CAM)])
+            for i in range(4):
+                t = T0 + 0.1 * (4 * part + i)
+                w.write_camera_info("/cam/camera_info", t, K, W, H, "cam")
+                w.write_image("/cam/image", t, smooth_rgb(rng), "cam", compressed=False)
+                w.write_depth("/cam/depth", t, np.ones((H, W), np.float32), "cam")
+                w.write_odometry("/odom", t, (0.1 * i, 0.0, 0.0))
+                stamps.append(t)
+    frames = list(BagReader(paths))
+    assert [f.stamp for f in frames] == stamps
+    np.testing.assert_allclose(frames[-1].T_base_cam, T_BASE_CAM, atol=1e-12)
+    assert bag_summary(paths).topics["/cam/image"] == ("sensor_msgs/msg/Image", 8)
+    with pytest.raises(BagError, match="ROS1 .bag"):
+        BagReader([paths[0], tmp_path])
+
+
+@pytest.mark.parametrize("backend", ["ros1", "ros2-mcap"])
+def test_imu_roundtrip(tmp_path, backend):
+    from bevloc.io import read_imu
+
+    path = bag_path(tmp_path, backend)
+    with BagWriter(path, **BACKENDS[backend]) as w:
+        w.write_imu("/imu", T0, [0.1, 0.2, 0.3], [0.0, 0.0, 9.81], orientation=[0, 0, 0.38268343, 0.92387953])
+        w.write_imu("/imu", T0 + 0.01, [0.0, 0.0, -0.1], [1.0, 0.0, 9.81])
+    imu = read_imu(path)
+    np.testing.assert_array_equal(imu.stamps, [T0, T0 + 0.01])
+    np.testing.assert_array_equal(imu.angular_velocity, [[0.1, 0.2, 0.3], [0.0, 0.0, -0.1]])
+    np.testing.assert_array_equal(imu.linear_acceleration[1], [1.0, 0.0, 9.81])
+    np.testing.assert_allclose(imu.orientation[0], [0, 0, 0.38268343, 0.92387953], atol=1e-8)
+    assert np.isnan(imu.orientation[1]).all() and imu.frame_id == "imu"  # no orientation given

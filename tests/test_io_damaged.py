@@ -194,3 +194,30 @@ def test_malformed_image_payload(tmp_path):
     frames, reader, _ = _lenient(path)
     assert len(frames) == 3 and reader.stats.dropped_corrupt == 1
     assert all((f.rgb == rgb).all() for f in frames)
+
+
+def test_flipped_bytes_in_mcap_record(tmp_path):
+    truth = _big_ros2(tmp_path / "good", "mcap")
+    mcap = next(truth.path.glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    # walk the top-level records to the second chunk (op 0x06) and break the length of its
+    # first inner record (MCAP chunks written by rosbags carry no CRC)
+    pos, chunks = 8, []
+    while pos < len(data) - 9:
+        op, (n,) = data[pos], struct.unpack_from("<Q", data, pos + 1)
+        if op == 0x06:
+            chunks.append(pos)
+        pos += 9 + n
+    second = chunks[1]
+    (clen,) = struct.unpack_from("<I", data, second + 9 + 28)
+    records = second + 9 + 28 + 4 + clen + 8
+    data[records + 1 : records + 9] = struct.pack("<Q", 2**40)
+    bad = tmp_path / "bad"
+    shutil.copytree(truth.path, bad)
+    (bad / mcap.name).write_bytes(bytes(data))
+    with pytest.raises(CorruptBagError) as e:
+        list(BagReader(bad))
+    assert str(bad / mcap.name) in str(e.value) and f"byte offset {second} " in str(e.value)
+    frames, reader, warned = _lenient(bad)
+    assert frames and [f.stamp for f in frames] == truth.stamps[: len(frames)] and len(frames) < 24
+    _assert_exact_frames(frames, truth)

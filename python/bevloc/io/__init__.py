@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from .frame import Frame, GpsFix
 from .reader import BagReader, CameraModel, ReaderStats
-from .summary import BagSummary, bag_summary, read_gps, read_odometry
+from .summary import BagSummary, bag_summary, read_gps, read_imu, read_odometry
 from .tf import TfTree
 from .topics import ResolvedTopics, TopicConfig, resolve_topics
-from .tracks import GpsTrack, OdometryTrack
+from .tracks import GpsTrack, ImuTrack, OdometryTrack
 from .writer import BagWriter
 
 __all__ = [
@@ -22,6 +22,7 @@ __all__ = [
     "Frame",
     "GpsFix",
     "GpsTrack",
+    "ImuTrack",
     "OdometryTrack",
     "ReaderStats",
     "ResolvedTopics",
@@ -29,6 +30,7 @@ __all__ = [
     "TopicConfig",
     "bag_summary",
     "read_gps",
+    "read_imu",
     "read_odometry",
     "resolve_topics",
 ]

@@ -14,7 +14,7 @@ import numpy as np
 __all__ = ["GpsFix", "Frame"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class GpsFix:
     """A GNSS position (``sensor_msgs/NavSatFix``), possibly interpolated at an image stamp."""
 
@@ -26,7 +26,7 @@ class GpsFix:
     status: int  #: NavSatStatus: -1 no fix, 0 fix, 1 SBAS, 2 GBAS
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class Frame:
     """One colour image with its depth, camera model, extrinsics, odometry and GPS."""
 

@@ -8,9 +8,9 @@ from typing import Sequence
 
 from .source import BagSource
 from .topics import TopicConfig, resolve_topics
-from .tracks import GpsTrack, OdometryTrack, gps_track, odometry_track, require
+from .tracks import GpsTrack, ImuTrack, OdometryTrack, gps_track, imu_track, odometry_track, require
 
-__all__ = ["BagSummary", "bag_summary", "read_odometry", "read_gps"]
+__all__ = ["BagSummary", "bag_summary", "read_odometry", "read_gps", "read_imu"]
 
 PathLike = str | Path | Sequence[str | Path]
 
@@ -66,5 +66,14 @@ def read_gps(path: PathLike, topic: str | None = None, lenient: bool = False) ->
     with BagSource(path, lenient=lenient) as src:
         name = _topic(src, "gps", topic)
         track = gps_track(m.msg for m in src.messages([name]))
+    require(track, f"{src.name} {name}")
+    return track
+
+
+def read_imu(path: PathLike, topic: str | None = None, lenient: bool = False) -> ImuTrack:
+    """Every ``sensor_msgs/Imu`` of ``topic`` (default: TartanDrive's, else the only one)."""
+    with BagSource(path, lenient=lenient) as src:
+        name = _topic(src, "imu", topic)
+        track = imu_track(m.msg for m in src.messages([name]))
     require(track, f"{src.name} {name}")
     return track

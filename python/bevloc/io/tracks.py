@@ -18,7 +18,7 @@ from ..types import wrap_angle
 from ._se3 import make_transform, quat_to_matrix, yaw_of
 from .frame import GpsFix
 
-__all__ = ["OdometryTrack", "GpsTrack", "odometry_track", "gps_track", "stamp_of", "slerp"]
+__all__ = ["OdometryTrack", "GpsTrack", "ImuTrack", "odometry_track", "gps_track", "imu_track", "stamp_of", "slerp"]
 
 
 def stamp_of(msg: Any) -> float:
@@ -157,6 +157,36 @@ def gps_track(msgs: Iterable[Any]) -> GpsTrack:
     )
 
 
-def require(track: OdometryTrack | GpsTrack, what: str) -> None:
+@dataclass(frozen=True)
+class ImuTrack:
+    """Every ``sensor_msgs/Imu`` of a topic, sorted by stamp (in the IMU's frame)."""
+
+    stamps: np.ndarray  #: (N,) float64 seconds
+    angular_velocity: np.ndarray  #: (N, 3) rad/s
+    linear_acceleration: np.ndarray  #: (N, 3) m/s^2
+    orientation: np.ndarray  #: (N, 4) quaternion (x, y, z, w); NaN rows where the IMU gives none
+    frame_id: str = ""  #: header.frame_id of the last message
+
+    def __len__(self) -> int:
+        return int(self.stamps.size)
+
+
+def imu_track(msgs: Iterable[Any]) -> ImuTrack:
+    """Build an ``ImuTrack`` from ``sensor_msgs/Imu`` messages (any order)."""
+    rows = []
+    frame = ""
+    for m in msgs:
+        w, a, o = m.angular_velocity, m.linear_acceleration, m.orientation
+        q = [o.x, o.y, o.z, o.w] if m.orientation_covariance[0] != -1 else [np.nan] * 4
+        rows.append((stamp_of(m), [w.x, w.y, w.z], [a.x, a.y, a.z], q))
+        frame = m.header.frame_id
+    rows.sort(key=lambda r: r[0])
+    if not rows:
+        return ImuTrack(np.zeros((0,)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4)))
+    cols = list(zip(*rows))
+    return ImuTrack(np.array(cols[0]), np.array(cols[1], np.float64), np.array(cols[2], np.float64), np.array(cols[3], np.float64), frame)
+
+
+def require(track: OdometryTrack | GpsTrack | ImuTrack, what: str) -> None:
     if len(track) == 0:
         raise EmptyInputError(f"{what}: the topic has no messages")
