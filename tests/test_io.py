@@ -452,3 +452,36 @@ def test_imu_roundtrip(tmp_path, backend):
     np.testing.assert_array_equal(imu.linear_acceleration[1], [1.0, 0.0, 9.81])
     np.testing.assert_allclose(imu.orientation[0], [0, 0, 0.38268343, 0.92387953], atol=1e-8)
     assert np.isnan(imu.orientation[1]).all() and imu.frame_id == "imu"  # no orientation given
+
+
+@pytest.mark.parametrize("backend", ["ros1", "ros2-mcap"])
+def test_disparity_image_as_depth(tmp_path, backend):
+    rng = np.random.default_rng(4)
+    path = bag_path(tmp_path, backend)
+    depth = rng.uniform(1.0, 30.0, (H, W)).astype(np.float32)
+    depth[:3] = np.nan
+    with BagWriter(path, **BACKENDS[backend]) as w:
+        w.write_tf_static([("base_link", "cam", np.eye(4))])
+        w.write_camera_info("/multisense/left/image_rect_color/camera_info", T0, K, W, H, "cam")
+        w.write_image("/multisense/left/image_rect_color", T0, smooth_rgb(rng), "cam")
+        w.write_disparity("/multisense/left/disparity_image", T0, depth, "cam", f=40.0, baseline=0.21)
+    r = BagReader(path)
+    assert r.topics.depth == "/multisense/left/disparity_image" and "depth" in r.topics.auto
+    f = next(iter(r))
+    np.testing.assert_array_equal(np.isnan(f.depth), np.isnan(depth))
+    np.testing.assert_allclose(f.depth[3:], depth[3:], rtol=1e-6)
+
+
+def test_coarser_depth_is_resampled(tmp_path):
+    rng = np.random.default_rng(6)
+    path = tmp_path / "half.bag"
+    small = rng.uniform(1, 9, (H // 2, W // 2)).astype(np.float32)
+    with BagWriter(path) as w:
+        w.write_tf_static([("base_link", "cam", np.eye(4))])
+        w.write_camera_info("/cam/camera_info", T0, K, W, H, "cam")
+        w.write_image("/cam/image", T0, smooth_rgb(rng), "cam")
+        w.write_depth("/cam/depth", T0, small, "cam", encoding="32FC1")
+    f = next(iter(BagReader(path)))
+    np.testing.assert_array_equal(f.depth, np.repeat(np.repeat(small, 2, 0), 2, 1))
+    with pytest.raises(ShapeError, match="registered"):
+        next(iter(BagReader(path, resize_depth=False)))

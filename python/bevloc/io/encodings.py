@@ -23,6 +23,7 @@ __all__ = [
     "decode_color",
     "decode_depth",
     "encode_compressed_depth",
+    "encode_disparity",
 ]
 
 #: raw colour encodings -> (channels, order of the stored channels)
@@ -155,7 +156,10 @@ def _mm_to_m(mm: np.ndarray) -> np.ndarray:
 
 
 def decode_depth(msg: Any, msgtype: str, topic: str) -> np.ndarray:
-    """float32 metres (H, W), NaN invalid, from 32FC1 / 16UC1 (mm) Images or compressedDepth."""
+    """float32 metres (H, W), NaN invalid, from 32FC1 / 16UC1 (mm) Images, compressedDepth, or a
+    ``stereo_msgs/DisparityImage`` (depth = f * T / disparity, as the MultiSense driver publishes)."""
+    if msgtype.endswith("DisparityImage"):
+        return _depth_from_disparity(msg, topic)
     if _is_compressed(msgtype):
         return _depth_from_compressed(msg, topic)
     enc = str(msg.encoding)
@@ -172,6 +176,33 @@ def decode_depth(msg: Any, msgtype: str, topic: str) -> np.ndarray:
     d = vals.astype(np.float32)
     d[~np.isfinite(d) | (d <= 0)] = np.nan
     return d
+
+
+def _depth_from_disparity(msg: Any, topic: str) -> np.ndarray:
+    img = msg.image
+    if str(img.encoding) != "32FC1":
+        raise EncodingError(f"topic {topic}: disparity encoding {img.encoding!r} is not supported; expected '32FC1'")
+    endian = ">" if int(img.is_bigendian) else "<"
+    disp = np.ascontiguousarray(_raw_rows(img, topic, 4)).view(endian + "f4").reshape(int(img.height), int(img.width))
+    baseline = float(msg.T if hasattr(msg, "T") else msg.t)
+    f = float(msg.f)
+    if not (np.isfinite(f) and np.isfinite(baseline) and f > 0 and baseline > 0):
+        raise CorruptBagError(f"topic {topic}: disparity image has focal length {f} and baseline {baseline}; expected > 0")
+    lo = max(float(msg.min_disparity), 0.0)
+    ok = np.isfinite(disp) & (disp > lo)
+    if float(msg.max_disparity) > lo:
+        ok &= disp <= float(msg.max_disparity)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = np.where(ok, np.float32(f * baseline) / disp, np.nan)
+    return depth.astype(np.float32)
+
+
+def encode_disparity(depth_m: np.ndarray, f: float, baseline: float) -> np.ndarray:
+    """float32 disparity (px) of float32 metres: ``f * baseline / depth``; invalid depth -> -1."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.float32(f * baseline) / depth_m.astype(np.float32)
+    d[~(np.isfinite(depth_m) & (depth_m > 0))] = -1.0
+    return d.astype(np.float32)
 
 
 def encode_compressed_depth(depth_m: np.ndarray, encoding: str, ros2: bool) -> tuple[str, np.ndarray]:

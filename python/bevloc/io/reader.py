@@ -5,7 +5,8 @@ odometry, GPS) into arrays; the second streams colour and depth images in record
 through a sync window that holds only the colour images still waiting for a depth partner and
 the depth images that may still be one (``stats.max_pending`` reports the most it ever held).
 Each colour image is paired with the depth image of nearest stamp within ``sync_tolerance``;
-colour images without one are dropped and counted. Stamps are header stamps, seconds.
+colour images without one are dropped and counted. Stamps are header stamps, seconds (the
+record time for images whose header stamp is zero).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
+import cv2
 import numpy as np
 
 from ..errors import ConfigError, CorruptBagError, InvalidValueError, ShapeError, TopicNotFoundError, TransformNotFoundError
@@ -73,6 +75,10 @@ def camera_model(msg: Any, topic: str, use_projection: bool) -> CameraModel:
     return CameraModel(K, D, int(msg.width), int(msg.height), str(msg.header.frame_id), use_projection)
 
 
+def _same_aspect(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
+    return abs(a[0] / a[1] - b[0] / b[1]) <= 0.01 * (b[0] / b[1])
+
+
 class BagReader:
     """Synchronised frames of a bag; iterate it (each iteration is a fresh pass).
 
@@ -90,6 +96,9 @@ class BagReader:
         max_pending: bound on the colour images held waiting for depth.
         use_projection: take intrinsics from ``P`` (rectified images); None = when the image
             topic name contains ``rect``.
+        resize_depth: when the depth image has the colour image's aspect ratio but another
+            resolution (MultiSense depth can be coarser), resample it to the colour size with
+            nearest-neighbour (no invented depths); False raises ``ShapeError`` instead.
     """
 
     def __init__(
@@ -105,6 +114,7 @@ class BagReader:
         gps_window: float = 0.25,
         max_pending: int = 64,
         use_projection: bool | None = None,
+        resize_depth: bool = True,
     ) -> None:
         for name, v in (("sync_tolerance", sync_tolerance), ("odom_max_gap", odom_max_gap), ("gps_max_gap", gps_max_gap), ("gps_window", gps_window)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -114,6 +124,7 @@ class BagReader:
         self.sync_tolerance, self.odom_max_gap = float(sync_tolerance), float(odom_max_gap)
         self.gps_max_gap, self.gps_window, self.max_pending = float(gps_max_gap), float(gps_window), int(max_pending)
         self.config = topics
+        self.resize_depth = bool(resize_depth)
         self.source = BagSource(path, lenient=lenient)
         self.lenient = bool(lenient)
         self.stats = ReaderStats()
@@ -200,7 +211,7 @@ class BagReader:
         last_depth = last_color = -math.inf
         wanted = [image] + ([depth_topic] if depth_topic else [])
         for m in self.source.messages(wanted):
-            t = stamp_of(m.msg)
+            t = stamp_of(m.msg) or m.timestamp * 1e-9  # drivers that leave the header unstamped
             if m.topic == image:
                 st.color_images += 1
                 pending.append((t, m))
@@ -241,6 +252,8 @@ class BagReader:
             depth = np.full(rgb.shape[:2], np.nan, np.float32)
         elif (depth := self._decode(decode_depth, match, d_t)) is None:
             return None
+        if depth.shape != rgb.shape[:2] and self.resize_depth and _same_aspect(depth.shape, rgb.shape[:2]):
+            depth = cv2.resize(depth, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_NEAREST)
         if depth.shape != rgb.shape[:2]:
             raise ShapeError(f"{self.source.name}: depth {self.topics.depth} is {depth.shape[1]}x{depth.shape[0]} but image {self.topics.image} is {rgb.shape[1]}x{rgb.shape[0]}; depth must be registered to the colour image")
         cam = self.camera

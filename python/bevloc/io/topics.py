@@ -24,12 +24,13 @@ __all__ = ["TopicConfig", "ResolvedTopics", "resolve_topics", "IMAGE_TYPES", "fo
 log = logging.getLogger(__name__)
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+DISPARITY_TYPE = "stereo_msgs/msg/DisparityImage"
 
 #: role -> message types accepted for it
 _ROLE_TYPES: dict[str, tuple[str, ...]] = {
     "image": IMAGE_TYPES,
     "camera_info": ("sensor_msgs/msg/CameraInfo",),
-    "depth": IMAGE_TYPES,
+    "depth": IMAGE_TYPES + (DISPARITY_TYPE,),
     "odometry": ("nav_msgs/msg/Odometry",),
     "gps": ("sensor_msgs/msg/NavSatFix",),
     "imu": ("sensor_msgs/msg/Imu",),
@@ -43,7 +44,7 @@ class TopicConfig:
 
     image: str = "/multisense/left/image_rect_color"  #: colour image (Image or CompressedImage)
     camera_info: str | None = "/multisense/left/image_rect_color/camera_info"  #: its CameraInfo
-    depth: str | None = "/multisense/depth"  #: depth registered to the colour image
+    depth: str | None = "/multisense/depth"  #: depth registered to the colour image (or a DisparityImage)
     odometry: str | None = "/odometry/filtered_odom"  #: nav_msgs/Odometry of the base
     gps: str | None = "/gps/fix"  #: sensor_msgs/NavSatFix
     imu: str | None = "/multisense/imu/imu_data"  #: sensor_msgs/Imu (read on request only)
@@ -141,7 +142,9 @@ def _auto_pick(role: str, types: Mapping[str, str], accepted: tuple[str, ...], t
     """The only candidate topic for ``role``; image roles are told apart by name and type."""
     cands = [t for t, ty in types.items() if ty in accepted and t not in taken]
     if role in ("image", "depth"):
-        cands = [t for t in cands if _looks_like_depth(t, types[t]) == (role == "depth")]
+        cands = [t for t in cands if (types[t] == DISPARITY_TYPE or _looks_like_depth(t, types[t])) == (role == "depth")]
+        if role == "depth" and len(cands) > 1:  # prefer real depth images over disparity
+            cands = [t for t in cands if types[t] != DISPARITY_TYPE] or cands
     return cands[0] if len(cands) == 1 else None
 
 

@@ -30,7 +30,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from ..errors import BagError, ConfigError, DtypeError, InvalidValueError, ShapeError
 from ._se3 import as_transform, matrix_to_quat
-from .encodings import encode_compressed_depth, encode_image
+from .encodings import encode_compressed_depth, encode_disparity, encode_image
 
 __all__ = ["BagWriter", "stamp_to_time"]
 
@@ -374,6 +374,41 @@ class BagWriter:
             return
         data, step, _ = encode_image(d, encoding)
         self.write_image_raw(topic, stamp, data, d.shape[0], d.shape[1], encoding, step, frame_id, header=header)
+
+    def write_disparity(
+        self,
+        topic: str,
+        stamp: float,
+        depth_m: np.ndarray,
+        frame_id: str,
+        f: float,
+        baseline: float,
+    ) -> None:
+        """``stereo_msgs/DisparityImage`` (32FC1 disparity px = f * baseline / depth; -1 invalid)
+        of ``depth_m`` (H, W) float32 metres, ``f`` the focal length (px), ``baseline`` (m)."""
+        d = np.asarray(depth_m)
+        if d.dtype != np.float32:
+            raise DtypeError(f"depth_m: expected float32, got {d.dtype}")
+        if d.ndim != 2 or d.size == 0:
+            raise ShapeError(f"depth_m: expected shape (H, W), got {d.shape}")
+        if not (np.isfinite(f) and np.isfinite(baseline) and f > 0 and baseline > 0):
+            raise InvalidValueError(f"f/baseline: expected positive, got {f}, {baseline}")
+        disp = encode_disparity(d, float(f), float(baseline))
+        h, w = d.shape
+        T_ = self._T
+        header = self._header(topic, stamp, frame_id)
+        image = T_["sensor_msgs/msg/Image"](
+            header=header, height=h, width=w, encoding="32FC1", is_bigendian=0, step=4 * w,
+            data=np.frombuffer(disp.astype("<f4").tobytes(), np.uint8),
+        )
+        valid = disp[disp > 0]
+        roi = T_["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=h, width=w, do_rectify=False)
+        fields = {"t" if self.ros2 else "T": float(baseline)}
+        msg = T_["stereo_msgs/msg/DisparityImage"](
+            header=header, image=image, f=float(f), valid_window=roi,
+            min_disparity=0.0, max_disparity=float(valid.max()) if valid.size else 0.0, delta_d=0.0, **fields,
+        )
+        self.write_message(topic, "stereo_msgs/msg/DisparityImage", msg, stamp)
 
     # ---------------------------------------------------------------- state
     def write_odometry(
