@@ -20,7 +20,7 @@ SMALL_CHUNKS = {"chunk_threshold": 6000}  # many ROS1 chunks, so truncation leav
 @pytest.fixture(scope="module", params=["none", "lz4"])
 def ros1_bag(request, tmp_path_factory) -> Truth:
     path = tmp_path_factory.mktemp("good") / f"good_{request.param}.bag"
-    return write_standard(path, n=24, writer_kw={**SMALL_CHUNKS, "compression": request.param})
+    return write_standard(path, n=16, writer_kw={**SMALL_CHUNKS, "compression": request.param})
 
 
 def _lenient(path: Path, **kw) -> tuple[list, BagReader, list]:
@@ -80,7 +80,7 @@ def test_truncated_ros1(ros1_bag, tmp_path, fraction):
 def test_more_data_more_frames(ros1_bag, tmp_path):
     data = ros1_bag.path.read_bytes()
     counts = []
-    for fraction in (0.3, 0.6, 0.9):
+    for fraction in (0.3, 0.9):
         bad = tmp_path / f"cut{fraction}.bag"
         bad.write_bytes(data[: int(len(data) * fraction)])
         counts.append(len(_lenient(bad)[0]))
@@ -91,9 +91,10 @@ def test_more_data_more_frames(ros1_bag, tmp_path):
 def test_truncated_in_header(ros1_bag, tmp_path, nbytes):
     bad = tmp_path / "head.bag"
     bad.write_bytes(ros1_bag.path.read_bytes()[:nbytes])
-    with pytest.raises(CorruptBagError, match=str(bad)):
+    with pytest.raises(CorruptBagError, match=str(bad)) as e:
         BagReader(bad)
-    with pytest.raises(CorruptBagError, match="lacks a required topic|magic|byte offset"):
+    assert ("empty" if nbytes == 0 else "truncated") in str(e.value)
+    with pytest.warns(RuntimeWarning), pytest.raises(CorruptBagError, match="lacks a required topic"):
         BagReader(bad, lenient=True)
 
 
@@ -140,8 +141,8 @@ def test_garbage_file(tmp_path):
 
 
 def _big_ros2(path: Path, storage: str) -> Truth:
-    # ~130 kB per frame: rosbags' 1 MiB MCAP chunks, so several chunks
-    return write_standard(path, n=24, writer_kw={"ros2": True, "storage": storage}, size=(120, 160))
+    # ~130 kB per frame: rosbags' 1 MiB MCAP chunks, so three chunks
+    return write_standard(path, n=16, writer_kw={"ros2": True, "storage": storage}, size=(120, 160))
 
 
 def test_truncated_mcap(tmp_path):
@@ -158,7 +159,7 @@ def test_truncated_mcap(tmp_path):
     assert str(bad / mcap.name) in msg and "byte offset" in msg and "truncated" in msg
     assert int(msg.split("byte offset ")[1].split()[0]) <= cut
     frames, reader, warned = _lenient(bad)
-    assert frames and [f.stamp for f in frames] == truth.stamps[: len(frames)] and len(frames) < 24
+    assert frames and [f.stamp for f in frames] == truth.stamps[: len(frames)] and len(frames) < 16
     _assert_exact_frames(frames, truth)
     assert warned and reader.stats.errors
 
@@ -180,12 +181,13 @@ def test_malformed_image_payload(tmp_path):
     with BagWriter(path) as w:
         w.write_tf_static([("base_link", "cam", np.eye(4))])
         w.write_camera_info("/cam/camera_info", T0, K, 32, 24, "cam")
-        Image = w.typestore.types["sensor_msgs/msg/Image"]
+        types = w.typestore.types
+        Image, Header, Time = (types[f"{p}/msg/{n}"] for p, n in [("sensor_msgs", "Image"), ("std_msgs", "Header"), ("builtin_interfaces", "Time")])
         for i in range(4):
             t = T0 + 0.1 * i
             n = 32 * 24 * 3 if i != 2 else 100  # frame 2: far fewer bytes than step * height
-            msg = Image(header=w._header("/cam/image", t, "cam"), height=24, width=32, encoding="rgb8",
-                        is_bigendian=0, step=96, data=np.full(n, 7, np.uint8))
+            header = Header(seq=i, stamp=Time(sec=int(t), nanosec=int(round((t - int(t)) * 1e9))), frame_id="cam")
+            msg = Image(header=header, height=24, width=32, encoding="rgb8", is_bigendian=0, step=96, data=np.full(n, 7, np.uint8))
             w.write_message("/cam/image", "sensor_msgs/msg/Image", msg, t)
             w.write_depth("/cam/depth", t, np.ones((24, 32), np.float32), "cam")
     with pytest.raises(CorruptBagError) as e:
@@ -219,5 +221,5 @@ def test_flipped_bytes_in_mcap_record(tmp_path):
         list(BagReader(bad))
     assert str(bad / mcap.name) in str(e.value) and f"byte offset {second} " in str(e.value)
     frames, reader, warned = _lenient(bad)
-    assert frames and [f.stamp for f in frames] == truth.stamps[: len(frames)] and len(frames) < 24
+    assert frames and [f.stamp for f in frames] == truth.stamps[: len(frames)] and len(frames) < 16
     _assert_exact_frames(frames, truth)

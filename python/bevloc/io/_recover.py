@@ -34,6 +34,7 @@ class Damage(Exception):
         self.offset = offset
         self.reason = reason
         self.messages_before = messages_before
+        self.file = ""  #: set by the caller that knows which file was scanned
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,16 @@ class ScanMessage:
     data: bytes  #: serialized payload (ROS1 or CDR)
     offset: int  #: byte offset of the record (of its chunk, for chunked records)
     index: int  #: 0-based position among the messages of the file
+
+
+def _check_magic(head: bytes, magic: bytes, what: str) -> None:
+    if head == magic:
+        return
+    if not head:
+        raise Damage(0, "the file is empty", 0)
+    if magic.startswith(head):
+        raise Damage(0, f"the file ends inside the {what} magic (truncated)", 0)
+    raise Damage(0, f"not a {what}: bad magic bytes", 0)
 
 
 def _normalize(msgtype: str) -> str:
@@ -143,8 +154,7 @@ def scan_ros1(path: Path) -> Iterator[ScanConnection | ScanMessage]:
     count = 0
     conns: dict[int, ScanConnection] = {}
     with path.open("rb") as f:
-        if f.read(len(_ROS1_MAGIC)) != _ROS1_MAGIC:
-            raise Damage(0, "not a ROS1 bag (bad '#ROSBAG V2.0' magic)", 0)
+        _check_magic(f.read(len(_ROS1_MAGIC)), _ROS1_MAGIC, "ROS1 bag ('#ROSBAG V2.0')")
         index_pos = None
         while True:
             where = f.tell()
@@ -239,8 +249,7 @@ def scan_mcap(path: Path) -> Iterator[ScanConnection | ScanMessage]:
     conns: dict[int, ScanConnection] = {}
     count = 0
     with path.open("rb") as f:
-        if f.read(8) != _MCAP_MAGIC:
-            raise Damage(0, "not an MCAP file (bad magic)", 0)
+        _check_magic(f.read(8), _MCAP_MAGIC, "MCAP file")
         while True:
             where = f.tell()
             head = f.read(9)

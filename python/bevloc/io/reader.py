@@ -164,10 +164,9 @@ class BagReader:
 
     def _extrinsics(self, override: np.ndarray | None) -> np.ndarray:
         if override is not None:
-            T = as_transform(override, "T_base_cam")
             if np.asarray(override).shape != (4, 4):
                 raise ShapeError(f"T_base_cam: expected shape (4, 4), got {np.asarray(override).shape}")
-            return T
+            return as_transform(override, "T_base_cam")
         cam = self.camera_frame or (self.camera.frame_id if self.camera else "")
         if self.topics.tf_static is None:
             raise TransformNotFoundError(

@@ -101,6 +101,7 @@ class BagSource:
         self.damage: CorruptBagError | None = None  #: the error lenient mode swallowed
         self.recovering = False  #: True when messages come from the scanner (index unusable)
         self._any: AnyReader | None = None
+        self._cache: dict[bool, Damage | None] = {}
         self.topics: dict[str, str] = {}  #: topic -> message type
         self.counts: dict[str, int] = {}  #: topic -> message count (intact part when recovering)
         self.start_ns = 0
@@ -119,56 +120,58 @@ class BagSource:
                 self.start_ns, self.end_ns = reader.start_time, reader.end_time
 
     # ------------------------------------------------------------------ damage
-    def _scan(self) -> Iterator[ScanConnection | ScanMessage]:
-        for p in self.paths:
-            if self.kind == "ros1":
-                yield from scan_ros1(p)
-            elif self.kind == "mcap":
-                files = sorted(p.glob("*.mcap"))
-                if not files:
-                    raise Damage(0, f"no .mcap file in {p}", 0)
-                for f in files:
-                    yield from scan_mcap(f)
-            else:
-                raise Damage(0, "sqlite3 storage cannot be scanned record by record", 0)
-
-    def _locate(self, deserialize: bool) -> tuple[Damage | None, str]:
-        """First damaged record (structure, and optionally payload deserialization) and its file."""
-        store = _ScanTypestore(self.kind)
-        current = self.paths[0]
-        try:
-            for item in self._scan():
-                if isinstance(item, ScanConnection):
-                    store.add(item)
-                elif deserialize:
-                    try:
-                        store.deserialize(item)
-                    except Exception as err:  # noqa: BLE001 - any failure here is damage
-                        return Damage(item.offset, f"message #{item.index} on {item.connection.topic} does not deserialize ({type(err).__name__}: {err})", item.index), str(current)
-        except Damage as d:
-            return d, self._damaged_file(d)
-        return None, str(current)
-
-    def _damaged_file(self, d: Damage) -> str:
+    def _files(self) -> list[Path]:
+        """The storage files in reading order."""
+        if self.kind == "ros1":
+            return list(self.paths)
         if self.kind == "mcap":
             files = sorted(self.paths[0].glob("*.mcap"))
-            return str(files[0]) if files else self.name
-        for p in self.paths:  # first split file whose own scan fails
+            if not files:
+                raise CorruptBagError(f"{self.paths[0]}: metadata.yaml names mcap storage but there is no .mcap file")
+            return files
+        raise CorruptBagError(f"{self.name}: sqlite3 storage cannot be scanned record by record")
+
+    def _scan(self) -> Iterator[ScanConnection | ScanMessage]:
+        """Scanner items of every storage file; a ``Damage`` carries ``.file``."""
+        for f in self._files():
             try:
-                for _ in scan_ros1(p):
-                    pass
-            except Damage:
-                return str(p)
-        return self.name
+                yield from (scan_ros1(f) if self.kind == "ros1" else scan_mcap(f))
+            except Damage as d:
+                d.file = str(f)
+                raise
+
+    def _locate(self, deserialize: bool) -> Damage | None:
+        """First damaged record (structure, and optionally payload deserialization); cached."""
+        if deserialize not in self._cache:
+            self._cache[deserialize] = self._locate_uncached(deserialize)
+        return self._cache[deserialize]
+
+    def _locate_uncached(self, deserialize: bool) -> Damage | None:
+        store = _ScanTypestore(self.kind)
+        for f in self._files():
+            try:
+                for item in scan_ros1(f) if self.kind == "ros1" else scan_mcap(f):
+                    if isinstance(item, ScanConnection):
+                        store.add(item)
+                    elif deserialize:
+                        try:
+                            store.deserialize(item)
+                        except Exception as err:  # noqa: BLE001 - any failure here is damage
+                            reason = f"message on {item.connection.topic} does not deserialize ({type(err).__name__}: {err})"
+                            raise Damage(item.offset, reason, item.index) from None
+            except Damage as d:
+                d.file = str(f)
+                return d
+        return None
 
     def _error(self, err: BaseException, where: str) -> CorruptBagError:
         if self.kind == "sqlite3":
             return CorruptBagError(f"{self.name}: damaged sqlite3 bag {where} ({type(err).__name__}: {err})")
-        d, file = self._locate(deserialize=True)
+        d = self._locate(deserialize=True)
         if d is None:
             return CorruptBagError(f"{self.name}: unreadable bag {where} ({type(err).__name__}: {err})")
         return CorruptBagError(
-            f"{file}: corrupt or truncated bag at byte offset {d.offset} (message index "
+            f"{d.file}: corrupt or truncated bag at byte offset {d.offset} (message index "
             f"{d.messages_before} in file order): {d.reason}; rosbags: {err}"
         )
 
