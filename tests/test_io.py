@@ -114,9 +114,9 @@ def test_depth_16uc1_and_compressed(tmp_path, ros2):
             np.testing.assert_array_equal(np.isnan(f.depth), nan)
             if enc == "16UC1":  # millimetres: exact to the rounding of the mm
                 np.testing.assert_array_equal(f.depth[~nan], np.rint(d[~nan].astype(np.float64) * 1000).astype(np.float32) * np.float32(1e-3))
-            else:  # image_transport inverse-depth quantisation: relative error grows with depth
-                rel = np.abs(f.depth[~nan] - d[~nan]) / d[~nan]
-                assert rel.max() < 0.01 * d[~nan].max() / 10 + 1e-3
+            else:  # image_transport inverse-depth quantisation (A = 100 * 101): |dd| <= d^2 / 2A
+                err = np.abs(f.depth[~nan] - d[~nan])
+                assert np.all(err <= d[~nan] ** 2 / (2 * 100 * 101) * 1.02 + 1e-5), err.max()
 
 
 def test_step_padding_and_endianness(tmp_path):
