@@ -15,6 +15,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("bevloc.demo", "lift a generated RGB-D frame to a BEV and write pictures of it"),
     "inspect": ("bevloc.io.cli", "list a bag's topics and the camera, extrinsics and topics bevloc reads from it"),
+    "localize": ("bevloc.localize.cli", "localize a bag in an aerial map (writes trajectory.tum/.csv/.png, summary.json)"),
 }
 
 

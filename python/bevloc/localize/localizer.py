@@ -1,0 +1,87 @@
+"""``Localizer``: one frame in, one fused pose out — the loop a robot runs, and the CLI's core.
+
+Per frame: the odometry increment (the bag's odometry, else the built-in RGB-D visual odometry)
+becomes a keyframe of the GTSAM graph together with any GPS fix the schedule allows; the frame is
+added to the local BEV; at the registration rate the matcher registers the BEV around the current
+estimate (never the ground truth), and the graph gates and adds the registration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..fusion import FusionConfig, FusionGraph
+from ..io.frame import Frame
+from ..maps import AerialMap
+from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
+from ..types import Estimate, Registration
+
+__all__ = ["LocalizerConfig", "Localizer", "StepResult"]
+
+
+@dataclass(frozen=True)
+class LocalizerConfig:
+    """What the localizer runs: the classical registration and the fusion."""
+
+    classical: ClassicalConfig = field(default_factory=ClassicalConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    min_window_frames: int = 3  #: frames in the local BEV before the first registration
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one ``step`` produced."""
+
+    estimate: Estimate | None  #: fused pose (None until the initial pose is known)
+    registration: Registration | None  #: the registration tried at this frame, if any
+    registration_status: str | None  #: "ok" or why the matcher/gate refused it
+    odom: np.ndarray  #: (3,) the odometry pose used (bag's or visual odometry's)
+    vo_fallback: bool = False  #: True when visual odometry fell back to constant velocity
+
+
+class Localizer:
+    """``Localizer(config, aerial_map)``; call ``step(frame)`` for each frame in time order."""
+
+    def __init__(self, config: LocalizerConfig, aerial_map: AerialMap) -> None:
+        self.config = config
+        self.map = aerial_map
+        self.graph = FusionGraph(config.fusion, to_world=self._to_world)
+        self.bev = LocalBev(config.classical)
+        self.matcher = ClassicalMatcher(aerial_map, config.classical)
+        self._vo = None
+
+    def _to_world(self, lat: float, lon: float) -> np.ndarray:
+        return self.map.latlon_to_world(lat, lon).reshape(-1)[:2]
+
+    def _odometry(self, frame: Frame) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, bool]:
+        if frame.odom is not None:
+            return frame.odom, frame.odom_covariance, None, False
+        if self._vo is None:
+            from ..vo import RgbdOdometry
+
+            self._vo = RgbdOdometry(frame.K, frame.T_base_cam)
+        step = self._vo.step(frame.stamp, frame.rgb, frame.depth)
+        return step.odom, None, step.increment_covariance, bool(step.fallback)
+
+    def step(self, frame: Frame) -> StepResult:
+        odom, odom_cov, inc_cov, fallback = self._odometry(frame)
+        key = self.graph.add_frame(frame.stamp, odom, odom_covariance=odom_cov, gps=frame.gps, increment_covariance=inc_cov)
+        self.bev.add(frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
+        if key is None:
+            return StepResult(None, None, None, odom, fallback)
+        reg = status = None
+        if len(self.bev) >= self.config.min_window_frames and self.graph.registration_due(frame.stamp):
+            prior = self.graph.estimate()
+            colour, weight = self.bev.render()
+            if self.map.contains(np.array([[prior.x, prior.y]]))[0]:
+                reg = self.matcher.register(frame.stamp, colour, weight, np.array([prior.x, prior.y]), prior.yaw)
+            else:
+                reg = self.matcher._rejected(frame.stamp, np.array([prior.x, prior.y]), prior.yaw, "estimate outside the map")
+            status = self.graph.add_registration(reg).reason
+        return StepResult(self.graph.estimate(), reg, status, odom, fallback)
+
+    def smooth(self) -> list[Estimate]:
+        """The batch (Levenberg-Marquardt) result over every keyframe so far."""
+        return self.graph.smooth(covariances=False)
