@@ -1,0 +1,160 @@
+//! Deterministic procedural noise keyed on world position (stable across frames and runs).
+//!
+//! Value noise on an integer lattice: a hash of the lattice corner gives a value in `[0, 1)`,
+//! interpolated with a quintic fade. `fbm2`/`fbm3` sum octaves and take a pixel *footprint*
+//! (metres covered by one pixel at the hit point): octaves whose wavelength is shorter than about
+//! two footprints are faded out, so distant surfaces turn smooth instead of sparkling.
+
+/// A 32-bit integer hash with good avalanche (the "lowbias32" finaliser).
+#[inline]
+fn hash32(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb_352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846c_a68b);
+    x ^= x >> 16;
+    x
+}
+
+#[inline]
+fn lattice2(ix: i32, iy: i32, seed: u32) -> f32 {
+    let h = hash32((ix as u32).wrapping_mul(0x9e37_79b1) ^ hash32((iy as u32) ^ seed.wrapping_mul(0x85eb_ca77)));
+    (h >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
+#[inline]
+fn lattice3(ix: i32, iy: i32, iz: i32, seed: u32) -> f32 {
+    let h = hash32(
+        (ix as u32).wrapping_mul(0x9e37_79b1)
+            ^ hash32((iy as u32).wrapping_mul(0x85eb_ca77) ^ hash32((iz as u32) ^ seed.wrapping_mul(0xc2b2_ae3d))),
+    );
+    (h >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
+#[inline]
+fn fade(t: f32) -> f32 {
+    t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+}
+
+#[inline]
+fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    a + (b - a) * t
+}
+
+/// 2-D value noise in `[0, 1)`, one lattice cell per unit.
+pub fn value2(x: f64, y: f64, seed: u32) -> f32 {
+    let fx = x.floor();
+    let fy = y.floor();
+    let (ix, iy) = (fx as i64 as i32, fy as i64 as i32);
+    let tx = fade((x - fx) as f32);
+    let ty = fade((y - fy) as f32);
+    let v00 = lattice2(ix, iy, seed);
+    let v10 = lattice2(ix.wrapping_add(1), iy, seed);
+    let v01 = lattice2(ix, iy.wrapping_add(1), seed);
+    let v11 = lattice2(ix.wrapping_add(1), iy.wrapping_add(1), seed);
+    lerp(lerp(v00, v10, tx), lerp(v01, v11, tx), ty)
+}
+
+/// 3-D value noise in `[0, 1)`, one lattice cell per unit.
+pub fn value3(x: f64, y: f64, z: f64, seed: u32) -> f32 {
+    let (fx, fy, fz) = (x.floor(), y.floor(), z.floor());
+    let (ix, iy, iz) = (fx as i64 as i32, fy as i64 as i32, fz as i64 as i32);
+    let tx = fade((x - fx) as f32);
+    let ty = fade((y - fy) as f32);
+    let tz = fade((z - fz) as f32);
+    let (jx, jy, jz) = (ix.wrapping_add(1), iy.wrapping_add(1), iz.wrapping_add(1));
+    let a = lerp(lerp(lattice3(ix, iy, iz, seed), lattice3(jx, iy, iz, seed), tx), lerp(lattice3(ix, jy, iz, seed), lattice3(jx, jy, iz, seed), tx), ty);
+    let b = lerp(lerp(lattice3(ix, iy, jz, seed), lattice3(jx, iy, jz, seed), tx), lerp(lattice3(ix, jy, jz, seed), lattice3(jx, jy, jz, seed), tx), ty);
+    lerp(a, b, tz)
+}
+
+/// Weight of an octave of wavelength `wavelength` seen with pixel footprint `footprint` (both in
+/// metres): 1 while the octave is well resolved, fading to 0 below two pixels per wavelength.
+#[inline]
+pub fn octave_weight(wavelength: f64, footprint: f64) -> f32 {
+    let pixels_per_wave = wavelength / footprint.max(1e-9);
+    ((pixels_per_wave - 2.0) / 2.0).clamp(0.0, 1.0) as f32
+}
+
+/// Zero-mean 2-D fractal noise (roughly in `[-0.5, 0.5]`), base wavelength `wavelength` metres,
+/// `octaves` octaves each half the previous wavelength and amplitude, faded by `footprint`.
+pub fn fbm2(x: f64, y: f64, wavelength: f64, octaves: u32, footprint: f64, seed: u32) -> f32 {
+    let mut sum = 0.0f32;
+    let mut norm = 0.0f32;
+    let mut amp = 1.0f32;
+    let mut wl = wavelength;
+    for o in 0..octaves {
+        let w = octave_weight(wl, footprint);
+        if w > 0.0 {
+            sum += amp * w * (value2(x / wl, y / wl, seed.wrapping_add(o * 1013)) - 0.5);
+        }
+        norm += amp;
+        amp *= 0.5;
+        wl *= 0.5;
+    }
+    if norm > 0.0 {
+        sum / norm * 2.0
+    } else {
+        0.0
+    }
+}
+
+/// Zero-mean 3-D fractal noise, like [`fbm2`].
+pub fn fbm3(x: f64, y: f64, z: f64, wavelength: f64, octaves: u32, footprint: f64, seed: u32) -> f32 {
+    let mut sum = 0.0f32;
+    let mut norm = 0.0f32;
+    let mut amp = 1.0f32;
+    let mut wl = wavelength;
+    for o in 0..octaves {
+        let w = octave_weight(wl, footprint);
+        if w > 0.0 {
+            sum += amp * w * (value3(x / wl, y / wl, z / wl, seed.wrapping_add(o * 1013)) - 0.5);
+        }
+        norm += amp;
+        amp *= 0.5;
+        wl *= 0.5;
+    }
+    if norm > 0.0 {
+        sum / norm * 2.0
+    } else {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn value_noise_is_deterministic_bounded_and_continuous() {
+        for i in 0..2000 {
+            let x = i as f64 * 0.37 - 300.0;
+            let y = i as f64 * -0.91 + 17.0;
+            let v = value2(x, y, 7);
+            assert!((0.0..1.0).contains(&v));
+            assert_eq!(v, value2(x, y, 7));
+            let w = value3(x, y, 0.5 * x, 3);
+            assert!((0.0..1.0).contains(&w));
+            // Continuity: a tiny step changes the value a little.
+            assert!((value2(x + 1e-6, y, 7) - v).abs() < 1e-3);
+        }
+        // Lattice points take the hashed value; different seeds decorrelate.
+        assert_ne!(value2(3.0, 4.0, 1), value2(3.0, 4.0, 2));
+    }
+
+    #[test]
+    fn fbm_fades_with_footprint() {
+        let mut var_near = 0.0f32;
+        for i in 0..500 {
+            let x = i as f64 * 0.173;
+            let near = fbm2(x, 2.0 * x, 1.0, 4, 0.01, 5);
+            assert!(near.abs() <= 1.0);
+            var_near += near * near;
+            // A footprint far larger than the base wavelength removes all detail.
+            assert_eq!(fbm2(x, 2.0 * x, 1.0, 4, 10.0, 5), 0.0);
+        }
+        assert!(var_near > 1.0, "fbm should vary, var sum {var_near}");
+        assert_eq!(octave_weight(1.0, 0.1), 1.0);
+        assert_eq!(octave_weight(1.0, 1.0), 0.0);
+    }
+}
