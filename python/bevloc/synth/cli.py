@@ -1,0 +1,45 @@
+"""``bevloc synth OUT_DIR``: generate a synthetic world with its bags, map and splits."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("out_dir", metavar="OUT_DIR", help="output folder (created)")
+    p.add_argument("--preset", choices=("small", "standard"), default="small",
+                   help="small: one short trajectory in a 200 m world (seconds); standard: the "
+                        "benchmark set (1 km world, 15/2/3 trajectories + a held-out world)")
+    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--world-size", type=float, default=None, metavar="M", help="world edge length, m")
+    p.add_argument("--trajectories", type=int, default=None, metavar="N",
+                   help="number of TRAINING trajectories (val/test keep the preset's counts)")
+    p.add_argument("--frames", type=int, default=None, metavar="N", help="images per trajectory")
+    p.add_argument("--ros2", action="store_true", help="write ROS2 mcap bags instead of ROS1 .bag")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from .config import preset
+    from .pipeline import generate
+
+    cfg = preset(args.preset, seed=args.seed, ros2=args.ros2)
+    if args.world_size is not None:
+        cfg = replace(cfg, world=replace(cfg.world, size=args.world_size))
+    if args.trajectories is not None or args.frames is not None:
+        sp = cfg.splits
+        cfg = replace(cfg, splits=replace(sp, train=sp.train if args.trajectories is None else args.trajectories,
+                                          frames=sp.frames if args.frames is None else args.frames))
+    path = generate(cfg, args.out_dir, progress=not args.no_progress)
+    doc = json.loads(path.read_text())
+    worlds = [doc["world"]] + ([doc["heldout"]] if "heldout" in doc else [])
+    n = sum(len(w["trajectories"]) for w in worlds)
+    print(f"wrote {n} trajectories and {len(worlds)} map(s) to {args.out_dir} in {doc['generation_s']} s "
+          f"({doc['disk_bytes'] / 1e6:.1f} MB); splits: {path}")
+    if "test_vs_train" in doc["world"]["overlap"]:
+        print(f"test poses within {doc['world']['overlap']['radius_m']} m of a train pose: "
+              f"{100 * doc['world']['overlap']['test_vs_train']:.2f} %")
+    return 0
