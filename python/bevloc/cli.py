@@ -15,6 +15,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("bevloc.demo", "lift a generated RGB-D frame to a BEV and write pictures of it"),
     "inspect": ("bevloc.io.cli", "list a bag's topics and the camera, extrinsics and topics bevloc reads from it"),
+    "synth": ("bevloc.synth.cli", "generate a synthetic off-road world: bags, ground truth, aerial map and splits"),
 }
 
 
