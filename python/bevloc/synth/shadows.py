@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .objects import BUILDING, ELLIPSOID, TREE
+from .objects import BUILDING, TREE
 
 __all__ = ["sun_vector", "occluders", "cast_shadow"]
 

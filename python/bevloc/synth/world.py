@@ -9,12 +9,13 @@ between the ground day (0) and the full gap (1).
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from .config import SynthConfig
-from .objects import BUILDING, ELLIPSOID, TREE, TreeStats, place_objects, tree_statistics
+from .objects import ELLIPSOID, TREE, TreeStats, place_objects, tree_statistics
 from .shadows import cast_shadow, sun_vector
 from .terrain import fbm, make_height, raster_shape
 from .textures import NaipWindow, load_naip_window, paint_albedo, season_shift
@@ -68,8 +69,6 @@ def _forest(rng: np.random.Generator, size: float, fraction: float, water: np.nd
     noise = fbm(rng, (n, n), scale_px=30.0, octaves=4)
     q = np.quantile(noise, 1.0 - fraction)
     f = np.clip((noise - q) / 0.12 + 0.5, 0, 1)
-    import cv2
-
     w = cv2.resize(water, (n, n), interpolation=cv2.INTER_LINEAR)
     return (f * (1 - np.clip(w * 2, 0, 1))).astype(np.float32)
 
@@ -106,8 +105,6 @@ def build_world(cfg: SynthConfig) -> World:
     naip_g = load_naip_window(w.naip_year, w.size, cfg.seed)
     naip_m = _blend_naip(naip_g, load_naip_window(g.naip_year, w.size, cfg.seed, layout_year=w.naip_year), g.strength)
     forest = _forest(rng[2], w.size, w.forest_fraction, naip_g.water)
-    import cv2
-
     water = cv2.resize(naip_g.water, forest.shape[::-1], interpolation=cv2.INTER_LINEAR)
     roads = [p for p, k in zip(net.polylines, net.kind) if k == ROAD]
     road_xy = np.concatenate(roads) if roads else np.zeros((0, 2))

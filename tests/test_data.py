@@ -1,0 +1,99 @@
+"""bevloc.data: the cached torch dataset over a small synthetic world."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from bevloc import _core
+from bevloc.errors import ConfigError
+
+pytestmark = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="bevloc._core.Scene (synth-render) not built")
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory) -> Path:
+    from bevloc.synth import preset
+    from bevloc.synth.pipeline import generate
+
+    out = tmp_path_factory.mktemp("data") / "w"
+    cfg = preset("small")
+    generate(replace(cfg, splits=replace(cfg.splits, frames=16)), out, progress=False)
+    return out
+
+
+def _config():
+    from bevloc.data import SampleConfig
+
+    return SampleConfig(window=4, crop_size=96, cell_size=32, chip_size=32)
+
+
+def test_sample_contents_match_the_bag(world: Path):
+    from bevloc.data import SynthDataset, read_tum
+    from bevloc.io import BagReader
+
+    ds = SynthDataset(world, "train", config=_config())
+    assert len(ds) == 16 - 3
+    s = ds[2]
+    assert s["rgb"].shape == (4, 384, 512, 3) and s["rgb"].dtype == torch.uint8
+    assert s["depth"].shape == (4, 384, 512) and s["depth"].dtype == torch.float32
+    with BagReader(world / "train_00.bag") as r:
+        frames = [f for f in r][2:6]
+    for k, f in enumerate(frames):
+        np.testing.assert_array_equal(s["rgb"][k].numpy(), f.rgb)
+        np.testing.assert_allclose(s["depth"][k].numpy(), f.depth, atol=5e-4, equal_nan=True)
+        np.testing.assert_allclose(s["odom"][k].numpy(), f.odom, atol=1e-9)
+    _, gt = read_tum(world / "train_00.gt.tum")
+    np.testing.assert_allclose(s["gt"].numpy(), gt[2:6])
+    assert s["cells"].shape == (9, 32, 32, 3) and s["cell_centers"].shape == (9, 2)
+    c = s["cell_centers"][s["positive_cell"]].numpy()
+    assert np.hypot(*(c - gt[5, :2])) <= 32 * 0.3 * np.sqrt(0.5) + 1e-6  # the GT lies in that cell
+    assert s["crop"].shape == (96, 96, 3) and s["chip"].shape == (32, 32, 3)
+    np.testing.assert_allclose(s["odom_rel"][-1].numpy(), 0.0)
+
+
+def test_cache_is_reused(world: Path, monkeypatch):
+    import bevloc.io
+
+    from bevloc.data import SynthDataset
+
+    SynthDataset(world, "train", config=_config())  # builds (or finds) the cache
+
+    def boom(*a, **k):
+        raise AssertionError("the bag was decoded again")
+
+    monkeypatch.setattr(bevloc.io, "BagReader", boom)
+    ds = SynthDataset(world, "train", config=_config())
+    assert (world / ".cache" / "world" / "train_00" / "rgb.u8").is_file()
+    assert ds[0]["rgb"].shape[0] == 4
+
+
+def test_loader_with_two_workers(world: Path):
+    from torch.utils.data import DataLoader
+
+    from bevloc.data import SynthDataset
+
+    ds = SynthDataset(world, "train", config=_config())
+    ref = [ds[i]["gt"] for i in range(len(ds))]
+    dl = DataLoader(ds, batch_size=3, num_workers=2, shuffle=False)
+    got = torch.cat([b["gt"] for b in dl])
+    torch.testing.assert_close(got, torch.stack(ref))
+    b = next(iter(dl))
+    assert b["cells"].shape == (3, 9, 32, 32, 3)
+
+
+def test_bad_arguments(world: Path):
+    from bevloc.data import SampleConfig, SynthDataset
+
+    with pytest.raises(ConfigError, match="split"):
+        SynthDataset(world, "everything")
+    with pytest.raises(ConfigError, match="no 'test' trajectories"):
+        SynthDataset(world, "test")
+    with pytest.raises(ConfigError, match="window"):
+        SynthDataset(world, "train", config=SampleConfig(window=40))
+    with pytest.raises(ConfigError, match="cell_size"):
+        SampleConfig(crop_size=16, cell_size=32)
