@@ -22,7 +22,8 @@ def world(tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("data") / "w"
     cfg = preset("small")
-    generate(replace(cfg, splits=replace(cfg.splits, frames=16)), out, progress=False)
+    cfg = replace(cfg, camera=replace(cfg.camera, width=160, height=120), splits=replace(cfg.splits, frames=16))
+    generate(cfg, out, progress=False)
     return out
 
 
@@ -39,8 +40,8 @@ def test_sample_contents_match_the_bag(world: Path):
     ds = SynthDataset(world, "train", config=_config())
     assert len(ds) == 16 - 3
     s = ds[2]
-    assert s["rgb"].shape == (4, 384, 512, 3) and s["rgb"].dtype == torch.uint8
-    assert s["depth"].shape == (4, 384, 512) and s["depth"].dtype == torch.float32
+    assert s["rgb"].shape == (4, 120, 160, 3) and s["rgb"].dtype == torch.uint8
+    assert s["depth"].shape == (4, 120, 160) and s["depth"].dtype == torch.float32
     with BagReader(world / "train_00.bag") as r:
         frames = [f for f in r][2:6]
     for k, f in enumerate(frames):

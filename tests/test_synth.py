@@ -204,6 +204,12 @@ def test_splits_overlap_below_five_percent():
 
 
 # ---------------------------------------------------------------- end to end (needs the renderer)
+def _tiny():
+    """The small preset with a 160 x 120 camera and 20 frames (fast tests)."""
+    cfg = preset("small")
+    return replace(cfg, camera=replace(cfg.camera, width=160, height=120), splits=replace(cfg.splits, frames=20))
+
+
 @pytest.fixture(scope="module")
 def small_world(tmp_path_factory) -> Path:
     if not hasattr(_core, "Scene"):
@@ -211,7 +217,7 @@ def small_world(tmp_path_factory) -> Path:
     from bevloc.synth.pipeline import generate
 
     out = tmp_path_factory.mktemp("synth") / "small"
-    generate(replace(preset("small"), splits=replace(preset("small").splits, frames=20)), out, progress=False)
+    generate(_tiny(), out, progress=False)
     return out
 
 
@@ -233,7 +239,7 @@ def test_small_world_files_and_bag_contents(small_world: Path):
     top = TopicConfig()
     assert types[top.image] == "sensor_msgs/msg/CompressedImage"
     assert types[top.depth] == "sensor_msgs/msg/Image" and types[top.gps] == "sensor_msgs/msg/NavSatFix"
-    cfg = preset("small")
+    cfg = _tiny()
     K = s21_intrinsics(cfg.camera.width, cfg.camera.height)
     stamps, gt = np.loadtxt(small_world / f"{name}.gt.tum")[:, 0], np.loadtxt(small_world / f"{name}.gt.tum")
     with BagReader(bag) as r:
@@ -259,7 +265,7 @@ def test_small_world_files_and_bag_contents(small_world: Path):
 def test_generation_is_deterministic(small_world: Path, tmp_path: Path):
     from bevloc.synth.pipeline import generate
 
-    generate(replace(preset("small"), splits=replace(preset("small").splits, frames=20)), tmp_path, progress=False)
+    generate(_tiny(), tmp_path, progress=False)
     for f in ("train_00.gt.tum", "map.png"):
         assert (tmp_path / f).read_bytes() == (small_world / f).read_bytes(), f
     from bevloc.io import BagReader

@@ -127,7 +127,7 @@ class SplitConfig:
     val: int = 2  #: validation trajectories (2)
     test: int = 3  #: test trajectories (3)
     heldout_test: int = 3  #: test trajectories in the held-out world (0 = no held-out world)
-    frames: int = 300  #: images per trajectory (10 Hz -> 30 s)
+    frames: int = 200  #: images per trajectory (10 Hz -> 20 s; sized for the 20 min budget)
     overlap_radius: float = 5.0  #: a test pose "overlaps" when a train pose is this close, m
     max_overlap: float = 0.05  #: required test-vs-train overlap fraction (paper: < 5 %)
 
@@ -180,7 +180,7 @@ class SynthConfig:
 def _small() -> SynthConfig:
     return SynthConfig(
         world=WorldConfig(size=200.0, trail_nodes_per_km2=150.0, buildings=25),
-        splits=SplitConfig(train=1, val=0, test=0, heldout_test=0, frames=40),
+        splits=SplitConfig(train=1, val=0, test=0, heldout_test=0, frames=30),
     )
 
 

@@ -132,4 +132,4 @@ def make_scene(world: World, day: Day):
     w = world.config.world
     return _core.Scene(world.height, w.height_res, day.albedo, w.albedo_res, day.objects,
                        sky=SKY, sun_dir=day.sun.astype(np.float64), ambient=0.35,
-                       shadow=day.shadow)
+                       shadow=day.shadow, shadow_res=w.shadow_res)
