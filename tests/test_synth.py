@@ -274,3 +274,33 @@ def test_generation_is_deterministic(small_world: Path, tmp_path: Path):
         for fa, fb in zip(a, b):
             np.testing.assert_array_equal(fa.rgb, fb.rgb)
             np.testing.assert_array_equal(fa.depth, fb.depth)
+
+
+def test_cli_maps_options_to_the_config(tmp_path: Path, capsys, monkeypatch):
+    import argparse
+
+    import bevloc.synth.pipeline as pipeline
+    from bevloc.synth import cli
+
+    seen = {}
+
+    def fake_generate(cfg, out_dir, progress=True):  # records the config; the pipeline is tested above
+        seen["cfg"], seen["progress"] = cfg, progress
+        out = Path(out_dir)
+        out.mkdir(parents=True)
+        doc = {"generation_s": 1.0, "disk_bytes": 10, "world": {"trajectories": {"train_00": {}}, "overlap": {}}}
+        (out / "splits.json").write_text(json.dumps(doc))
+        return out / "splits.json"
+
+    monkeypatch.setattr(pipeline, "generate", fake_generate)
+    p = argparse.ArgumentParser()
+    cli.add_arguments(p)
+    args = p.parse_args([str(tmp_path / "o"), "--preset", "standard", "--seed", "3", "--world-size", "600",
+                         "--frames", "50", "--trajectories", "4", "--ros2", "--no-progress"])
+    assert cli.run(args) == 0
+    cfg = seen["cfg"]
+    assert cfg.seed == 3 and cfg.ros2 and cfg.world.size == 600.0 and not seen["progress"]
+    assert cfg.splits.frames == 50 and cfg.splits.train == 4 and cfg.splits.test == 3
+    assert "wrote 1 trajectories" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        p.parse_args([str(tmp_path), "--preset", "huge"])
