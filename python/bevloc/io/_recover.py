@@ -174,7 +174,8 @@ def scan_ros1(path: Path) -> Iterator[ScanConnection | ScanMessage]:
                     raise Damage(where, "record header lacks its 'op' code", count)
                 if dl > size - f.tell():
                     what = "index record" if index_pos is not None and where >= index_pos else "record"
-                    raise Damage(where, f"{what} (op {op[0]}) needs {dl} data bytes but the file ends at byte {size} (truncated)", count)
+                    reason = f"{what} (op {op[0]}) needs {dl} data bytes but the file ends at byte {size} (truncated)"
+                    raise Damage(where, reason, count)
                 data = f.read(dl)
                 if op[0] == 0x03:  # bag header: remember where the index starts
                     (ip,) = struct.unpack("<Q", fields.get("index_pos", b"\0" * 8)[:8].ljust(8, b"\0"))

@@ -12,7 +12,8 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", nargs="+", help="ROS1 .bag file(s) of one recording, or a ROS2 bag directory")
     for role in ("image", "camera_info", "depth", "odometry", "gps", "tf_static"):
-        parser.add_argument(f"--{role.replace('_', '-')}", dest=role, default=None, help=f"{role} topic (default: TartanDrive 2.0's, else auto-detected)")
+        parser.add_argument(f"--{role.replace('_', '-')}", dest=role, default=None,
+                            help=f"{role} topic (default: TartanDrive 2.0's, else auto-detected)")
     parser.add_argument("--base-frame", default=None, help="robot base frame id (default: base_link)")
     parser.add_argument("--lenient", action="store_true", help="summarise the intact part of a damaged bag")
 

@@ -116,7 +116,9 @@ class BagReader:
         use_projection: bool | None = None,
         resize_depth: bool = True,
     ) -> None:
-        for name, v in (("sync_tolerance", sync_tolerance), ("odom_max_gap", odom_max_gap), ("gps_max_gap", gps_max_gap), ("gps_window", gps_window)):
+        seconds = {"sync_tolerance": sync_tolerance, "odom_max_gap": odom_max_gap, "gps_max_gap": gps_max_gap,
+                   "gps_window": gps_window}
+        for name, v in seconds.items():
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"{name}: expected a finite number >= 0 (seconds), got {v!r}")
         if int(max_pending) < 1:
@@ -253,12 +255,19 @@ class BagReader:
             return None
         if depth.shape != rgb.shape[:2] and self.resize_depth and _same_aspect(depth.shape, rgb.shape[:2]):
             depth = cv2.resize(depth, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_NEAREST)
-        if depth.shape != rgb.shape[:2]:
-            raise ShapeError(f"{self.source.name}: depth {self.topics.depth} is {depth.shape[1]}x{depth.shape[0]} but image {self.topics.image} is {rgb.shape[1]}x{rgb.shape[0]}; depth must be registered to the colour image")
         cam = self.camera
         assert cam is not None
+        size = f"{rgb.shape[1]}x{rgb.shape[0]}"
+        if depth.shape != rgb.shape[:2]:
+            raise ShapeError(
+                f"{self.source.name}: depth {self.topics.depth} is {depth.shape[1]}x{depth.shape[0]} but image "
+                f"{self.topics.image} is {size}; depth must be registered to the colour image"
+            )
         if (cam.width, cam.height) != (rgb.shape[1], rgb.shape[0]):
-            raise ShapeError(f"{self.source.name}: camera_info {self.topics.camera_info} is {cam.width}x{cam.height} but image {self.topics.image} is {rgb.shape[1]}x{rgb.shape[0]}")
+            raise ShapeError(
+                f"{self.source.name}: camera_info {self.topics.camera_info} is {cam.width}x{cam.height} "
+                f"but image {self.topics.image} is {size}"
+            )
         o = odom.interpolate(t, self.odom_max_gap, self.sync_tolerance) if odom is not None else None
         fix = gps.at(t, self.gps_max_gap, self.gps_window) if gps is not None else None
         st.no_odometry += o is None

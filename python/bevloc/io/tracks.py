@@ -32,11 +32,12 @@ def slerp(q0: np.ndarray, q1: np.ndarray, a: float) -> np.ndarray:
     d = float(np.dot(q0, q1))
     if d < 0:
         q1, d = -q1, -d
-    if d > 0.9995:
+    th = 2.0 * float(np.arctan2(np.linalg.norm(q1 - q0), np.linalg.norm(q1 + q0)))  # stable near 0
+    if th < 1e-9:  # (nearly) equal rotations: the normalised chord is exact to rounding
         q = q0 + a * (q1 - q0)
         return q / np.linalg.norm(q)
-    th = np.arccos(min(d, 1.0))
-    return (np.sin((1 - a) * th) * q0 + np.sin(a * th) * q1) / np.sin(th)
+    q = (np.sin((1 - a) * th) * q0 + np.sin(a * th) * q1) / np.sin(th)
+    return q / np.linalg.norm(q)
 
 
 @dataclass(frozen=True)
@@ -143,7 +144,8 @@ def gps_track(msgs: Iterable[Any]) -> GpsTrack:
     """Build a ``GpsTrack`` from ``sensor_msgs/NavSatFix`` messages (any order)."""
     rows = sorted(
         (
-            (stamp_of(m), m.latitude, m.longitude, m.altitude, np.asarray(m.position_covariance, np.float64).reshape(3, 3), m.status.status)
+            (stamp_of(m), m.latitude, m.longitude, m.altitude,
+             np.asarray(m.position_covariance, np.float64).reshape(3, 3), m.status.status)
             for m in msgs
         ),
         key=lambda r: r[0],
@@ -184,7 +186,8 @@ def imu_track(msgs: Iterable[Any]) -> ImuTrack:
     if not rows:
         return ImuTrack(np.zeros((0,)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4)))
     cols = list(zip(*rows))
-    return ImuTrack(np.array(cols[0]), np.array(cols[1], np.float64), np.array(cols[2], np.float64), np.array(cols[3], np.float64), frame)
+    w, a, q = (np.array(c, np.float64) for c in cols[1:])
+    return ImuTrack(np.array(cols[0]), w, a, q, frame)
 
 
 def require(track: OdometryTrack | GpsTrack | ImuTrack, what: str) -> None:

@@ -74,6 +74,11 @@ def _matrix(a: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
     return m
 
 
+def _cov9(a: Any, name: str) -> np.ndarray:
+    """A (3, 3) covariance as the 9 row-major values of a message (zeros when None)."""
+    return np.zeros(9) if a is None else _matrix(a, (3, 3), name).ravel()
+
+
 class BagWriter:
     """Context manager writing one bag atomically.
 
@@ -506,10 +511,12 @@ class BagWriter:
             ocov[0] = -1.0
         else:
             q = _matrix(np.ravel(orientation), (4,), "orientation")
+            if np.linalg.norm(q) < 1e-12:
+                raise InvalidValueError("orientation: expected a non-zero quaternion (x, y, z, w)")
             q = q / np.linalg.norm(q)
-            ocov = np.zeros(9) if orientation_covariance is None else _matrix(orientation_covariance, (3, 3), "orientation_covariance").ravel()
-        wcov = np.zeros(9) if angular_velocity_covariance is None else _matrix(angular_velocity_covariance, (3, 3), "angular_velocity_covariance").ravel()
-        acov = np.zeros(9) if linear_acceleration_covariance is None else _matrix(linear_acceleration_covariance, (3, 3), "linear_acceleration_covariance").ravel()
+            ocov = _cov9(orientation_covariance, "orientation_covariance")
+        wcov = _cov9(angular_velocity_covariance, "angular_velocity_covariance")
+        acov = _cov9(linear_acceleration_covariance, "linear_acceleration_covariance")
         V3 = T_["geometry_msgs/msg/Vector3"]
         msg = T_["sensor_msgs/msg/Imu"](
             header=self._header(topic, stamp, frame_id),
