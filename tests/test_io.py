@@ -485,3 +485,42 @@ def test_coarser_depth_is_resampled(tmp_path):
     np.testing.assert_array_equal(f.depth, np.repeat(np.repeat(small, 2, 0), 2, 1))
     with pytest.raises(ShapeError, match="registered"):
         next(iter(BagReader(path, resize_depth=False)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    h=st.integers(1, 9),
+    w=st.integers(1, 9),
+    pad=st.integers(0, 5),
+    enc=st.sampled_from(["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "16UC1", "32FC1"]),
+    big=st.booleans(),
+    seed=st.integers(0, 2**16),
+)
+def test_raw_payload_property(h, w, pad, enc, big, seed):
+    """Any size, row padding and byte order decodes to what was laid out (no bag needed)."""
+    from types import SimpleNamespace
+
+    from bevloc.io.encodings import decode_color, decode_depth
+
+    rng = np.random.default_rng(seed)
+    if enc in ("16UC1", "32FC1"):
+        vals = rng.uniform(0.001, 60.0, (h, w)).astype(np.float32)
+        vals[rng.random((h, w)) < 0.2] = np.nan if enc == "32FC1" else 0.0
+        kind = ">" if big else "<"
+        arr = (np.nan_to_num(np.rint(vals * 1000), nan=0).astype(kind + "u2") if enc == "16UC1" else vals.astype(kind + "f4"))
+        rows = arr.view(np.uint8).reshape(h, -1)
+    else:
+        ch = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}[enc]
+        rows = rng.integers(0, 256, (h, w * ch), dtype=np.uint8)
+    data = np.hstack([rows, np.full((h, pad), 0xEE, np.uint8)]).ravel()
+    msg = SimpleNamespace(height=h, width=w, encoding=enc, step=rows.shape[1] + pad, is_bigendian=int(big), data=data)
+    if enc in ("16UC1", "32FC1"):
+        out = decode_depth(msg, "sensor_msgs/msg/Image", "/d")
+        expect = arr.astype(np.float32) * (np.float32(1e-3) if enc == "16UC1" else 1)
+        expect[expect == 0] = np.nan
+        np.testing.assert_array_equal(out, expect)
+    else:
+        out = decode_color(msg, "sensor_msgs/msg/Image", "/c")
+        px = rows.reshape(h, w, -1)
+        expect = {"rgb8": px, "bgr8": px[..., ::-1], "rgba8": px[..., :3], "bgra8": px[..., 2::-1], "mono8": np.repeat(px, 3, 2)}[enc]
+        np.testing.assert_array_equal(out, expect)

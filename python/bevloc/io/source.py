@@ -107,7 +107,7 @@ class BagSource:
         self.start_ns = 0
         self.end_ns = 0
         try:
-            reader = AnyReader(self.paths)
+            reader = self._anyreader()
             reader.open()
         except _READ_ERRORS as err:
             self._open_damaged(err)
@@ -118,6 +118,12 @@ class BagSource:
                 self.counts[c.topic] = self.counts.get(c.topic, 0) + c.msgcount
             if reader.message_count:
                 self.start_ns, self.end_ns = reader.start_time, reader.end_time
+
+    def _anyreader(self) -> AnyReader:
+        """rosbags' reader; the default typestore only serves bags without embedded definitions
+        (early rosbag2 sqlite3 recordings)."""
+        store = get_typestore(Stores.ROS1_NOETIC if self.kind == "ros1" else Stores.ROS2_HUMBLE)
+        return AnyReader(self.paths, default_typestore=store)
 
     # ------------------------------------------------------------------ damage
     def _files(self) -> list[Path]:
@@ -253,7 +259,7 @@ class BagSource:
             try:
                 self._any.close()
             finally:
-                self._any = AnyReader(self.paths)
+                self._any = self._anyreader()
                 self._any.open()
 
     def close(self) -> None:
