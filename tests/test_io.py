@@ -524,3 +524,21 @@ def test_raw_payload_property(h, w, pad, enc, big, seed):
         px = rows.reshape(h, w, -1)
         expect = {"rgb8": px, "bgr8": px[..., ::-1], "rgba8": px[..., :3], "bgra8": px[..., 2::-1], "mono8": np.repeat(px, 3, 2)}[enc]
         np.testing.assert_array_equal(out, expect)
+
+
+def test_ambiguous_optional_topic_is_reported(tmp_path, caplog):
+    truth = write_standard(tmp_path / "g.bag", n=2)
+    path = tmp_path / "two_gps.bag"
+    with BagWriter(path) as w:  # the standard streams plus two GPS topics
+        w.write_tf_static([("base_link", "cam_optical", T_BASE_CAM)])
+        for i, t in enumerate(truth.stamps):
+            w.write_camera_info("/cam/camera_info", t, K, W, H, "cam_optical")
+            w.write_image("/cam/image", t, truth.rgb[i], "cam_optical", compressed=False)
+            w.write_depth("/cam/depth", t, truth.depth[i], "cam_optical", encoding="32FC1")
+            for topic in ("/gps/a", "/gps/b"):
+                w.write_navsat(topic, t, 40.0, -80.0, 300.0)
+    with caplog.at_level(logging.WARNING, logger="bevloc.io.topics"):
+        r = BagReader(path)
+    assert r.topics.gps is None and "2 candidates (/gps/a, /gps/b)" in caplog.text
+    assert all(f.gps is None for f in r) and r.stats.no_gps == 2
+    assert next(iter(BagReader(path, topics=TopicConfig(gps="/gps/b")))).gps.latitude == 40.0

@@ -122,12 +122,17 @@ def resolve_topics(
         pick = None
         if role == "camera_info" and chosen.get("image") and config.auto_detect:
             pick = _sibling_info(str(chosen["image"]), types)
+        cands: list[str] = []
         if pick is None and config.auto_detect and (want is not None or role in config.required):
-            pick = _auto_pick(role, types, accepted, taken=set(v for v in chosen.values() if v))
+            cands = _candidates(role, types, accepted, taken={v for v in chosen.values() if v})
+            pick = cands[0] if len(cands) == 1 else None
         if pick is not None:
             log.warning("%s: %s topic %r not in the bag; using %s (%s) (auto-detected by message type)",
                            bag, role, want, pick, types[pick])
             auto.append(role)
+        elif len(cands) > 1 and role not in config.required:
+            log.warning("%s: %s topic %r not in the bag and %d candidates (%s); not using any - name one in TopicConfig",
+                        bag, role, want, len(cands), ", ".join(sorted(cands)))
         elif role in config.required:
             raise TopicNotFoundError(
                 f"{bag}: no {role} topic: {want!r} is not in the bag"
@@ -138,14 +143,14 @@ def resolve_topics(
     return ResolvedTopics(types=dict(types), auto=tuple(auto), **chosen)  # type: ignore[arg-type]
 
 
-def _auto_pick(role: str, types: Mapping[str, str], accepted: tuple[str, ...], taken: set[str]) -> str | None:
-    """The only candidate topic for ``role``; image roles are told apart by name and type."""
+def _candidates(role: str, types: Mapping[str, str], accepted: tuple[str, ...], taken: set[str]) -> list[str]:
+    """Topics that could serve ``role``; image roles are told apart by name and type."""
     cands = [t for t, ty in types.items() if ty in accepted and t not in taken]
     if role in ("image", "depth"):
         cands = [t for t in cands if (types[t] == DISPARITY_TYPE or _looks_like_depth(t, types[t])) == (role == "depth")]
         if role == "depth" and len(cands) > 1:  # prefer real depth images over disparity
             cands = [t for t in cands if types[t] != DISPARITY_TYPE] or cands
-    return cands[0] if len(cands) == 1 else None
+    return cands
 
 
 def _looks_like_depth(topic: str, msgtype: str) -> bool:
