@@ -1,9 +1,17 @@
 #!/usr/bin/env bash
-# Set up the environment (idempotent) and run the main job. Outputs go to out/quickstart/.
+# Set up the environment (idempotent) and run the main job: generate a small synthetic world with
+# one bag (once), then localize that bag in its aerial map with GPS only at the start.
+# Outputs go to out/quickstart/ (trajectory.tum/.csv/.png, summary.json, volumes/).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/env.sh"
 VENV="${BEVLOC_VENV:-$ROOT/.venv}"
 OUT="$ROOT/out/quickstart"
-mkdir -p "$OUT"
-"$VENV/bin/bevloc" demo --out "$OUT"
+WORLD="$OUT/world"
+if [ ! -f "$WORLD/splits.json" ]; then
+  "$VENV/bin/bevloc" synth "$WORLD" --preset small --seed 0
+fi
+BAG="$(ls "$WORLD"/*.bag | head -n 1)"
+"$VENV/bin/bevloc" localize "$BAG" --map "$WORLD/map.tif" --out "$OUT/localize" \
+  --gt "${BAG%.bag}.gt.tum" --gps first
+echo "[quickstart] open $OUT/localize/trajectory.png"
