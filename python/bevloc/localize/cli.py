@@ -42,6 +42,20 @@ def _odom_in_world(odom: np.ndarray, first_est: np.ndarray, first_odom: np.ndarr
     return np.column_stack([xy, odom[:, 2] + dyaw])
 
 
+def _check_explicit_topics(args: argparse.Namespace, reader) -> None:
+    """A topic named on the command line must exist: no silent auto-detected substitute."""
+    from ..errors import TopicNotFoundError
+    from ..io.topics import format_topic_table
+
+    given = {"image": args.rgb_topic, "depth": args.depth_topic, "camera_info": args.camera_info_topic,
+             "odometry": None if args.odom_topic == "none" else args.odom_topic, "gps": args.gps_topic}
+    for role, name in given.items():
+        if name is not None and getattr(reader.topics, role) != name:
+            raise TopicNotFoundError(
+                f"{args.bag}: {role} topic {name!r} is not in the bag; its topics are:\n{format_topic_table(reader.topics.types)}"
+            )
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -63,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         topics = dataclasses.replace(topics, odometry=None)
     cfg = LocalizerConfig(fusion=config_from_args(args, LocalizerConfig().fusion))
     reader = BagReader(args.bag, topics=topics)
+    _check_explicit_topics(args, reader)
     loc = Localizer(cfg, m)
     writer = TrajectoryWriter(out)
     (out / "volumes").mkdir(exist_ok=True)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import OutOfBoundsError
 from ..fusion import FusionConfig, FusionGraph
 from ..io.frame import Frame
 from ..maps import AerialMap
@@ -51,6 +52,7 @@ class Localizer:
         self.bev = LocalBev(config.classical)
         self.matcher = ClassicalMatcher(aerial_map, config.classical)
         self._vo = None
+        self._checked_start = False
 
     def _to_world(self, lat: float, lon: float) -> np.ndarray:
         return self.map.latlon_to_world(lat, lon).reshape(-1)[:2]
@@ -71,6 +73,14 @@ class Localizer:
         self.bev.add(frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
         if key is None:
             return StepResult(None, None, None, odom, fallback)
+        if not self._checked_start:
+            self._checked_start = True
+            p0 = self.graph.estimate()
+            if not self.map.contains(np.array([[p0.x, p0.y]]))[0]:
+                raise OutOfBoundsError(
+                    f"the initial pose ({p0.x:.1f}, {p0.y:.1f}) m lies outside the aerial map: {self.map.describe_bounds()} "
+                    "(wrong map for this bag, or a map in another CRS?)"
+                )
         reg = status = None
         if len(self.bev) >= self.config.min_window_frames and self.graph.registration_due(frame.stamp):
             prior = self.graph.estimate()

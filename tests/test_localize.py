@@ -1,0 +1,79 @@
+"""``bevloc localize`` end to end on a tiny synthetic world, and its bad-input errors."""
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bevloc import _core
+from bevloc.cli import main
+from bevloc.localize.outputs import read_tum
+
+pytestmark = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="the synthetic-world renderer is not built")
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory) -> Path:
+    from bevloc.synth import preset
+    from bevloc.synth.pipeline import generate
+
+    out = tmp_path_factory.mktemp("loc") / "w"
+    cfg = preset("small")
+    cfg = replace(cfg, camera=replace(cfg.camera, width=160, height=120), splits=replace(cfg.splits, frames=25))
+    generate(cfg, out, progress=False)
+    return out
+
+
+def _bag(world: Path) -> Path:
+    return sorted(world.glob("*.bag"))[0]
+
+
+def test_localize_writes_every_output(world, tmp_path, capsys):
+    bag = _bag(world)
+    gt = bag.with_suffix("").with_suffix(".gt.tum") if bag.name.endswith(".gt.tum") else Path(str(bag)[:-4] + ".gt.tum")
+    rc = main(["localize", str(bag), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--gt", str(gt), "--gps", "first"])
+    assert rc == 0
+    for f in ("trajectory.tum", "trajectory_online.tum", "trajectory.csv", "trajectory.png", "summary.json"):
+        assert (tmp_path / f).is_file(), f
+    traj = read_tum(tmp_path / "trajectory.tum")
+    online = read_tum(tmp_path / "trajectory_online.tum")
+    assert len(traj) == len(online) >= 20
+    assert np.all(np.diff(traj[:, 0]) > 0)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["frames"] == 25 and summary["mode"] == "classical"
+    m = summary["metrics_vs_ground_truth"]
+    assert math.isfinite(m["bevloc"]["ape_rmse"]) and math.isfinite(m["odometry"]["ape_rmse"])
+    # the estimate starts at the first GPS fix: within a few metres of the truth
+    gt_rows = read_tum(gt)
+    assert np.hypot(*(traj[0, 1:3] - gt_rows[0, 1:3])) < 10.0
+    rows = (tmp_path / "trajectory.csv").read_text().splitlines()
+    assert len(rows) == len(online) + 1 and rows[0].startswith("stamp,x,y,yaw")
+    assert "APE RMSE" in capsys.readouterr().out
+
+
+def test_interrupted_run_leaves_a_valid_partial_trajectory(world, tmp_path):
+    rc = main(["localize", str(_bag(world)), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--max-frames", "8", "--volumes", "0"])
+    assert rc == 0
+    part = read_tum(tmp_path / "trajectory_online.tum")
+    assert 1 <= len(part) <= 8
+
+
+def test_map_that_does_not_cover_the_route(world, tmp_path, capsys):
+    from bevloc.maps import load_map, save_map
+
+    m = load_map(world / "map.tif")
+    far = replace(m, top_left=(m.top_left[0] + 50_000.0, m.top_left[1]))
+    save_map(far, tmp_path / "far.tif")
+    rc = main(["localize", str(_bag(world)), "--map", str(tmp_path / "far.tif"), "--out", str(tmp_path / "o")])
+    assert rc == 2
+    assert "outside the aerial map" in capsys.readouterr().err
+
+
+def test_missing_depth_topic_lists_topics(world, tmp_path, capsys):
+    rc = main(["localize", str(_bag(world)), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--depth-topic", "/no/such/depth"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "/no/such/depth" in err and "/multisense/left/image_rect_color" in err
