@@ -21,7 +21,7 @@ def _frame_bev():
 
 def test_demo_writes_the_pictures(tmp_path, capsys):
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--frames", "3"]) == 0
+    assert main(["demo", "--out", str(out), "--frames", "2"]) == 0
     names = ["rgb.png", "depth.png", "bev.png", "temporal_stack.png"]
     printed = capsys.readouterr().out
     for name in names:

@@ -1,6 +1,6 @@
 """The kernels in forked torch DataLoader workers (no deadlock) and the thread-count controls.
 
-Each scenario runs in a fresh interpreter (``subprocess`` with a timeout), so a deadlocked worker
+The scenarios run in one fresh interpreter (``subprocess`` with a timeout), so a deadlocked worker
 fails the test instead of hanging the suite, and the thread settings start from scratch.
 """
 
@@ -48,61 +48,60 @@ SCRIPT = textwrap.dedent(
         def __getitem__(self, i):
             return {"seed": i, "result": work(i), "threads": bevloc.get_num_threads(), "pid": os.getpid()}
 
-    initial_threads = bevloc.get_num_threads()
-    if sys.argv[1] == "set":
-        bevloc.set_num_threads(2)
-    parent_threads = bevloc.get_num_threads()
-    expected = [work(i) for i in range(6)]  # the parent's pool is up and has run jobs
-    loader = DataLoader(Frames(), batch_size=None, num_workers=2, multiprocessing_context="fork")
-    items = list(loader)
-    print(json.dumps({
-        "initial_threads": initial_threads,
-        "parent_threads": parent_threads,
-        "parent_pid": os.getpid(),
-        "worker_threads": sorted({it["threads"] for it in items}),
-        "worker_pids": sorted({it["pid"] for it in items}),
-        "same": all(tuple(it["result"]) == tuple(expected[it["seed"]]) for it in items),
-        "seeds": sorted(it["seed"] for it in items),
-    }))
+    def phase():
+        parent_threads = bevloc.get_num_threads()
+        expected = [work(i) for i in range(6)]  # the parent's pool is up and has run jobs
+        loader = DataLoader(Frames(), batch_size=None, num_workers=2, multiprocessing_context="fork")
+        items = list(loader)
+        return {
+            "parent_threads": parent_threads,
+            "worker_threads": sorted({it["threads"] for it in items}),
+            "worker_pids": sorted({it["pid"] for it in items}),
+            "same": all(tuple(it["result"]) == tuple(expected[it["seed"]]) for it in items),
+            "seeds": sorted(it["seed"] for it in items),
+        }
+
+    out = {"parent_pid": os.getpid(), "default": phase()}
+    os.environ["BEVLOC_NUM_THREADS"] = "3"  # read by the kernels at every call
+    out["env"] = phase()
+    bevloc.set_num_threads(2)  # overrides the variable
+    out["set"] = phase()
+    print(json.dumps(out))
     """
 )
 
 
-def _run(mode: str, env_threads: str | None) -> dict:
+@pytest.fixture(scope="module")
+def phases() -> dict:
+    """One interpreter, three phases: defaults, BEVLOC_NUM_THREADS=3, then set_num_threads(2);
+    in each, the parent runs kernels on its pool and then forks two DataLoader workers."""
     env = {k: v for k, v in os.environ.items() if k != "BEVLOC_NUM_THREADS"}
-    if env_threads is not None:
-        env["BEVLOC_NUM_THREADS"] = env_threads
     try:
-        proc = subprocess.run(
-            [sys.executable, "-c", SCRIPT, mode], env=env, capture_output=True, text=True, timeout=120
-        )
+        proc = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=180)
     except subprocess.TimeoutExpired as e:  # a deadlocked worker
         pytest.fail(f"DataLoader with forked workers did not finish in {e.timeout} s (deadlock?)")
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_forked_workers_after_parent_used_the_pool():
-    """BEVLOC_NUM_THREADS=3, then set_num_threads(2) overrides it; the parent runs kernels on its
-    2-thread pool, then forks two DataLoader workers which must compute the same results."""
-    out = _run("set", "3")
-    assert out["initial_threads"] == 3
-    assert out["parent_threads"] == 2
+@pytest.mark.parametrize("phase", ["default", "env", "set"])
+def test_forked_workers_compute_the_parents_results(phases, phase):
+    out = phases[phase]
     assert out["seeds"] == list(range(6))
-    assert len(out["worker_pids"]) == 2 and out["parent_pid"] not in out["worker_pids"]
+    assert len(out["worker_pids"]) == 2 and phases["parent_pid"] not in out["worker_pids"]
     assert out["same"], "workers computed different results than the parent"
-    assert out["worker_threads"] == [2]  # an explicit set_num_threads is inherited
 
 
-def test_forked_workers_default_to_one_thread():
-    out = _run("default", None)
-    assert out["parent_threads"] >= 1  # the core count rayon sees (cgroup-aware)
-    assert out["worker_threads"] == [1]
-    assert out["same"]
+def test_forked_workers_default_to_one_thread(phases):
+    assert phases["default"]["parent_threads"] >= 1  # the core count rayon sees (cgroup-aware)
+    assert phases["default"]["worker_threads"] == [1]
 
 
-def test_env_var_sets_threads_in_workers_too():
-    out = _run("default", "3")
-    assert out["parent_threads"] == 3
-    assert out["worker_threads"] == [3]
-    assert out["same"]
+def test_env_var_sets_threads_in_parent_and_workers(phases):
+    assert phases["env"]["parent_threads"] == 3
+    assert phases["env"]["worker_threads"] == [3]
+
+
+def test_set_num_threads_overrides_env_and_is_inherited(phases):
+    assert phases["set"]["parent_threads"] == 2
+    assert phases["set"]["worker_threads"] == [2]

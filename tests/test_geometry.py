@@ -43,6 +43,10 @@ def test_unproject_matches_reference(rng, hw, stride):
     h, w = hw
     depth = random_depth(rng, h, w)
     K = random_K(rng, w, h, skew=stride == 3)
+    if stride > min(h, w):  # not even one feature cell
+        with pytest.raises(E.InvalidValueError, match=r"stride: must be in \[1, min\(H, W\)"):
+            _core.unproject(depth, K, stride)
+        return
     assert_points(_core.unproject(depth, K, stride), ref.unproject(depth, K, stride))
 
 
@@ -110,6 +114,14 @@ def test_unproject_rejects_bad_depth_and_stride():
         _core.unproject([[1.0]], K)
     with pytest.raises(E.InvalidValueError, match="stride"):
         _core.unproject(np.ones((4, 4), np.float32), K, 0)
+    with pytest.raises(E.InvalidValueError, match="stride"):
+        _core.unproject(np.ones((4, 4), np.float32), K, -2)
+    with pytest.raises(E.EmptyInputError, match="depth"):
+        _core.unproject(np.ones((0, 4), np.float32), K)
+    with pytest.raises(E.InvalidValueError, match="min_depth"):
+        _core.unproject(np.ones((4, 4), np.float32), K, 1, 5.0, 1.0)
+    with pytest.raises(E.InvalidValueError, match="min_depth"):
+        _core.unproject(np.ones((4, 4), np.float32), K, 1, float("nan"))
 
 
 # --- voxelize ---------------------------------------------------------------------------------
@@ -261,8 +273,12 @@ def test_pool_bev_rejects_bad_input():
     feats = np.zeros((4, 2), np.float32)
     with pytest.raises(E.OutOfBoundsError, match="voxel_idx"):
         _core.pool_bev(feats, np.array([0, 1, 2, 24], np.int64), (2, 3, 4))
+    with pytest.raises(E.OutOfBoundsError, match="voxel_idx"):
+        _core.pool_bev(feats, np.array([0, -2, 1, 1], np.int64), (2, 3, 4))
     with pytest.raises(E.ShapeError, match="voxel_idx"):
         _core.pool_bev(feats, np.zeros(3, np.int64), (2, 3, 4))
+    with pytest.raises(E.InvalidValueError, match="shape"):
+        _core.pool_bev(feats, np.zeros(4, np.int64), (2, 0, 4))
     with pytest.raises(E.DtypeError, match="voxel_idx"):
         _core.pool_bev(feats, np.zeros(4, np.int32), (2, 3, 4))
     with pytest.raises(E.DtypeError, match="features"):
@@ -374,6 +390,12 @@ def test_warp_bev_rejects_bad_input():
         _core.warp_bev(np.zeros((1, 4, 4), np.float32), np.zeros(2), *XY)
     with pytest.raises(E.InvalidValueError, match="T_src_dst"):
         _core.warp_bev(np.zeros((1, 4, 4), np.float32), np.array([0.0, np.nan, 0.0]), *XY)
+    with pytest.raises(E.EmptyInputError, match="bev"):
+        _core.warp_bev(np.zeros((0, 4, 4), np.float32), np.zeros(3), *XY)
+    with pytest.raises(E.InvalidValueError, match="voxel_xy"):
+        _core.warp_bev(np.zeros((1, 4, 4), np.float32), np.zeros(3), (0.0, 1.0), (0.0, 0.0))
+    with pytest.raises(E.InvalidValueError, match="origin_xy"):
+        _core.warp_bev(np.zeros((1, 4, 4), np.float32), np.zeros(3), (1.0, 1.0), (np.inf, 0.0))
 
 
 def test_relative_poses_match_plain_composition(rng):
@@ -393,6 +415,15 @@ def test_relative_poses_translation_is_in_the_earlier_frame():
     (the paper's public code mixed up these indices)."""
     got = _core.relative_poses(np.array([[0.0, 0.0, np.pi / 2], [0.0, 2.0, 0.0]]))
     np.testing.assert_allclose(got[0], [2.0, 0.0, -np.pi / 2], atol=1e-12)
+
+
+def test_relative_poses_rejects_bad_input():
+    with pytest.raises(E.EmptyInputError, match="poses"):
+        _core.relative_poses(np.zeros((0, 3)))
+    with pytest.raises(E.InvalidValueError, match="poses"):
+        _core.relative_poses(np.array([[0.0, 0.0, np.nan], [0.0, 0.0, 0.0]]))
+    with pytest.raises(E.ShapeError, match="poses"):
+        _core.relative_poses(np.zeros((2, 4)))
 
 
 def test_relative_poses_yaw_wraps_to_plus_pi():
@@ -424,3 +455,34 @@ def test_temporal_stack_rejects_bad_input():
         _core.temporal_stack(bevs, np.zeros((2, 3), np.float32), *XY)
     with pytest.raises(E.EmptyInputError, match="bevs"):
         _core.temporal_stack(np.zeros((0, 1, 4, 4), np.float32), np.zeros((0, 3)), *XY)
+
+
+def test_voxelize_rejects_bad_grids():
+    pts = np.zeros((2, 3), np.float32)
+    with pytest.raises(E.InvalidValueError, match="voxel_size"):
+        _core.voxelize(pts, np.eye(4), (0.3, 0.0, 3.0), (4, 4, 4), (0.0, 0.0, 0.0))
+    with pytest.raises(E.InvalidValueError, match="shape"):
+        _core.voxelize(pts, np.eye(4), (0.3, 0.3, 3.0), (4, 0, 4), (0.0, 0.0, 0.0))
+    with pytest.raises(E.InvalidValueError, match="origin"):
+        _core.voxelize(pts, np.eye(4), (0.3, 0.3, 3.0), (4, 4, 4), (0.0, np.nan, 0.0))
+
+
+# --- the GridSpec wrappers (bevloc.geometry) -----------------------------------------------------
+
+
+def test_wrappers_equal_the_kernels(rng):
+    from bevloc import geometry
+
+    depth = random_depth(rng, 24, 32, hi=6.0)
+    K, T = random_K(rng, 32, 24), optical_to_flu(0.8)
+    feats = rng.normal(size=(3, 12, 16)).astype(np.float32)
+    args = SMALL_GRID.core_args()
+    pts, valid = geometry.unproject(depth, K, 2)
+    idx = geometry.voxelize(pts.reshape(-1, 3), T, SMALL_GRID, valid.reshape(-1))
+    np.testing.assert_array_equal(idx, _core.voxelize(pts.reshape(-1, 3), T, *args, valid.reshape(-1)))
+    for g, w in zip(geometry.lift_bev(feats, depth, K.tolist(), T, SMALL_GRID, 2), _core.lift_bev(feats, depth, K, T, *args, 2)):
+        np.testing.assert_array_equal(g, w)
+    bevs = rng.normal(size=(3, 2, *SMALL_GRID.bev_shape)).astype(np.float32)
+    poses = [[0.0, 0.0, 0.0], [0.4, 0.1, 0.1], [0.9, 0.1, 0.2]]  # lists are fine for poses
+    np.testing.assert_array_equal(geometry.temporal_stack(bevs, poses, SMALL_GRID), _core.temporal_stack(bevs, np.array(poses), *XY))
+    np.testing.assert_array_equal(geometry.warp_bev(bevs[0], poses[1], SMALL_GRID), _core.warp_bev(bevs[0], np.array(poses[1]), *XY))

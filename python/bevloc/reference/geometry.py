@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import DtypeError, InvalidValueError, OutOfBoundsError, ShapeError
+from ..errors import DtypeError, EmptyInputError, InvalidValueError, OutOfBoundsError, ShapeError
 
 __all__ = [
     "unproject",
@@ -65,8 +65,12 @@ def unproject(
     mask (H//s, W//s). Cell (v', u') samples pixel (s*u' + s//2, s*v' + s//2); invalid -> NaN."""
     _check("depth", depth, np.float32, 2, "(H, W)")
     _check_K(K)
-    if stride < 1:
-        raise InvalidValueError(f"stride: expected >= 1, got {stride}")
+    if depth.size == 0:
+        raise EmptyInputError("depth: must not be empty")
+    if not 1 <= stride <= min(depth.shape):
+        raise InvalidValueError(f"stride: must be in [1, min(H, W) = {min(depth.shape)}], got {stride}")
+    if not min_depth <= max_depth:
+        raise InvalidValueError(f"min_depth: need min_depth <= max_depth, got {min_depth} > {max_depth}")
     off = stride // 2
     h, w = depth.shape[0] // stride, depth.shape[1] // stride
     v = stride * np.arange(h, dtype=np.float64)[:, None] + off
@@ -77,7 +81,8 @@ def unproject(
     fx, s, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
     y = (v - cy) / fy
     x = (u - cx - s * y) / fx
-    pts = np.stack(np.broadcast_arrays(x * z, y * z, z), axis=-1)
+    with np.errstate(invalid="ignore"):
+        pts = np.stack(np.broadcast_arrays(x * z, y * z, z), axis=-1)
     pts[~valid] = np.nan
     return pts.astype(np.float32), valid
 
@@ -134,8 +139,8 @@ def pool_bev(features: np.ndarray, voxel_idx: np.ndarray, shape: Sequence[int]) 
     if voxel_idx.shape[0] != features.shape[0]:
         raise ShapeError(f"voxel_idx: expected shape ({features.shape[0]},), got {voxel_idx.shape}")
     nx, ny, nz = (int(s) for s in shape)
-    if voxel_idx.size and voxel_idx.max() >= nx * ny * nz:
-        raise OutOfBoundsError(f"voxel_idx: index {voxel_idx.max()} >= number of voxels {nx * ny * nz}")
+    if voxel_idx.size and (voxel_idx.max() >= nx * ny * nz or voxel_idx.min() < -1):
+        raise OutOfBoundsError(f"voxel_idx: expected -1 or a flat index in [0, {nx * ny * nz})")
     c = features.shape[1]
     order, starts, voxels = voxel_segments(voxel_idx)
     occupancy = np.zeros(nx * ny, dtype=bool)
@@ -181,6 +186,11 @@ def warp_bev(
     c, nx, ny = bev.shape
     vx, vy = (float(v) for v in voxel_xy)
     x0, y0 = (float(o) for o in origin_xy)
+    T_src_dst = np.asarray(T_src_dst, dtype=np.float64)
+    if T_src_dst.shape != (3,):
+        raise ShapeError(f"T_src_dst: expected shape (3,), got {T_src_dst.shape}")
+    if not np.isfinite(T_src_dst).all():
+        raise InvalidValueError(f"T_src_dst: expected finite [x, y, yaw], got {T_src_dst.tolist()}")
     tx, ty, yaw = (float(t) for t in T_src_dst)
     px = (x0 + (np.arange(nx) + 0.5) * vx)[:, None]
     py = (y0 + (np.arange(ny) + 0.5) * vy)[None, :]
@@ -212,6 +222,8 @@ def relative_poses(poses: np.ndarray) -> np.ndarray:
     _check("poses", poses, np.float64, 2, "(B, 3)")
     if poses.shape[1] != 3:
         raise ShapeError(f"poses: expected shape (B, 3), got {poses.shape}")
+    if not np.isfinite(poses).all():
+        raise InvalidValueError("poses: expected finite [x, y, yaw] rows")
     T_ref = se2_matrix(poses[-1]) if len(poses) else np.eye(3)
     out = np.zeros(poses.shape, dtype=np.float64)
     for k, pose in enumerate(poses):
@@ -227,6 +239,8 @@ def temporal_stack(
     """B BEVs f32 (B, C, X, Y) with odometry poses (B, 3) -> each warped into the last frame,
     concatenated channel-wise in frame order: f32 (B*C, X, Y) (the paper's BEV_G)."""
     _check("bevs", bevs, np.float32, 4, "(B, C, X, Y)")
+    if bevs.shape[0] == 0:
+        raise EmptyInputError("bevs: must not be empty")
     if poses.shape[:1] != bevs.shape[:1]:
         raise ShapeError(f"poses: expected shape ({bevs.shape[0]}, 3), got {poses.shape}")
     rel = relative_poses(poses)
