@@ -133,3 +133,10 @@ def test_temporal_stack_torch_bad_input():
         lift.temporal_stack_torch(torch.zeros(2, 4, 4), torch.zeros(2, 3), SMALL_GRID)
     with pytest.raises(E.ShapeError, match="poses"):
         lift.temporal_stack_torch(torch.zeros(2, 1, 4, 4), torch.zeros(2, 2), SMALL_GRID)
+
+
+def test_small_geometric_inputs_may_be_tensors_or_lists(rng):
+    feats, depth, K, T = _frame(rng)
+    want = lift.lift_to_bev(torch.from_numpy(feats), depth, K, T, SMALL_GRID, 2)[0]
+    got = lift.lift_to_bev(torch.from_numpy(feats), torch.from_numpy(depth), torch.from_numpy(K).float(), T.tolist(), SMALL_GRID, 2)[0]
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)

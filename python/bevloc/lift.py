@@ -1,9 +1,9 @@
 """Differentiable lifting of image features to a bird's-eye view, and temporal BEV stacking (torch).
 
-This is the training path of the Rust forward kernels ``bevloc._core.lift_bev`` and
-``bevloc._core.temporal_stack``, and gives the same numbers (tests check it). The discrete part —
+This is the training path of the Rust forward kernels ``bevloc.geometry.lift_bev`` and
+``bevloc.geometry.temporal_stack``, and gives the same numbers (tests check it). The discrete part —
 which voxel each feature cell falls into — does not need gradients and is computed by the Rust
-kernels (``unproject``, ``voxelize``, ``voxel_segments``); the feature arithmetic is done in torch
+kernels (``bevloc.geometry.unproject``, ``voxelize``, ``voxel_segments``); the feature arithmetic is done in torch
 so gradients flow to the features (and, for the temporal stack, to the BEVs and the poses):
 
 1. per-voxel mean with the cumsum trick (Lift-Splat-Shoot, as the paper does): features sorted by
@@ -12,8 +12,8 @@ so gradients flow to the features (and, for the temporal stack, to the BEVs and 
 
 Frames: camera optical (x right, y down, z forward) -> grid frame = robot body FLU through
 ``T_grid_cam``; BEV ``(C, nx, ny)`` with nx along +x (forward) and ny along +y (left). Depth is in
-metres (16-bit millimetre images: ``depth_mm.astype(np.float32) / 1000`` first). Dtypes are not
-converted: depth float32, K and T_grid_cam float64, as the native kernels require.
+metres (16-bit millimetre images: ``depth_mm.astype(np.float32) / 1000`` first) and must be
+float32 (never converted); ``K`` and ``T_grid_cam`` may be any real array-like (cast to float64).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from . import _core
+from . import geometry
 from .errors import ShapeError
 from .grid import GridSpec
 
@@ -43,14 +43,14 @@ def _voxel_indices(
     depth: ArrayLike, K: ArrayLike, T_grid_cam: ArrayLike, grid: GridSpec, stride: int, min_depth: float, max_depth: float
 ) -> tuple[np.ndarray, tuple[int, int]]:
     """Flat voxel index i64 (H//s * W//s,) of every feature cell (row-major), -1 = none."""
-    points, valid = _core.unproject(_np(depth), _np(K), stride, min_depth, max_depth)
-    idx = _core.voxelize(points.reshape(-1, 3), _np(T_grid_cam), *grid.core_args(), valid.reshape(-1))
+    points, valid = geometry.unproject(_np(depth), _np(K), stride, min_depth, max_depth)
+    idx = geometry.voxelize(points.reshape(-1, 3), _np(T_grid_cam), grid, valid.reshape(-1))
     return idx, valid.shape
 
 
 def _pool(cells: torch.Tensor, voxel_idx: np.ndarray, num_pillars: int, nz: int) -> tuple[torch.Tensor, torch.Tensor]:
     """cells (N, C) at flat voxel ids (N,) -> pillar maxima of voxel means (P, C), occupancy (P,)."""
-    order, starts, voxels = (torch.from_numpy(a).to(cells.device) for a in _core.voxel_segments(voxel_idx))
+    order, starts, voxels = (torch.from_numpy(a).to(cells.device) for a in geometry.voxel_segments(voxel_idx))
     c = cells.shape[1]
     # Prefix sums in float64: a float32 cumsum over 1e5 cells loses the digits that the difference
     # of two large prefix sums needs (the segment sums would be off by ~1e-2 for unit features).
@@ -84,8 +84,8 @@ def lift_to_bev_batch(
             (s*u' + s//2, s*v' + s//2); gradients flow back to it.
         depth: (B, H, W) float32 metres (array or tensor); NaN, inf, <= 0 or outside
             [min_depth, max_depth] is invalid and lands nowhere.
-        K: (3, 3) or (B, 3, 3) float64 intrinsics of the depth image's pixel grid.
-        T_grid_cam: (4, 4) or (B, 4, 4) float64 rigid transforms camera optical -> grid (FLU).
+        K: (3, 3) or (B, 3, 3) intrinsics of the depth image's pixel grid.
+        T_grid_cam: (4, 4) or (B, 4, 4) rigid transforms camera optical -> grid (FLU).
         grid: the voxel grid; stride: feature stride s; min_depth, max_depth: metres.
     Returns:
         bev (B, C, nx, ny) of ``features.dtype`` and occupancy (B, nx, ny) bool.
@@ -121,7 +121,7 @@ def lift_to_bev(
     max_depth: float = math.inf,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """One frame: features (C, H//s, W//s), depth (H, W) float32 m, K (3, 3), T_grid_cam (4, 4)
-    -> (bev (C, nx, ny), occupancy (nx, ny) bool). Same values as ``bevloc._core.lift_bev``;
+    -> (bev (C, nx, ny), occupancy (nx, ny) bool). Same values as ``bevloc.geometry.lift_bev``;
     see :func:`lift_to_bev_batch` for the arguments."""
     if features.ndim != 3:
         raise ShapeError(f"features: expected shape (C, H', W'), got {tuple(features.shape)}")
@@ -149,7 +149,7 @@ def relative_poses_torch(poses: torch.Tensor) -> torch.Tensor:
 
 def warp_bev_torch(bev: torch.Tensor, T_src_dst: torch.Tensor, voxel_xy: Sequence[float], origin_xy: Sequence[float]) -> torch.Tensor:
     """Resample BEVs (B, C, X, Y) into the frames whose poses in the source frames are
-    ``T_src_dst`` (B, 3) = [x, y, yaw]: bilinear, zero padding (= ``bevloc._core.warp_bev``)."""
+    ``T_src_dst`` (B, 3) = [x, y, yaw]: bilinear, zero padding (= ``bevloc.geometry.warp_bev``)."""
     if bev.ndim != 4 or T_src_dst.shape != (bev.shape[0], 3):
         raise ShapeError(f"T_src_dst: expected shape ({bev.shape[0]}, 3) for bev {tuple(bev.shape)}, got {tuple(T_src_dst.shape)}")
     _, _, nx, ny = bev.shape
@@ -170,7 +170,7 @@ def warp_bev_torch(bev: torch.Tensor, T_src_dst: torch.Tensor, voxel_xy: Sequenc
 def temporal_stack_torch(bevs: torch.Tensor, poses: torch.Tensor, grid: GridSpec) -> torch.Tensor:
     """B BEVs (B, C, X, Y) with odometry poses (B, 3) -> every BEV warped into the last (reference)
     frame and concatenated channel-wise in frame order: (B*C, X, Y), the paper's BEV_G.
-    Same values as ``bevloc._core.temporal_stack``; differentiable in ``bevs`` and ``poses``."""
+    Same values as ``bevloc.geometry.temporal_stack``; differentiable in ``bevs`` and ``poses``."""
     if bevs.ndim != 4:
         raise ShapeError(f"bevs: expected shape (B, C, X, Y), got {tuple(bevs.shape)}")
     b, c, nx, ny = bevs.shape
