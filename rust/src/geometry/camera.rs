@@ -38,13 +38,52 @@ impl Intrinsics {
         Ok(Self { fx: k[0][0], fy: k[1][1], cx: k[0][2], cy: k[1][2], skew: k[0][1] })
     }
 
+    /// Normalised ray `(x_n, y_n)` of pixel `(u, v)`: `y_n = (v - cy) / fy`,
+    /// `x_n = (u - cx) / fx - skew · y_n / fx`; the point at depth `z` is `(x_n z, y_n z, z)`.
+    #[inline]
+    pub fn ray(&self, u: f64, v: f64) -> (f64, f64) {
+        let yn = (v - self.cy) / self.fy;
+        ((u - self.cx) / self.fx - self.skew * yn / self.fx, yn)
+    }
+
     /// The 3-D point (camera optical frame) of pixel `(u, v)` at depth `z`, computed in f64 and
     /// rounded once to f32.
     #[inline]
     pub fn unproject_pixel(&self, u: f64, v: f64, z: f64) -> [f32; 3] {
-        let yn = (v - self.cy) / self.fy;
-        let xn = (u - self.cx - self.skew * yn) / self.fx;
-        [(xn * z) as f32, (yn * z) as f32, z as f32]
+        let (xn, yn) = self.ray(u, v);
+        point(xn, yn, z)
+    }
+}
+
+#[inline(always)]
+fn point(xn: f64, yn: f64, z: f64) -> [f32; 3] {
+    [(xn * z) as f32, (yn * z) as f32, z as f32]
+}
+
+/// The rays of every feature cell, factored into per-column and per-row terms (no division per
+/// pixel): `x_n = col[u'] - row_skew[v']`, `y_n = row[v']`, bit-identical to [`Intrinsics::ray`].
+#[derive(Debug, Clone)]
+pub struct CellRays {
+    col: Vec<f64>,
+    row: Vec<f64>,
+    row_skew: Vec<f64>,
+}
+
+impl CellRays {
+    pub fn new(depth: &DepthImage, k: &Intrinsics) -> Self {
+        let (rows, cols) = depth.cells();
+        let col = (0..cols).map(|uc| (depth.pixel_of_cell(uc, 0).0 as f64 - k.cx) / k.fx).collect();
+        let row: Vec<f64> = (0..rows).map(|vc| (depth.pixel_of_cell(0, vc).1 as f64 - k.cy) / k.fy).collect();
+        let row_skew = row.iter().map(|yn| k.skew * yn / k.fx).collect();
+        Self { col, row, row_skew }
+    }
+
+    /// Point of feature cell `(u', v')`, or `None` when its depth is invalid.
+    #[inline]
+    pub fn cell_point(&self, depth: &DepthImage, range: &DepthRange, uc: usize, vc: usize) -> Option<[f32; 3]> {
+        let (u, v) = depth.pixel_of_cell(uc, vc);
+        let z = depth.data[v * depth.width + u];
+        range.is_valid(z).then(|| point(self.col[uc] - self.row_skew[vc], self.row[vc], z as f64))
     }
 }
 
@@ -107,13 +146,6 @@ impl<'a> DepthImage<'a> {
         (self.stride * uc + self.stride / 2, self.stride * vc + self.stride / 2)
     }
 
-    /// Point of feature cell `(u', v')`, or `None` when its depth is invalid.
-    #[inline]
-    pub fn cell_point(&self, k: &Intrinsics, range: &DepthRange, uc: usize, vc: usize) -> Option<[f32; 3]> {
-        let (u, v) = self.pixel_of_cell(uc, vc);
-        let z = self.data[v * self.width + u];
-        range.is_valid(z).then(|| k.unproject_pixel(u as f64, v as f64, z as f64))
-    }
 }
 
 /// Unprojected points `(H', W', 3)` row-major (NaN where invalid) and the validity mask `(H', W')`.
@@ -130,10 +162,11 @@ pub fn unproject(depth: &DepthImage, k: &Intrinsics, range: &DepthRange) -> Resu
     let (rows, cols) = depth.cells();
     let mut points = vec![f32::NAN; rows * cols * 3];
     let mut valid = vec![false; rows * cols];
+    let rays = CellRays::new(depth, k);
     crate::parallel::install("unproject", || {
         points.par_chunks_mut(cols * 3).zip(valid.par_chunks_mut(cols)).enumerate().for_each(|(vc, (prow, vrow))| {
             for uc in 0..cols {
-                if let Some(p) = depth.cell_point(k, range, uc, vc) {
+                if let Some(p) = rays.cell_point(depth, range, uc, vc) {
                     prow[3 * uc..3 * uc + 3].copy_from_slice(&p);
                     vrow[uc] = true;
                 }
@@ -176,6 +209,17 @@ mod tests {
         // u = fx X/Z + s Y/Z: X = 1, Y = 1, Z = 1 -> u = 110, v = 100.
         let p = k.unproject_pixel(110.0, 100.0, 1.0);
         assert!((p[0] - 1.0).abs() < 1e-6 && (p[1] - 1.0).abs() < 1e-6);
+        // The factored per-cell rays give the same bits as the direct formula.
+        let d = vec![2.5f32; 6 * 8];
+        let img = DepthImage::new(&d, 6, 8, 2).unwrap();
+        let rays = CellRays::new(&img, &k);
+        let range = DepthRange::new(0.0, f64::INFINITY).unwrap();
+        for vc in 0..3 {
+            for uc in 0..4 {
+                let (u, v) = img.pixel_of_cell(uc, vc);
+                assert_eq!(rays.cell_point(&img, &range, uc, vc), Some(k.unproject_pixel(u as f64, v as f64, 2.5)));
+            }
+        }
     }
 
     #[test]

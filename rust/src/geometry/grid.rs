@@ -56,16 +56,17 @@ impl GridSpec {
     /// `i = floor((x - x0) / vx)` (a true division, so that boundaries agree with numpy).
     #[inline]
     pub fn voxel_of(&self, p: [f64; 3]) -> i64 {
-        let mut idx = [0i64; 3];
+        let mut flat = 0i64;
         for a in 0..3 {
-            let f = ((p[a] - self.origin[a]) / self.voxel_size[a]).floor();
-            // NaN fails both comparisons and is rejected here too.
+            let f = (p[a] - self.origin[a]) / self.voxel_size[a];
+            // `0 <= f < n` is exactly `0 <= floor(f) < n`, and then truncation is the floor
+            // (cheaper than `floor`, which baseline x86-64 has no instruction for). NaN fails.
             if !(f >= 0.0 && f < self.shape[a] as f64) {
                 return -1;
             }
-            idx[a] = f as i64;
+            flat = flat * self.shape[a] as i64 + f as i64;
         }
-        (idx[0] * self.shape[1] as i64 + idx[1]) * self.shape[2] as i64 + idx[2]
+        flat
     }
 }
 

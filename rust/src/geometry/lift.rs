@@ -6,7 +6,7 @@
 
 use rayon::prelude::*;
 
-use super::camera::{DepthImage, DepthRange, Intrinsics};
+use super::camera::{CellRays, DepthImage, DepthRange, Intrinsics};
 use super::grid::GridSpec;
 use super::pool::{pool_bev, Bev, Features};
 use super::se::Rigid3;
@@ -17,10 +17,11 @@ use crate::error::{BevlocError, Result};
 pub fn cell_voxels(depth: &DepthImage, k: &Intrinsics, range: &DepthRange, t_grid_cam: &Rigid3, grid: &GridSpec) -> Result<Vec<i64>> {
     let (rows, cols) = depth.cells();
     let mut idx = vec![-1i64; rows * cols];
+    let rays = CellRays::new(depth, k);
     crate::parallel::install("lift_bev", || {
         idx.par_chunks_mut(cols).enumerate().for_each(|(vc, row)| {
             for (uc, d) in row.iter_mut().enumerate() {
-                if let Some(p) = depth.cell_point(k, range, uc, vc) {
+                if let Some(p) = rays.cell_point(depth, range, uc, vc) {
                     *d = voxel_of_point(p, t_grid_cam, grid);
                 }
             }

@@ -5,11 +5,11 @@
 //! Algorithm (no dense `C × voxels` volume): one pass counts the points per voxel and numbers the
 //! occupied voxels in ascending flat order (`slot`s; a pillar is then a contiguous range of slots
 //! because `k` is the fastest index). The points are cut into *runs* of consecutive entries with
-//! the same voxel. Channels are processed in blocks of up to 16 in parallel: a run's features
-//! are summed in registers (f64) and added once into a compact `slots × block` accumulator, which
-//! stays in cache; then each pillar takes the max of its voxels' means. The summation order is
-//! the point order, so the fused `lift` path gives bit-identical results to
-//! `unproject -> voxelize -> pool_bev`.
+//! the same voxel (neighbouring pixels mostly share a voxel). Channels are processed in blocks of
+//! up to 16 in parallel: a run's features are summed in registers (f64, point order) and added
+//! once into a compact `block × slots` accumulator, which stays in cache; then each pillar takes
+//! the max of its voxels' means. Both feature layouts use the same operations in the same order,
+//! so the fused `lift` path gives bit-identical results to `unproject -> voxelize -> pool_bev`.
 
 use rayon::prelude::*;
 
@@ -24,36 +24,31 @@ pub struct Features<'a> {
     pub data: &'a [f32],
     pub n: usize,
     pub c: usize,
-    /// Element `(point p, channel ch)` is `data[ch * channel_stride + p * point_stride]`.
-    channel_stride: usize,
-    point_stride: usize,
+    /// `(C, N)` (true) or `(N, C)` (false).
+    channel_major: bool,
 }
 
 impl<'a> Features<'a> {
     /// `(N, C)` row-major: a point's channels are contiguous.
     pub fn point_major(data: &'a [f32], n: usize, c: usize) -> Result<Self> {
-        Self::checked(data, n, c, 1, c, "(N, C)")
+        Self::checked(data, n, c, false, "(N, C)")
     }
 
     /// `(C, N)` row-major (a CNN feature map `(C, H', W')` with `N = H'·W'`).
     pub fn channel_major(data: &'a [f32], c: usize, n: usize) -> Result<Self> {
-        Self::checked(data, n, c, n, 1, "(C, N)")
+        Self::checked(data, n, c, true, "(C, N)")
     }
 
-    fn checked(data: &'a [f32], n: usize, c: usize, channel_stride: usize, point_stride: usize, layout: &str) -> Result<Self> {
+    fn checked(data: &'a [f32], n: usize, c: usize, channel_major: bool, layout: &str) -> Result<Self> {
         if c == 0 {
             return Err(BevlocError::empty("features"));
         }
         if data.len() != n * c {
             return Err(BevlocError::shape("features", format!("{layout} with N = {n}, C = {c}"), format!("{} values", data.len())));
         }
-        Ok(Self { data, n, c, channel_stride, point_stride })
+        Ok(Self { data, n, c, channel_major })
     }
 
-    #[inline(always)]
-    fn get(&self, p: usize, ch: usize) -> f32 {
-        self.data[ch * self.channel_stride + p * self.point_stride]
-    }
 }
 
 /// A BEV `(C, nx, ny)` row-major and its occupancy `(nx, ny)`.
@@ -134,40 +129,90 @@ fn occupied(voxel_idx: &[i64], shape: [usize; 3]) -> Result<Occupied> {
     Ok(Occupied { counts, pillars, runs })
 }
 
-/// Sum the features of every run into `acc[slot * B + b]` for channels `c0 .. c0 + B`.
+/// Sum the features of every run into `acc[b * slots + slot]` for channels `c0 .. c0 + B`,
+/// reading the `B` channels of a point together (for point-major features).
 #[inline(never)]
-fn accumulate<const B: usize>(f: &Features, c0: usize, runs: &[Run], acc: &mut [f64]) {
+fn accumulate_points<const B: usize>(f: &Features, c0: usize, runs: &[Run], slots: usize, acc: &mut [f64]) {
     for r in runs {
         let mut reg = [0f64; B];
         for p in r.start as usize..(r.start + r.len) as usize {
-            for (b, x) in reg.iter_mut().enumerate() {
-                *x += f.get(p, c0 + b) as f64;
+            let row = &f.data[p * f.c + c0..p * f.c + c0 + B];
+            for (x, &v) in reg.iter_mut().zip(row) {
+                *x += v as f64;
             }
         }
-        let dst = &mut acc[r.slot as usize * B..r.slot as usize * B + B];
-        for (d, x) in dst.iter_mut().zip(reg) {
-            *d += x;
+        for (b, x) in reg.into_iter().enumerate() {
+            acc[b * slots + r.slot as usize] += x;
+        }
+    }
+}
+
+/// Points per transposed tile in `accumulate_planes`.
+const TILE: usize = 256;
+
+/// The same sums for channel-major features. Reading the `B` planes side by side point by point
+/// would alias in the caches (plane sizes are often multiples of 4 KiB), and summing one plane at
+/// a time makes each run a serial chain of additions; instead the `B` planes are copied, a tile
+/// of consecutive points at a time, into a small point-major buffer (each plane read
+/// sequentially), and the runs are summed from there exactly as in `accumulate_points` (same
+/// operations in the same order, hence identical bits).
+#[inline(never)]
+fn accumulate_planes<const B: usize>(f: &Features, c0: usize, runs: &[Run], slots: usize, acc: &mut [f64]) {
+    let mut tile = vec![[0f32; B]; TILE];
+    // The tile holds points [t0, t1).
+    let (mut t0, mut t1) = (0usize, 0usize);
+    for r in runs {
+        let (mut p, end) = (r.start as usize, (r.start + r.len) as usize);
+        let mut reg = [0f64; B];
+        while p < end {
+            if p < t0 || p >= t1 {
+                t0 = p;
+                t1 = (p + TILE).min(f.n);
+                for b in 0..B {
+                    let plane = &f.data[(c0 + b) * f.n + t0..(c0 + b) * f.n + t1];
+                    for (row, &v) in tile.iter_mut().zip(plane) {
+                        row[b] = v;
+                    }
+                }
+            }
+            let stop = end.min(t1);
+            for row in &tile[p - t0..stop - t0] {
+                for (x, &v) in reg.iter_mut().zip(row) {
+                    *x += v as f64;
+                }
+            }
+            p = stop;
+        }
+        for (b, x) in reg.into_iter().enumerate() {
+            acc[b * slots + r.slot as usize] += x;
         }
     }
 }
 
 /// Means of a channel block, then the max over each pillar, written into `out` (`B` planes).
 fn block_bev<const B: usize>(f: &Features, c0: usize, occ: &Occupied, plane: usize, out: &mut [f32]) {
-    let mut acc = vec![0f64; occ.counts.len() * B];
-    accumulate::<B>(f, c0, &occ.runs, &mut acc);
-    for w in occ.pillars.windows(2) {
-        let (pillar, first) = w[0];
-        let last = w[1].1;
-        for b in 0..B {
+    let slots = occ.counts.len();
+    let mut acc = vec![0f64; slots * B];
+    if f.channel_major {
+        accumulate_planes::<B>(f, c0, &occ.runs, slots, &mut acc);
+    } else {
+        accumulate_points::<B>(f, c0, &occ.runs, slots, &mut acc);
+    }
+    for b in 0..B {
+        let acc = &acc[b * slots..(b + 1) * slots];
+        let out = &mut out[b * plane..(b + 1) * plane];
+        for w in occ.pillars.windows(2) {
+            let (pillar, first) = w[0];
+            let last = w[1].1;
             let mut m = f32::NEG_INFINITY;
-            for s in first..last {
-                let mean = (acc[s * B + b] / occ.counts[s] as f64) as f32;
+            for (sum, &count) in acc[first..last].iter().zip(&occ.counts[first..last]) {
+                let mean = (sum / count as f64) as f32;
                 // NaN-propagating max, like numpy's.
                 if mean.is_nan() || mean > m {
                     m = mean;
                 }
             }
-            out[b * plane + pillar] = m;
+            out[pillar] = m;
         }
     }
 }

@@ -80,25 +80,39 @@ struct Border {
     w: [f32; 4],
 }
 
-/// Bilinear taps of one warp.
+/// Bilinear taps of one warp on an `nx × ny` plane. Invariant (established by [`taps`]):
+/// every `out < plane`, every inner `base + ny + 1 < plane`, every border `idx[..n] < plane`.
 struct Taps {
     inner: Vec<Inner>,
     border: Vec<Border>,
     /// The pose is exactly the identity: the warp is a copy.
     identity: bool,
+    plane: usize,
+}
+
+/// `floor(x)` for finite `|x| < 2^62` without the libm call (baseline x86-64 has no `roundsd`).
+#[inline]
+fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x {
+        t - 1
+    } else {
+        t
+    }
 }
 
 fn taps(t: &Se2, grid: &PlaneGrid, nx: usize, ny: usize) -> Taps {
     let identity = t.x == 0.0 && t.y == 0.0 && t.yaw == 0.0;
+    let plane = nx * ny;
     let mut inner = Vec::new();
     let mut border = Vec::new();
     if identity {
-        return Taps { inner, border, identity };
+        return Taps { inner, border, identity, plane };
     }
     let [vx, vy] = grid.voxel_xy;
     let [x0, y0] = grid.origin_xy;
     let (s, c) = t.yaw.sin_cos();
-    inner.reserve(nx * ny);
+    inner.reserve(plane);
     for i in 0..nx {
         let px = x0 + (i as f64 + 0.5) * vx;
         for j in 0..ny {
@@ -111,9 +125,8 @@ fn taps(t: &Se2, grid: &PlaneGrid, nx: usize, ny: usize) -> Taps {
             if !(fi > -1.0 && fi < nx as f64 && fj > -1.0 && fj < ny as f64) {
                 continue;
             }
-            let (i0, j0) = (fi.floor(), fj.floor());
-            let (a, b) = (fi - i0, fj - j0);
-            let (i0, j0) = (i0 as i64, j0 as i64);
+            let (i0, j0) = (floor_i64(fi), floor_i64(fj));
+            let (a, b) = (fi - i0 as f64, fj - j0 as f64);
             let w = [((1.0 - a) * (1.0 - b)) as f32, ((1.0 - a) * b) as f32, (a * (1.0 - b)) as f32, (a * b) as f32];
             let out = (i * ny + j) as u32;
             if i0 >= 0 && j0 >= 0 && i0 + 1 < nx as i64 && j0 + 1 < ny as i64 {
@@ -132,20 +145,29 @@ fn taps(t: &Se2, grid: &PlaneGrid, nx: usize, ny: usize) -> Taps {
             }
         }
     }
-    Taps { inner, border, identity }
+    Taps { inner, border, identity, plane }
 }
 
 /// Warp `B` consecutive planes of `src` into `dst` (both `B × plane`, `dst` zeroed).
-fn apply<const B: usize>(taps: &Taps, ny: usize, plane: usize, src: &[f32], dst: &mut [f32]) {
+fn apply<const B: usize>(taps: &Taps, ny: usize, src: &[f32], dst: &mut [f32]) {
+    let plane = taps.plane;
+    assert!(src.len() == B * plane && dst.len() == B * plane, "warp: plane buffers do not match the taps");
     if taps.identity {
-        dst.copy_from_slice(&src[..B * plane]);
+        dst.copy_from_slice(src);
         return;
     }
     for t in &taps.inner {
         let (o, b) = (t.out as usize, t.base as usize);
         for k in 0..B {
-            let s = &src[k * plane..(k + 1) * plane];
-            dst[k * plane + o] = t.w[0] * s[b] + t.w[1] * s[b + 1] + t.w[2] * s[b + ny] + t.w[3] * s[b + ny + 1];
+            let (s, d) = (k * plane + b, k * plane + o);
+            // SAFETY: `Taps` invariant: `o < plane` and `b + ny + 1 < plane`, and both buffers
+            // hold `B` planes (asserted above), so every index is in bounds.
+            unsafe {
+                *dst.get_unchecked_mut(d) = t.w[0] * *src.get_unchecked(s)
+                    + t.w[1] * *src.get_unchecked(s + 1)
+                    + t.w[2] * *src.get_unchecked(s + ny)
+                    + t.w[3] * *src.get_unchecked(s + ny + 1);
+            }
         }
     }
     for t in &taps.border {
@@ -186,9 +208,9 @@ fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) 
         tasks.into_par_iter().for_each(|(k, c0, b, dst)| {
             let src = &stack.data[(k * c + c0) * plane..(k * c + c0 + b) * plane];
             if b == BLOCK {
-                apply::<BLOCK>(&taps[k], ny, plane, src, dst);
+                apply::<BLOCK>(&taps[k], ny, src, dst);
             } else {
-                apply::<1>(&taps[k], ny, plane, src, dst);
+                apply::<1>(&taps[k], ny, src, dst);
             }
         });
         Ok(())
