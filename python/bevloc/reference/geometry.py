@@ -79,12 +79,12 @@ def unproject(
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(z) & (z > 0) & (z >= min_depth) & (z <= max_depth)
     fx, s, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
-    y = (v - cy) / fy
-    x = (u - cx - s * y) / fx
-    with np.errstate(invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"):  # tiny fx, fy: rays beyond float32 are inf
+        y = (v - cy) / fy
+        x = (u - cx - s * y) / fx
         pts = np.stack(np.broadcast_arrays(x * z, y * z, z), axis=-1)
-    pts[~valid] = np.nan
-    return pts.astype(np.float32), valid
+        pts[~valid] = np.nan
+        return pts.astype(np.float32), valid
 
 
 def voxelize(
@@ -101,8 +101,8 @@ def voxelize(
     if points.shape[1] != 3:
         raise ShapeError(f"points: expected shape (N, 3), got {points.shape}")
     _check_rigid(T_grid_cam)
-    p = points.astype(np.float64) @ T_grid_cam[:3, :3].T + T_grid_cam[:3, 3]
-    with np.errstate(invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"):  # inf / huge points are binned as -1
+        p = points.astype(np.float64) @ T_grid_cam[:3, :3].T + T_grid_cam[:3, 3]
         f = np.floor((p - np.asarray(origin, np.float64)) / np.asarray(voxel_size, np.float64))
     n = np.asarray(shape, np.int64)
     ok = np.isfinite(f).all(axis=1)
