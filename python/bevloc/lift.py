@@ -49,18 +49,21 @@ def _voxel_indices(
 
 
 def _pool(cells: torch.Tensor, voxel_idx: np.ndarray, num_pillars: int, nz: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """cells (N, C) at flat voxel ids (N,) -> pillar maxima of voxel means (P, C), occupancy (P,)."""
+    """cells (C, N) at flat voxel ids (N,) -> pillar maxima of voxel means (C, P), occupancy (P,).
+
+    Channel-major throughout, so the gather, the prefix sum and the scatter run along the
+    contiguous last axis."""
     order, starts, voxels = (torch.from_numpy(a).to(cells.device) for a in geometry.voxel_segments(voxel_idx))
-    c = cells.shape[1]
+    c = cells.shape[0]
     # Prefix sums in float64: a float32 cumsum over 1e5 cells loses the digits that the difference
     # of two large prefix sums needs (the segment sums would be off by ~1e-2 for unit features).
-    acc = cells[order].to(torch.float64 if cells.dtype in (torch.float16, torch.bfloat16, torch.float32) else cells.dtype)
-    prefix = torch.cat([acc.new_zeros(1, c), torch.cumsum(acc, dim=0)])
-    sums = prefix[starts[1:]] - prefix[starts[:-1]]
-    means = (sums / (starts[1:] - starts[:-1]).to(acc.dtype)[:, None]).to(cells.dtype)
+    wide = torch.float64 if cells.dtype in (torch.float16, torch.bfloat16, torch.float32) else cells.dtype
+    prefix = F.pad(torch.cumsum(cells.index_select(1, order).to(wide), dim=1), (1, 0))
+    sums = prefix.index_select(1, starts[1:]) - prefix.index_select(1, starts[:-1])
+    means = (sums / (starts[1:] - starts[:-1]).to(wide)).to(cells.dtype)
     pillar = voxels // nz
-    bev = cells.new_zeros(num_pillars, c).scatter_reduce(
-        0, pillar[:, None].expand(-1, c), means, reduce="amax", include_self=False
+    bev = cells.new_zeros(c, num_pillars).scatter_reduce(
+        1, pillar[None].expand(c, -1), means, reduce="amax", include_self=False
     )
     occupancy = torch.zeros(num_pillars, dtype=torch.bool, device=cells.device)
     occupancy[pillar] = True
@@ -105,9 +108,9 @@ def lift_to_bev_batch(
         if tuple(features.shape[2:]) != cells:
             raise ShapeError(f"features: expected shape ({b}, {c}, {cells[0]}, {cells[1]}), got {tuple(features.shape)}")
         parts.append(np.where(idx >= 0, idx + k * grid.num_voxels, -1))
-    flat = features.reshape(b, c, -1).permute(0, 2, 1).reshape(-1, c)
+    flat = features.transpose(0, 1).reshape(c, -1)  # (C, B * cells), a view when B == 1
     bev, occ = _pool(flat, np.concatenate(parts), b * nx * ny, nz)
-    return bev.reshape(b, nx * ny, c).permute(0, 2, 1).reshape(b, c, nx, ny), occ.reshape(b, nx, ny)
+    return bev.reshape(c, b, nx, ny).transpose(0, 1).contiguous(), occ.reshape(b, nx, ny)
 
 
 def lift_to_bev(
