@@ -49,7 +49,8 @@ def unproject(
     by the caller: ``depth_mm.astype(np.float32) / 1000``; 0 is then invalid). ``K``: (3, 3)
     float64 ``[[fx, skew, cx], [0, fy, cy], [0, 0, 1]]`` in pixels, pixel centres at integers.
     Feature cell ``(u', v')`` of a stride-``s`` map uses pixel ``(s*u' + s//2, s*v' + s//2)``:
-    ``Y = (v - cy) z / fy``, ``X = (u - cx - skew * Y / z) z / fx``, ``Z = z``.
+    ray ``y_n = (v - cy) / fy``, ``x_n = (u - cx) / fx - skew * y_n / fx``; point
+    ``(x_n z, y_n z, z)`` computed in float64 and rounded to float32.
     Returns ``points`` (H//s, W//s, 3) float32 (NaN where invalid) and ``valid`` (H//s, W//s) bool:
     finite, ``> 0`` and ``min_depth <= z <= max_depth``.
     Raises ``DtypeError``/``ShapeError`` for bad arrays, ``EmptyInputError`` for H or W = 0,

@@ -57,14 +57,14 @@ impl GridSpec {
     #[inline]
     pub fn voxel_of(&self, p: [f64; 3]) -> i64 {
         let mut flat = 0i64;
-        for a in 0..3 {
-            let f = (p[a] - self.origin[a]) / self.voxel_size[a];
+        for (((&x, &o), &v), &n) in p.iter().zip(&self.origin).zip(&self.voxel_size).zip(&self.shape) {
+            let f = (x - o) / v;
             // `0 <= f < n` is exactly `0 <= floor(f) < n`, and then truncation is the floor
             // (cheaper than `floor`, which baseline x86-64 has no instruction for). NaN fails.
-            if !(f >= 0.0 && f < self.shape[a] as f64) {
+            if !(f >= 0.0 && f < n as f64) {
                 return -1;
             }
-            flat = flat * self.shape[a] as i64 + f as i64;
+            flat = flat * n as i64 + f as i64;
         }
         flat
     }

@@ -79,39 +79,79 @@ struct Occupied {
     runs: Vec<Run>,
 }
 
+/// Grids up to this many voxels always use a dense voxel -> slot table (4 bytes per voxel).
+const DENSE_MIN: usize = 1 << 20;
+
+/// Voxel -> slot, for occupied voxels only.
+enum SlotLookup {
+    Dense(Vec<u32>),
+    Sorted(Vec<usize>),
+}
+
+impl SlotLookup {
+    #[inline]
+    fn slot(&self, voxel: usize) -> u32 {
+        match self {
+            Self::Dense(table) => table[voxel],
+            // Every looked-up voxel is occupied, so the search finds it.
+            Self::Sorted(voxels) => voxels.binary_search(&voxel).unwrap_or_else(|i| i) as u32,
+        }
+    }
+}
+
 fn occupied(voxel_idx: &[i64], shape: [usize; 3]) -> Result<Occupied> {
     let total = shape[0] * shape[1] * shape[2];
     if voxel_idx.len() > u32::MAX as usize {
         return Err(BevlocError::value("voxel_idx", format!("at most {} points, got {}", u32::MAX, voxel_idx.len())));
     }
-    // Pass 1: count per voxel (and check bounds).
-    let mut slot_of = vec![0u32; total];
     for (p, &v) in voxel_idx.iter().enumerate() {
-        if v >= 0 && (v as u64) < total as u64 {
-            slot_of[v as usize] += 1;
-        } else if v != -1 {
+        if v < -1 || v >= total as i64 {
             return Err(BevlocError::out_of_bounds(
                 "voxel_idx",
                 format!("entry {p} is {v}: expected -1 or a flat index in [0, {total}) for shape {shape:?}"),
             ));
         }
     }
-    // Pass 2: number the occupied voxels (ascending flat index), group them by pillar.
-    let nz = shape[2];
-    let mut counts = Vec::new();
-    let mut pillars = Vec::new();
-    for (v, s) in slot_of.iter_mut().enumerate() {
-        if *s > 0 {
-            let pillar = v / nz;
-            if pillars.last().map_or(true, |&(q, _)| q != pillar) {
-                pillars.push((pillar, counts.len()));
+    // Occupied voxels in ascending order with their point counts, and a voxel -> slot map: a
+    // dense table when the grid is not much larger than the point set, else a sorted list.
+    let (occupied, counts, lookup) = if total <= DENSE_MIN.max(8 * voxel_idx.len()) {
+        let mut table = vec![0u32; total];
+        for &v in voxel_idx.iter().filter(|&&v| v >= 0) {
+            table[v as usize] += 1;
+        }
+        let mut occupied = Vec::new();
+        let mut counts = Vec::new();
+        for (v, s) in table.iter_mut().enumerate() {
+            if *s > 0 {
+                occupied.push(v);
+                counts.push(*s);
+                *s = (counts.len() - 1) as u32;
             }
-            counts.push(*s);
-            *s = (counts.len() - 1) as u32;
+        }
+        (occupied, counts, SlotLookup::Dense(table))
+    } else {
+        let mut sorted: Vec<usize> = voxel_idx.iter().filter(|&&v| v >= 0).map(|&v| v as usize).collect();
+        sorted.sort_unstable();
+        let mut occupied: Vec<usize> = Vec::new();
+        let mut counts: Vec<u32> = Vec::new();
+        for same in sorted.chunk_by(|a, b| a == b) {
+            occupied.push(same[0]);
+            counts.push(same.len() as u32);
+        }
+        let lookup = SlotLookup::Sorted(occupied.clone());
+        (occupied, counts, lookup)
+    };
+    // Group the slots by pillar (`k` is the fastest index, so a pillar's slots are contiguous).
+    let nz = shape[2];
+    let mut pillars: Vec<(usize, usize)> = Vec::new();
+    for (slot, &v) in occupied.iter().enumerate() {
+        let pillar = v / nz;
+        if pillars.last().is_none_or(|&(q, _)| q != pillar) {
+            pillars.push((pillar, slot));
         }
     }
     pillars.push((usize::MAX, counts.len()));
-    // Pass 3: runs of consecutive points in the same voxel.
+    // Runs of consecutive points in the same voxel.
     let mut runs = Vec::new();
     let mut p = 0usize;
     while p < voxel_idx.len() {
@@ -124,7 +164,7 @@ fn occupied(voxel_idx: &[i64], shape: [usize; 3]) -> Result<Occupied> {
         while p < voxel_idx.len() && voxel_idx[p] == v {
             p += 1;
         }
-        runs.push(Run { start: start as u32, len: (p - start) as u32, slot: slot_of[v as usize] });
+        runs.push(Run { start: start as u32, len: (p - start) as u32, slot: lookup.slot(v as usize) });
     }
     Ok(Occupied { counts, pillars, runs })
 }
@@ -158,7 +198,7 @@ const TILE: usize = 256;
 /// operations in the same order, hence identical bits).
 #[inline(never)]
 fn accumulate_planes<const B: usize>(f: &Features, c0: usize, runs: &[Run], slots: usize, acc: &mut [f64]) {
-    let mut tile = vec![[0f32; B]; TILE];
+    let mut tile = [[0f32; B]; TILE];
     // The tile holds points [t0, t1).
     let (mut t0, mut t1) = (0usize, 0usize);
     for r in runs {
@@ -349,6 +389,19 @@ mod tests {
                 assert!((a.data[ch * 12 + pillar] as f64 - want).abs() < 1e-5, "ch {ch} pillar {pillar}");
             }
         }
+    }
+
+    #[test]
+    fn a_huge_sparse_grid_uses_the_sorted_lookup_and_agrees() {
+        // 2^26 voxels with 4 points: the sorted path; the same points in a small grid (same
+        // pillar structure along z) give the same BEV values.
+        let feats = [1.0, 2.0, 4.0, 8.0];
+        let f = Features::point_major(&feats, 4, 1).unwrap();
+        let big = [8192 * 8 * 1 + 8 * 3 + 2, -1, 8192 * 8 * 1 + 8 * 3 + 2, 5];
+        let bev = pool_bev(&f, &big, [1024, 8192, 8]).unwrap();
+        assert_eq!(bev.data[8192 + 3], 2.5); // pillar (1, 3): mean of 1 and 4
+        assert_eq!(bev.data[0], 8.0); // pillar (0, 0), voxel k = 5
+        assert_eq!(bev.occupancy.iter().filter(|&&o| o).count(), 2);
     }
 
     #[test]

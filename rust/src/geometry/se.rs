@@ -32,7 +32,7 @@ impl Rigid3 {
         let t = Matrix4::from_fn(|r, c| m[r][c]);
         let rotation: Matrix3<f64> = t.fixed_view::<3, 3>(0, 0).into_owned();
         let err = (rotation.transpose() * rotation - Matrix3::identity()).abs().max();
-        if !(err < ORTHONORMAL_TOL) {
+        if err.is_nan() || err >= ORTHONORMAL_TOL {
             return Err(BevlocError::value(name, format!("rotation part is not orthonormal: max |R^T R - I| = {err:.3e} (tolerance {ORTHONORMAL_TOL:.0e})")));
         }
         let det = rotation.determinant();

@@ -25,7 +25,7 @@ pub fn voxel_of_point(p: [f32; 3], t_grid_cam: &Rigid3, grid: &GridSpec) -> i64 
 /// Voxel index of each of the `N` points (`points` is `(N, 3)` row-major); `valid`, if given,
 /// has `N` entries and `false` forces `-1`.
 pub fn voxelize(points: &[f32], valid: Option<&[bool]>, t_grid_cam: &Rigid3, grid: &GridSpec) -> Result<Vec<i64>> {
-    if points.len() % 3 != 0 {
+    if !points.len().is_multiple_of(3) {
         return Err(BevlocError::shape("points", "(N, 3)", format!("{} values", points.len())));
     }
     let n = points.len() / 3;
@@ -40,7 +40,7 @@ pub fn voxelize(points: &[f32], valid: Option<&[bool]>, t_grid_cam: &Rigid3, gri
             let base = c * CHUNK;
             for (o, d) in dst.iter_mut().enumerate() {
                 let i = base + o;
-                if valid.map_or(true, |v| v[i]) {
+                if valid.is_none_or(|v| v[i]) {
                     *d = voxel_of_point([points[3 * i], points[3 * i + 1], points[3 * i + 2]], t_grid_cam, grid);
                 }
             }
