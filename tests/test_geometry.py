@@ -256,6 +256,21 @@ def test_pool_bev_matches_reference(rng, n, c):
     np.testing.assert_allclose(bev, want_bev, rtol=1e-5, atol=1e-5)
 
 
+def test_pool_bev_on_a_grid_much_larger_than_the_point_set(rng):
+    """> 2^20 voxels and few points: the kernel's sparse (sorted) voxel lookup."""
+    shape = (1100, 1000, 2)
+    n = 600
+    idx = rng.integers(-1, 1100 * 1000 * 2, size=n).astype(np.int64)
+    idx[:50] = idx[50:100]  # shared voxels, so means are over several points
+    feats = rng.normal(size=(n, 2)).astype(np.float32)
+    bev, occ = _core.pool_bev(feats, idx, shape)
+    want_bev, want_occ = ref.pool_bev(feats, idx, shape)
+    np.testing.assert_array_equal(occ, want_occ)
+    np.testing.assert_allclose(bev, want_bev, rtol=1e-5, atol=1e-6)
+    for g, w in zip(_core.voxel_segments(idx), ref.voxel_segments(idx)):
+        np.testing.assert_array_equal(g, w)
+
+
 def test_pool_bev_mean_then_pillar_max():
     nx, ny, nz = 2, 1, 3
     v = lambda i, j, k: (i * ny + j) * nz + k  # noqa: E731
