@@ -5,11 +5,11 @@
 //! Algorithm (no dense `C × voxels` volume): one pass counts the points per voxel and numbers the
 //! occupied voxels in ascending flat order (`slot`s; a pillar is then a contiguous range of slots
 //! because `k` is the fastest index). The points are cut into *runs* of consecutive entries with
-//! the same voxel. Channels are processed in blocks of up to 16 in parallel: a run's features
-//! are summed in registers (f64) and added once into a compact `slots × block` accumulator, which
-//! stays in cache; then each pillar takes the max of its voxels' means. The summation order is
-//! the point order, so the fused `lift` path gives bit-identical results to
-//! `unproject -> voxelize -> pool_bev`.
+//! the same voxel (neighbouring pixels mostly share a voxel). Channels are processed in blocks of
+//! up to 16 in parallel: a run's features are summed in registers (f64, point order) and added
+//! once into a compact `block × slots` accumulator, which stays in cache; then each pillar takes
+//! the max of its voxels' means. Both feature layouts use the same operations in the same order,
+//! so the fused `lift` path gives bit-identical results to `unproject -> voxelize -> pool_bev`.
 
 use rayon::prelude::*;
 
@@ -24,36 +24,31 @@ pub struct Features<'a> {
     pub data: &'a [f32],
     pub n: usize,
     pub c: usize,
-    /// Element `(point p, channel ch)` is `data[ch * channel_stride + p * point_stride]`.
-    channel_stride: usize,
-    point_stride: usize,
+    /// `(C, N)` (true) or `(N, C)` (false).
+    channel_major: bool,
 }
 
 impl<'a> Features<'a> {
     /// `(N, C)` row-major: a point's channels are contiguous.
     pub fn point_major(data: &'a [f32], n: usize, c: usize) -> Result<Self> {
-        Self::checked(data, n, c, 1, c, "(N, C)")
+        Self::checked(data, n, c, false, "(N, C)")
     }
 
     /// `(C, N)` row-major (a CNN feature map `(C, H', W')` with `N = H'·W'`).
     pub fn channel_major(data: &'a [f32], c: usize, n: usize) -> Result<Self> {
-        Self::checked(data, n, c, n, 1, "(C, N)")
+        Self::checked(data, n, c, true, "(C, N)")
     }
 
-    fn checked(data: &'a [f32], n: usize, c: usize, channel_stride: usize, point_stride: usize, layout: &str) -> Result<Self> {
+    fn checked(data: &'a [f32], n: usize, c: usize, channel_major: bool, layout: &str) -> Result<Self> {
         if c == 0 {
             return Err(BevlocError::empty("features"));
         }
         if data.len() != n * c {
             return Err(BevlocError::shape("features", format!("{layout} with N = {n}, C = {c}"), format!("{} values", data.len())));
         }
-        Ok(Self { data, n, c, channel_stride, point_stride })
+        Ok(Self { data, n, c, channel_major })
     }
 
-    #[inline(always)]
-    fn get(&self, p: usize, ch: usize) -> f32 {
-        self.data[ch * self.channel_stride + p * self.point_stride]
-    }
 }
 
 /// A BEV `(C, nx, ny)` row-major and its occupancy `(nx, ny)`.
@@ -84,39 +79,79 @@ struct Occupied {
     runs: Vec<Run>,
 }
 
+/// Grids up to this many voxels always use a dense voxel -> slot table (4 bytes per voxel).
+const DENSE_MIN: usize = 1 << 20;
+
+/// Voxel -> slot, for occupied voxels only.
+enum SlotLookup {
+    Dense(Vec<u32>),
+    Sorted(Vec<usize>),
+}
+
+impl SlotLookup {
+    #[inline]
+    fn slot(&self, voxel: usize) -> u32 {
+        match self {
+            Self::Dense(table) => table[voxel],
+            // Every looked-up voxel is occupied, so the search finds it.
+            Self::Sorted(voxels) => voxels.binary_search(&voxel).unwrap_or_else(|i| i) as u32,
+        }
+    }
+}
+
 fn occupied(voxel_idx: &[i64], shape: [usize; 3]) -> Result<Occupied> {
     let total = shape[0] * shape[1] * shape[2];
     if voxel_idx.len() > u32::MAX as usize {
         return Err(BevlocError::value("voxel_idx", format!("at most {} points, got {}", u32::MAX, voxel_idx.len())));
     }
-    // Pass 1: count per voxel (and check bounds).
-    let mut slot_of = vec![0u32; total];
     for (p, &v) in voxel_idx.iter().enumerate() {
-        if v >= 0 && (v as u64) < total as u64 {
-            slot_of[v as usize] += 1;
-        } else if v != -1 {
+        if v < -1 || v >= total as i64 {
             return Err(BevlocError::out_of_bounds(
                 "voxel_idx",
                 format!("entry {p} is {v}: expected -1 or a flat index in [0, {total}) for shape {shape:?}"),
             ));
         }
     }
-    // Pass 2: number the occupied voxels (ascending flat index), group them by pillar.
-    let nz = shape[2];
-    let mut counts = Vec::new();
-    let mut pillars = Vec::new();
-    for (v, s) in slot_of.iter_mut().enumerate() {
-        if *s > 0 {
-            let pillar = v / nz;
-            if pillars.last().map_or(true, |&(q, _)| q != pillar) {
-                pillars.push((pillar, counts.len()));
+    // Occupied voxels in ascending order with their point counts, and a voxel -> slot map: a
+    // dense table when the grid is not much larger than the point set, else a sorted list.
+    let (occupied, counts, lookup) = if total <= DENSE_MIN.max(8 * voxel_idx.len()) {
+        let mut table = vec![0u32; total];
+        for &v in voxel_idx.iter().filter(|&&v| v >= 0) {
+            table[v as usize] += 1;
+        }
+        let mut occupied = Vec::new();
+        let mut counts = Vec::new();
+        for (v, s) in table.iter_mut().enumerate() {
+            if *s > 0 {
+                occupied.push(v);
+                counts.push(*s);
+                *s = (counts.len() - 1) as u32;
             }
-            counts.push(*s);
-            *s = (counts.len() - 1) as u32;
+        }
+        (occupied, counts, SlotLookup::Dense(table))
+    } else {
+        let mut sorted: Vec<usize> = voxel_idx.iter().filter(|&&v| v >= 0).map(|&v| v as usize).collect();
+        sorted.sort_unstable();
+        let mut occupied: Vec<usize> = Vec::new();
+        let mut counts: Vec<u32> = Vec::new();
+        for same in sorted.chunk_by(|a, b| a == b) {
+            occupied.push(same[0]);
+            counts.push(same.len() as u32);
+        }
+        let lookup = SlotLookup::Sorted(occupied.clone());
+        (occupied, counts, lookup)
+    };
+    // Group the slots by pillar (`k` is the fastest index, so a pillar's slots are contiguous).
+    let nz = shape[2];
+    let mut pillars: Vec<(usize, usize)> = Vec::new();
+    for (slot, &v) in occupied.iter().enumerate() {
+        let pillar = v / nz;
+        if pillars.last().is_none_or(|&(q, _)| q != pillar) {
+            pillars.push((pillar, slot));
         }
     }
     pillars.push((usize::MAX, counts.len()));
-    // Pass 3: runs of consecutive points in the same voxel.
+    // Runs of consecutive points in the same voxel.
     let mut runs = Vec::new();
     let mut p = 0usize;
     while p < voxel_idx.len() {
@@ -129,45 +164,95 @@ fn occupied(voxel_idx: &[i64], shape: [usize; 3]) -> Result<Occupied> {
         while p < voxel_idx.len() && voxel_idx[p] == v {
             p += 1;
         }
-        runs.push(Run { start: start as u32, len: (p - start) as u32, slot: slot_of[v as usize] });
+        runs.push(Run { start: start as u32, len: (p - start) as u32, slot: lookup.slot(v as usize) });
     }
     Ok(Occupied { counts, pillars, runs })
 }
 
-/// Sum the features of every run into `acc[slot * B + b]` for channels `c0 .. c0 + B`.
+/// Sum the features of every run into `acc[b * slots + slot]` for channels `c0 .. c0 + B`,
+/// reading the `B` channels of a point together (for point-major features).
 #[inline(never)]
-fn accumulate<const B: usize>(f: &Features, c0: usize, runs: &[Run], acc: &mut [f64]) {
+fn accumulate_points<const B: usize>(f: &Features, c0: usize, runs: &[Run], slots: usize, acc: &mut [f64]) {
     for r in runs {
         let mut reg = [0f64; B];
         for p in r.start as usize..(r.start + r.len) as usize {
-            for (b, x) in reg.iter_mut().enumerate() {
-                *x += f.get(p, c0 + b) as f64;
+            let row = &f.data[p * f.c + c0..p * f.c + c0 + B];
+            for (x, &v) in reg.iter_mut().zip(row) {
+                *x += v as f64;
             }
         }
-        let dst = &mut acc[r.slot as usize * B..r.slot as usize * B + B];
-        for (d, x) in dst.iter_mut().zip(reg) {
-            *d += x;
+        for (b, x) in reg.into_iter().enumerate() {
+            acc[b * slots + r.slot as usize] += x;
+        }
+    }
+}
+
+/// Points per transposed tile in `accumulate_planes`.
+const TILE: usize = 256;
+
+/// The same sums for channel-major features. Reading the `B` planes side by side point by point
+/// would alias in the caches (plane sizes are often multiples of 4 KiB), and summing one plane at
+/// a time makes each run a serial chain of additions; instead the `B` planes are copied, a tile
+/// of consecutive points at a time, into a small point-major buffer (each plane read
+/// sequentially), and the runs are summed from there exactly as in `accumulate_points` (same
+/// operations in the same order, hence identical bits).
+#[inline(never)]
+fn accumulate_planes<const B: usize>(f: &Features, c0: usize, runs: &[Run], slots: usize, acc: &mut [f64]) {
+    let mut tile = [[0f32; B]; TILE];
+    // The tile holds points [t0, t1).
+    let (mut t0, mut t1) = (0usize, 0usize);
+    for r in runs {
+        let (mut p, end) = (r.start as usize, (r.start + r.len) as usize);
+        let mut reg = [0f64; B];
+        while p < end {
+            if p < t0 || p >= t1 {
+                t0 = p;
+                t1 = (p + TILE).min(f.n);
+                for b in 0..B {
+                    let plane = &f.data[(c0 + b) * f.n + t0..(c0 + b) * f.n + t1];
+                    for (row, &v) in tile.iter_mut().zip(plane) {
+                        row[b] = v;
+                    }
+                }
+            }
+            let stop = end.min(t1);
+            for row in &tile[p - t0..stop - t0] {
+                for (x, &v) in reg.iter_mut().zip(row) {
+                    *x += v as f64;
+                }
+            }
+            p = stop;
+        }
+        for (b, x) in reg.into_iter().enumerate() {
+            acc[b * slots + r.slot as usize] += x;
         }
     }
 }
 
 /// Means of a channel block, then the max over each pillar, written into `out` (`B` planes).
 fn block_bev<const B: usize>(f: &Features, c0: usize, occ: &Occupied, plane: usize, out: &mut [f32]) {
-    let mut acc = vec![0f64; occ.counts.len() * B];
-    accumulate::<B>(f, c0, &occ.runs, &mut acc);
-    for w in occ.pillars.windows(2) {
-        let (pillar, first) = w[0];
-        let last = w[1].1;
-        for b in 0..B {
+    let slots = occ.counts.len();
+    let mut acc = vec![0f64; slots * B];
+    if f.channel_major {
+        accumulate_planes::<B>(f, c0, &occ.runs, slots, &mut acc);
+    } else {
+        accumulate_points::<B>(f, c0, &occ.runs, slots, &mut acc);
+    }
+    for b in 0..B {
+        let acc = &acc[b * slots..(b + 1) * slots];
+        let out = &mut out[b * plane..(b + 1) * plane];
+        for w in occ.pillars.windows(2) {
+            let (pillar, first) = w[0];
+            let last = w[1].1;
             let mut m = f32::NEG_INFINITY;
-            for s in first..last {
-                let mean = (acc[s * B + b] / occ.counts[s] as f64) as f32;
+            for (sum, &count) in acc[first..last].iter().zip(&occ.counts[first..last]) {
+                let mean = (sum / count as f64) as f32;
                 // NaN-propagating max, like numpy's.
                 if mean.is_nan() || mean > m {
                     m = mean;
                 }
             }
-            out[b * plane + pillar] = m;
+            out[pillar] = m;
         }
     }
 }
@@ -304,6 +389,19 @@ mod tests {
                 assert!((a.data[ch * 12 + pillar] as f64 - want).abs() < 1e-5, "ch {ch} pillar {pillar}");
             }
         }
+    }
+
+    #[test]
+    fn a_huge_sparse_grid_uses_the_sorted_lookup_and_agrees() {
+        // 2^26 voxels with 4 points: the sorted path; the same points in a small grid (same
+        // pillar structure along z) give the same BEV values.
+        let feats = [1.0, 2.0, 4.0, 8.0];
+        let f = Features::point_major(&feats, 4, 1).unwrap();
+        let big = [8192 * 8 * 1 + 8 * 3 + 2, -1, 8192 * 8 * 1 + 8 * 3 + 2, 5];
+        let bev = pool_bev(&f, &big, [1024, 8192, 8]).unwrap();
+        assert_eq!(bev.data[8192 + 3], 2.5); // pillar (1, 3): mean of 1 and 4
+        assert_eq!(bev.data[0], 8.0); // pillar (0, 0), voxel k = 5
+        assert_eq!(bev.occupancy.iter().filter(|&&o| o).count(), 2);
     }
 
     #[test]
