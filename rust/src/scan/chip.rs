@@ -14,7 +14,7 @@ pub fn chip_scores(ground: &[f32], chips: &[f32], shape: [usize; 4]) -> Result<V
     if d != ground.len() {
         return Err(BevlocError::shape("chips", format!("(R, X, Y, {}) (D of ground)", ground.len()), fmt_shape(&shape)));
     }
-    if shape[..3].iter().any(|&n| n == 0) {
+    if shape[..3].contains(&0) {
         return Err(BevlocError::empty("chips"));
     }
     if chips.len() != shape.iter().product::<usize>() {

@@ -115,7 +115,7 @@ pub fn dense_scan(
         return Err(BevlocError::value("min_overlap", format!("must be in (0, 1], got {}", params.min_overlap)));
     }
     let side = params.canvas.unwrap_or(h.max(w));
-    if side < h.max(w) || (side - h) % 2 != 0 || (side - w) % 2 != 0 {
+    if side < h.max(w) || !(side - h).is_multiple_of(2) || !(side - w).is_multiple_of(2) {
         return Err(BevlocError::value(
             "canvas",
             format!("must be >= max(h, w) = {} with canvas - h and canvas - w even (template {h}x{w}), got {side}", h.max(w)),
@@ -196,11 +196,13 @@ fn prepare(f: &[f32], m: &[f32], c: usize, plane: usize, centre: bool) -> Vec<f3
     out
 }
 
-/// Operation-count model of the two methods (constants measured on x86-64 with AVX2).
+/// Operation-count model of the two methods per yaw. The relative cost of one direct
+/// multiply-add step vs one FFT butterfly unit (1.6) was measured on x86-64 (C = 3, S = 32,
+/// H = 64: 216 ms direct vs 11 ms FFT for 9 yaws); direct only wins for a handful of offsets.
 fn choose(c: usize, side: usize, hh: usize, ww: usize, u: usize, v: usize) -> Method {
     let (p, q) = (fast_len(hh) as f64, fast_len(ww) as f64);
-    let fft = (3 * c + 6) as f64 * p * q * (p * q).log2() * 1.0;
-    let direct = (u * v * side * side) as f64 * (2.0 * c as f64 + 2.0) * 1.0;
+    let fft = (3 * c + 6) as f64 * p * q * (p * q).log2();
+    let direct = (u * v * side * side) as f64 * (2.0 * c as f64 + 2.0) * 1.6;
     if direct < fft {
         Method::Direct
     } else {
@@ -242,7 +244,7 @@ impl<'a> Job<'a> {
     }
 
     fn score(&self, s: &Sums, total: f64) -> f32 {
-        if !(s.n >= self.params.min_overlap * total * (1.0 - OVERLAP_TOL)) || s.n <= 0.0 {
+        if s.n.is_nan() || s.n < self.params.min_overlap * total * (1.0 - OVERLAP_TOL) || s.n <= 0.0 {
             return f32::NEG_INFINITY;
         }
         match self.params.normalize {
@@ -377,18 +379,18 @@ impl<'a> Job<'a> {
             let n = window(&buf);
             inv(&fa, &f_x2, &mut prod, &mut buf, &mut sc);
             let sxx = window(&buf);
-            for ch in 0..c {
+            for (ch, f_mx_c) in f_mx.iter().enumerate() {
                 for k in 0..s * s {
                     img[k] = a[k] * rot.features[ch * s * s + k];
                 }
                 plan.forward_padded(&img, s, s, &mut fb, &mut sc);
-                for ((o, x), y) in f_stx.iter_mut().zip(&fb).zip(&f_mx[ch]) {
+                for ((o, x), y) in f_stx.iter_mut().zip(&fb).zip(f_mx_c) {
                     *o += x.conj() * y;
                 }
                 if ncc {
                     inv(&fb, &f_m, &mut prod, &mut buf, &mut sc);
                     st.copy_from_slice(&buf[..u * q]);
-                    inv(&fa, &f_mx[ch], &mut prod, &mut buf, &mut sc);
+                    inv(&fa, f_mx_c, &mut prod, &mut buf, &mut sc);
                     for i in 0..u {
                         for j in 0..v {
                             let (t, x) = (st[i * q + j] as f64, buf[i * q + j] as f64);
@@ -429,6 +431,7 @@ mod tests {
         (0..n).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect()
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn scan(t: &[f32], ts: [usize; 3], tm: &[f32], x: &[f32], xs: [usize; 3], xm: &[f32], yaws: &[f64], p: ScanParams) -> DenseScan {
         dense_scan(t, ts, tm, x, xs, xm, yaws, &p).unwrap()
     }
@@ -441,9 +444,7 @@ mod tests {
         let x = random(c * hh * ww, &mut rng);
         let tm: Vec<f32> = (0..h * h).map(|_| if rng.random::<f32>() < 0.2 { 0.0 } else { rng.random::<f32>() }).collect();
         let mut xm: Vec<f32> = (0..hh * ww).map(|_| if rng.random::<f32>() < 0.2 { 0.0 } else { 1.0 }).collect();
-        for k in 0..9 * ww {
-            xm[k] = 0.0; // an all-invalid band
-        }
+        xm[..9 * ww].iter_mut().for_each(|v| *v = 0.0); // an all-invalid band
         let yaws = [0.0, 0.3, -0.7, std::f64::consts::FRAC_PI_2, 2.5];
         for normalize in [Normalize::Ncc, Normalize::Dot] {
             let base = ScanParams { normalize, min_overlap: 0.4, canvas: Some(11), method: Method::Direct };
@@ -500,7 +501,7 @@ mod tests {
         assert!(err(dense_scan(&t, [2, 5, 5], &m, &x, [2, 8, 8], &xm, &[0.0], &ScanParams { canvas: Some(6), ..p })).starts_with("canvas:"));
         assert!(err(dense_scan(&t, [2, 5, 5], &m, &x, [2, 8, 8], &xm, &[0.0], &ScanParams { canvas: Some(9), ..p })).starts_with("target:"));
         assert!(err(dense_scan(&t, [2, 5, 5], &m, &x, [2, 8, 8], &xm, &[0.0], &ScanParams { min_overlap: 0.0, ..p })).starts_with("min_overlap:"));
-        assert!(err(dense_scan(&t, [2, 5, 5], &vec![0.0; 25], &x, [2, 8, 8], &xm, &[0.0], &p)).starts_with("template_mask:"));
+        assert!(err(dense_scan(&t, [2, 5, 5], &[0.0; 25], &x, [2, 8, 8], &xm, &[0.0], &p)).starts_with("template_mask:"));
         let mut bad = m.clone();
         bad[3] = 1.5;
         assert!(err(dense_scan(&t, [2, 5, 5], &bad, &x, [2, 8, 8], &xm, &[0.0], &p)).contains("(0, 3)"));

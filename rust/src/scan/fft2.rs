@@ -93,7 +93,7 @@ impl Fft2 {
             }
             // A real signal's DC (and, for even Q, Nyquist) bins are real; drop rounding noise.
             s.row_spec[0].im = 0.0;
-            if self.q % 2 == 0 {
+            if self.q.is_multiple_of(2) {
                 s.row_spec[self.qh - 1].im = 0.0;
             }
             let _ = self.c2r.process_with_scratch(&mut s.row_spec, &mut s.row, &mut s.c2r);
@@ -110,7 +110,7 @@ pub(crate) fn fast_len(n: usize) -> usize {
     loop {
         let mut r = m;
         for f in [2, 3, 5, 7] {
-            while r % f == 0 {
+            while r.is_multiple_of(f) {
                 r /= f;
             }
         }

@@ -198,7 +198,7 @@ mod tests {
         let r = rotate_template(&f, &m, 1, 3, 5, 7, 0.0);
         assert_eq!(r.weight.iter().filter(|&&v| v > 0.0).count(), 15);
         assert_eq!(r.weight[2 * 7 + 1], 1.0);
-        assert_eq!(r.weight[1 * 7 + 1], 0.0);
+        assert_eq!(r.weight[7 + 1], 0.0);
         assert_eq!(r.features[3 * 7 + 3], 2.0);
     }
 }
