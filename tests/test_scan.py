@@ -224,3 +224,23 @@ def test_bad_inputs_raise_specific_errors():
         volume_stats(np.zeros((1, 2, 2), F), np.arange(3.0), np.arange(2.0), np.zeros(1), 1.0)
     with pytest.raises(errors.InvalidValueError, match="temperature"):
         volume_stats(np.zeros((1, 2, 2), F), np.arange(2.0), np.arange(2.0), np.zeros(1), -1.0)
+
+
+@pytest.mark.parametrize("method", ["fft", "direct"])
+def test_flat_template_scores_zero_not_nan(method):
+    rng = np.random.default_rng(7)
+    _, tm, x, xm = random_case(rng)
+    flat = np.full((3, 7, 7), 2.5, F)
+    vol = dense_scan(flat, tm, x, xm, np.array([0.0, 0.4]), DenseScanConfig(method=method))
+    assert not np.isnan(vol).any()
+    assert np.all(vol[np.isfinite(vol)] == 0.0)
+
+
+def test_offset_centres_and_default_canvas():
+    ci, cj = offset_centres((3, 20, 17), (3, 6, 6))
+    np.testing.assert_array_equal(ci, np.arange(15) + 2.5)
+    assert cj.shape == (12,)
+    ci, _ = offset_centres((20, 17), (5, 9), canvas=11)
+    assert ci[0] == 5.0 and ci.shape == (10,)
+    with pytest.raises(errors.ShapeError, match="target_shape"):
+        offset_centres((5, 20), (7, 7))
