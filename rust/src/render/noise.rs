@@ -16,6 +16,29 @@ fn hash32(mut x: u32) -> u32 {
     x
 }
 
+/// `x.floor()` without a libm call (exact for |x| < 2^62; NaN maps to 0).
+#[inline(always)]
+pub fn ffloor(x: f64) -> f64 {
+    let i = x as i64 as f64;
+    if i > x {
+        i - 1.0
+    } else {
+        i
+    }
+}
+
+/// A well-mixed 32-bit hash of `x`.
+#[inline]
+pub fn hash_unit_u32(x: u32) -> u32 {
+    hash32(x)
+}
+
+/// A hash of `x` mapped to `[0, 1)`.
+#[inline]
+pub fn hash_unit(x: u32) -> f32 {
+    (hash32(x) >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
 #[inline]
 fn lattice2(ix: i32, iy: i32, seed: u32) -> f32 {
     let h = hash32((ix as u32).wrapping_mul(0x9e37_79b1) ^ hash32((iy as u32) ^ seed.wrapping_mul(0x85eb_ca77)));
@@ -43,8 +66,8 @@ fn lerp(a: f32, b: f32, t: f32) -> f32 {
 
 /// 2-D value noise in `[0, 1)`, one lattice cell per unit.
 pub fn value2(x: f64, y: f64, seed: u32) -> f32 {
-    let fx = x.floor();
-    let fy = y.floor();
+    let fx = ffloor(x);
+    let fy = ffloor(y);
     let (ix, iy) = (fx as i64 as i32, fy as i64 as i32);
     let tx = fade((x - fx) as f32);
     let ty = fade((y - fy) as f32);
@@ -57,7 +80,7 @@ pub fn value2(x: f64, y: f64, seed: u32) -> f32 {
 
 /// 3-D value noise in `[0, 1)`, one lattice cell per unit.
 pub fn value3(x: f64, y: f64, z: f64, seed: u32) -> f32 {
-    let (fx, fy, fz) = (x.floor(), y.floor(), z.floor());
+    let (fx, fy, fz) = (ffloor(x), ffloor(y), ffloor(z));
     let (ix, iy, iz) = (fx as i64 as i32, fy as i64 as i32, fz as i64 as i32);
     let tx = fade((x - fx) as f32);
     let ty = fade((y - fy) as f32);

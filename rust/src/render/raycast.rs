@@ -4,7 +4,6 @@
 //! Rays are `o + t·d` in world metres; `d` need not be unit length (the camera passes
 //! `R·K⁻¹·(u, v, 1)` so that `t` is the optical-frame depth).
 
-use super::noise;
 use super::scene::{Kind, Object, Scene, FOOTING};
 
 /// Which surface a ray hit.
@@ -184,74 +183,41 @@ pub fn object_hit(obj: &Object, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64) -> O
     }
 }
 
-/// Canopy: the ellipsoid with a noise-displaced surface, so that crowns have lumpy silhouettes.
-/// The displaced radius is `1 − amp·(0.5 + fbm)` (in units of the semi-axes) with
-/// `amp = 0.35·p1`; the ray is marched between the outer ellipsoid's entry and exit.
+/// Canopy: a union of spheres in the crown's normalised frame (`(p − c) / (a, a, b)`, where the
+/// crown's bounding ellipsoid is the unit sphere): a core and clumps around it (see
+/// `scene::crown_clumps`), which gives lumpy silhouettes and clump-wise shading.
 fn canopy_hit(obj: &Object, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64) -> Option<(f64, [f64; 3], Part)> {
-    let c = [obj.x, obj.y, obj.cz];
-    let amp = 0.35 * obj.p1;
-    if amp <= 0.0 {
-        return ellipsoid(o, d, c, obj.a, obj.b, t0, t1).map(|(t, n)| (t, n, Part::Canopy));
-    }
-    let (t_in, _) = ellipsoid(o, d, c, obj.a, obj.b, t0, t1)?;
-    // Exit of the outer ellipsoid.
-    let s = obj.a / obj.b;
-    let p = [o[0] - c[0], o[1] - c[1], (o[2] - c[2]) * s];
-    let q = [d[0], d[1], d[2] * s];
-    let qa = dot(q, q);
-    let qb = dot(p, q);
-    let qc = dot(p, p) - obj.a * obj.a;
-    let t_out = ((-qb + (qb * qb - qa * qc).max(0.0).sqrt()) / qa).min(t1);
-    // Signed "inside" measure: < 0 inside the displaced surface.
-    let f = |t: f64| -> f64 {
-        let h = [o[0] + t * d[0] - c[0], o[1] + t * d[1] - c[1], o[2] + t * d[2] - c[2]];
-        let r = ((h[0] * h[0] + h[1] * h[1]) / (obj.a * obj.a) + h[2] * h[2] / (obj.b * obj.b)).sqrt();
-        let w = 1.4 / obj.a.max(0.5);
-        let n = noise::fbm3(h[0] * w, h[1] * w, h[2] * w, 1.0, 3, 0.0, obj.seed) as f64;
-        r - (1.0 - amp * (0.5 + n).clamp(0.0, 1.0))
-    };
-    const STEPS: usize = 10;
-    let dt = (t_out - t_in) / STEPS as f64;
-    let mut ta = t_in;
-    let mut fa = f(ta);
-    if fa <= 0.0 {
-        let n = canopy_normal(obj, o, d, ta);
-        return Some((ta, n, Part::Canopy));
-    }
-    for k in 1..=STEPS {
-        let tb = t_in + dt * k as f64;
-        let fb = f(tb);
-        if fb <= 0.0 {
-            // Bisection for the crossing.
-            let (mut lo, mut hi) = (ta, tb);
-            for _ in 0..6 {
-                let mid = 0.5 * (lo + hi);
-                if f(mid) <= 0.0 {
-                    hi = mid;
-                } else {
-                    lo = mid;
-                }
+    let inv = [1.0 / obj.a, 1.0 / obj.a, 1.0 / obj.b];
+    let p = [(o[0] - obj.x) * inv[0], (o[1] - obj.y) * inv[1], (o[2] - obj.cz) * inv[2]];
+    let q = [d[0] * inv[0], d[1] * inv[1], d[2] * inv[2]];
+    let qq = dot(q, q);
+    // Bounding sphere first.
+    first_root(qq, dot(p, q), dot(p, p) - 1.0, t0, t1)?;
+    let mut best: Option<(f64, usize)> = None;
+    for (k, c) in obj.clumps.iter().enumerate() {
+        let (cx, cy, cz, r) = (c[0] as f64, c[1] as f64, c[2] as f64, c[3] as f64);
+        let pc = [p[0] - cx, p[1] - cy, p[2] - cz];
+        let lim = best.map_or(t1, |b| b.0);
+        if let Some(t) = first_root(qq, dot(pc, q), dot(pc, pc) - r * r, t0, lim) {
+            if best.map_or(true, |b| t < b.0) {
+                best = Some((t, k));
             }
-            let _ = fa;
-            return Some((hi, canopy_normal(obj, o, d, hi), Part::Canopy));
         }
-        ta = tb;
-        fa = fb;
+        if obj.p1 <= 0.0 {
+            break;
+        }
     }
-    None
-}
-
-/// Normal of the canopy at ray parameter `t`: the ellipsoid normal (the displacement's detail is
-/// added at shading time by noise, which is cheaper than differentiating the displacement).
-fn canopy_normal(obj: &Object, o: [f64; 3], d: [f64; 3], t: f64) -> [f64; 3] {
-    let h = [o[0] + t * d[0] - obj.x, o[1] + t * d[1] - obj.y, o[2] + t * d[2] - obj.cz];
-    normalize([h[0] / (obj.a * obj.a), h[1] / (obj.a * obj.a), h[2] / (obj.b * obj.b)])
+    let (t, k) = best?;
+    let c = obj.clumps[k];
+    let h = [p[0] + t * q[0] - c[0] as f64, p[1] + t * q[1] - c[1] as f64, p[2] + t * q[2] - c[2] as f64];
+    // Normal of the normalised sphere mapped back through the scaling (inverse transpose).
+    Some((t, normalize([h[0] * inv[0], h[1] * inv[1], h[2] * inv[2]]), Part::Canopy))
 }
 
 /// Walk the bins crossed by the ray on `[t0, t1]` in order (2-D DDA), calling
-/// `visit(objects, t_enter, t_exit)` for each bin whose contents' vertical extent the ray
+/// `visit(objects, cull_records, t_enter, t_exit)` for each bin whose contents' vertical extent the ray
 /// segment overlaps; stops when `visit` returns `true`.
-pub fn walk_bins(scene: &Scene, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64, mut visit: impl FnMut(&[u32], f64, f64) -> bool) {
+pub fn walk_bins(scene: &Scene, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64, mut visit: impl FnMut(&[u32], &[[f32; 4]], f64, f64) -> bool) {
     let bins = &scene.bins;
     if bins.nx == 0 || !(t0 <= t1) {
         return;
@@ -302,8 +268,11 @@ pub fn walk_bins(scene: &Scene, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64, mut 
         let z_a = o[2] + t_enter * d[2];
         let z_b = o[2] + t_exit * d[2];
         let (z_lo, z_hi) = if z_a < z_b { (z_a, z_b) } else { (z_b, z_a) };
-        if z_lo <= bins.zmax[k] as f64 && z_hi >= bins.zmin[k] as f64 && visit(bins.bin(i as usize, j as usize), t_enter, t_exit) {
-            return;
+        if z_lo <= bins.zmax[k] as f64 && z_hi >= bins.zmin[k] as f64 {
+            let (items, cull) = bins.bin_cull(i as usize, j as usize);
+            if visit(items, cull, t_enter, t_exit) {
+                return;
+            }
         }
         if t_exit >= tb {
             return;
@@ -325,11 +294,29 @@ pub fn walk_bins(scene: &Scene, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64, mut 
     }
 }
 
+/// A cheap conservative test: can the ray's line pass within the record's radius of its centre?
+#[inline(always)]
+fn may_hit(c: &[f32; 4], o: [f64; 3], d: [f64; 3], dxy2: f64) -> bool {
+    let ex = c[0] as f64 - o[0];
+    let ey = c[1] as f64 - o[1];
+    let r2 = c[2] as f64;
+    if dxy2 > 1e-18 {
+        let cross = ex * d[1] - ey * d[0];
+        cross * cross <= r2 * dxy2
+    } else {
+        ex * ex + ey * ey <= r2
+    }
+}
+
 /// Closest object hit along the ray for `t ∈ [t0, t1]`.
 pub fn objects_hit(scene: &Scene, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64) -> Option<Hit> {
     let mut best: Option<Hit> = None;
-    walk_bins(scene, o, d, t0, t1, |items, _, t_exit| {
-        for &idx in items {
+    let dxy2 = d[0] * d[0] + d[1] * d[1];
+    walk_bins(scene, o, d, t0, t1, |items, cull, _, t_exit| {
+        for (&idx, c) in items.iter().zip(cull) {
+            if !may_hit(c, o, d, dxy2) {
+                continue;
+            }
             let limit = best.map_or(t1, |h| h.t);
             if let Some((t, n, part)) = object_hit(&scene.objects[idx as usize], o, d, t0, limit) {
                 if t < limit {
@@ -346,21 +333,28 @@ pub fn objects_hit(scene: &Scene, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64) ->
 /// Whether any object other than `skip` meets the ray on `[t0, t1]`.
 pub fn any_object_hit(scene: &Scene, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64, skip: u32) -> bool {
     let mut found = false;
-    walk_bins(scene, o, d, t0, t1, |items, _, _| {
-        found = items.iter().any(|&idx| idx != skip && object_hit(&scene.objects[idx as usize], o, d, t0, t1).is_some());
+    let dxy2 = d[0] * d[0] + d[1] * d[1];
+    walk_bins(scene, o, d, t0, t1, |items, cull, _, _| {
+        found = items
+            .iter()
+            .zip(cull)
+            .any(|(&idx, c)| idx != skip && may_hit(c, o, d, dxy2) && object_hit(&scene.objects[idx as usize], o, d, t0, t1).is_some());
         found
     });
     found
 }
 
 /// Closest hit of the ray against terrain and objects within `t ∈ [t0, t1]`.
+///
+/// Objects first (their bins are culled by height, so a ray that has gone under the ground
+/// skips them cheaply), then the terrain up to the object hit.
 pub fn trace(scene: &Scene, o: [f64; 3], d: [f64; 3], t0: f64, t1: f64) -> Option<Hit> {
-    let ground = scene.terrain.intersect(o, d, t0, t1);
-    let t_lim = ground.map_or(t1, |g| g.t);
-    if let Some(h) = objects_hit(scene, o, d, t0, t_lim) {
-        return Some(h);
+    let obj = objects_hit(scene, o, d, t0, t1);
+    let t_lim = obj.map_or(t1, |h| h.t);
+    match scene.terrain.intersect(o, d, t0, t_lim) {
+        Some(g) => Some(Hit { t: g.t, normal: g.normal, part: Part::Ground, object: u32::MAX }),
+        None => obj,
     }
-    ground.map(|g| Hit { t: g.t, normal: g.normal, part: Part::Ground, object: u32::MAX })
 }
 
 #[cfg(test)]

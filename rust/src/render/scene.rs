@@ -8,6 +8,7 @@
 
 use crate::error::{BevlocError, Result};
 
+use super::noise;
 use super::terrain::Terrain;
 
 /// Columns of one object row: `[kind, x, y, z_base, a, b, h, r, g, b_col, p0, p1]`.
@@ -50,8 +51,8 @@ impl<T: Copy + Into<f32>, const C: usize> Raster<T, C> {
     pub fn sample(&self, x: f64, y: f64) -> [f32; C] {
         let gx = x / self.res - 0.5;
         let gy = y / self.res - 0.5;
-        let fx = gx.floor();
-        let fy = gy.floor();
+        let fx = noise::ffloor(gx);
+        let fy = noise::ffloor(gy);
         let tx = (gx - fx) as f32;
         let ty = (gy - fy) as f32;
         let (i, j) = (fx.clamp(-2.0, 1e9) as isize, fy.clamp(-2.0, 1e9) as isize);
@@ -115,8 +116,49 @@ pub struct Object {
     pub bbox: [f64; 4],
     /// Vertical extent `[z_min, z_max]`, m.
     pub zr: [f64; 2],
-    /// Per-object noise seed.
+    /// Per-object noise seed (a hash of the position, so the same tree looks the same in two
+    /// scenes whose object lists differ).
     pub seed: u32,
+    /// Tree crowns: clumps as spheres `[cx, cy, cz, radius]` in the crown's normalised frame
+    /// (`(p − centre) / (a, a, b)`, where the crown is the unit sphere); clump 0 is the core.
+    pub clumps: [[f32; 4]; CLUMPS],
+}
+
+/// Spheres per tree crown (a core and the clumps around it).
+pub const CLUMPS: usize = 9;
+
+/// Crown clumps for lumpiness `p1` (0 = a plain ellipsoid) and seed.
+fn crown_clumps(p1: f64, seed: u32) -> [[f32; 4]; CLUMPS] {
+    let mut out = [[0.0f32, 0.0, 0.0, 1.0]; CLUMPS];
+    if p1 <= 0.0 {
+        return out;
+    }
+    let rnd = |k: u32| noise::hash_unit(seed.wrapping_add(k.wrapping_mul(0x68e3_1da4))) as f64;
+    out[0][3] = (1.0 - 0.42 * p1) as f32;
+    let yaw = rnd(1) * std::f64::consts::TAU;
+    let n = (CLUMPS - 1) as f64;
+    for k in 1..CLUMPS {
+        let i = (k - 1) as f64;
+        // Fibonacci-like spiral over the crown, biased to its upper part, jittered.
+        let z = (0.92 - 1.35 * (i + 0.5) / n + 0.12 * (rnd(10 + k as u32) - 0.5)).clamp(-0.6, 0.95);
+        let phi = yaw + i * 2.399_963 + 0.6 * (rnd(30 + k as u32) - 0.5);
+        let rxy = (1.0 - z * z).sqrt();
+        let rho = (0.5 - 0.16 * p1) * (0.85 + 0.3 * rnd(50 + k as u32));
+        let dist = 1.0 - rho;
+        out[k] = [(dist * rxy * phi.cos()) as f32, (dist * rxy * phi.sin()) as f32, (dist * z) as f32, rho as f32];
+    }
+    out
+}
+
+impl Object {
+    /// Horizontal bounding radius about `(x, y)`, m.
+    pub fn radius(&self) -> f64 {
+        match self.kind {
+            Kind::Tree => self.a.max(self.p0),
+            Kind::Blob => self.a,
+            Kind::Building => (self.a * self.a + self.b * self.b).sqrt(),
+        }
+    }
 }
 
 /// How far trunks and walls reach below `z_base`, so that sloped ground shows no gap under them.
@@ -174,8 +216,9 @@ impl Object {
         if matches!(kind, Kind::Tree | Kind::Blob) && !(0.0..=1.0).contains(&p1) {
             return Err(bad(format!("noise amplitude p1 must lie in [0, 1], got {p1}")));
         }
-        let seed = (index as u32).wrapping_mul(0x9e37_79b9) ^ 0x5bd1_e995;
-        Ok(Self { kind, x, y, z_base, a, b, h, color, p0, p1, cz, cos_yaw, sin_yaw, bbox, zr, seed })
+        let seed = noise::hash_unit_u32(row[1].to_bits() ^ noise::hash_unit_u32(row[2].to_bits() ^ 0x5bd1_e995));
+        let clumps = if kind == Kind::Tree { crown_clumps(p1, seed) } else { [[0.0, 0.0, 0.0, 1.0]; CLUMPS] };
+        Ok(Self { kind, x, y, z_base, a, b, h, color, p0, p1, cz, cos_yaw, sin_yaw, bbox, zr, seed, clumps })
     }
 }
 
@@ -194,6 +237,9 @@ pub struct Bins {
     /// `start[k]..start[k + 1]` indexes `items` for bin `k = j·nx + i`.
     pub start: Vec<u32>,
     pub items: Vec<u32>,
+    /// Per item, the object's `[x, y, r², 0]` with `r` its horizontal bounding radius, for a
+    /// cheap ray-line distance test before the exact one (contiguous per bin).
+    pub cull: Vec<[f32; 4]>,
     /// Lowest bottom and highest top of the bin's objects (`+inf`, `-inf` when empty).
     pub zmin: Vec<f32>,
     pub zmax: Vec<f32>,
@@ -205,7 +251,7 @@ impl Bins {
     /// Bin `objects` on a grid with cells of about `cell` metres.
     pub fn build(objects: &[Object], cell: f64) -> Self {
         if objects.is_empty() {
-            return Self { x0: 0.0, y0: 0.0, cell, nx: 0, ny: 0, start: vec![0], items: vec![], zmin: vec![], zmax: vec![], top: f64::NEG_INFINITY };
+            return Self { x0: 0.0, y0: 0.0, cell, nx: 0, ny: 0, start: vec![0], items: vec![], cull: vec![], zmin: vec![], zmax: vec![], top: f64::NEG_INFINITY };
         }
         let mut lo = [f64::INFINITY; 2];
         let mut hi = [f64::NEG_INFINITY; 2];
@@ -239,6 +285,7 @@ impl Bins {
         let start = count;
         let mut fill = start.clone();
         let mut items = vec![0u32; *start.last().unwrap_or(&0) as usize];
+        let mut cull = vec![[0.0f32; 4]; items.len()];
         let mut zmin = vec![f32::INFINITY; nx * ny];
         let mut zmax = vec![f32::NEG_INFINITY; nx * ny];
         for (idx, o) in objects.iter().enumerate() {
@@ -247,6 +294,8 @@ impl Bins {
                 for i in i0..=i1 {
                     let k = j * nx + i;
                     items[fill[k] as usize] = idx as u32;
+                    let r = o.radius() * 1.001 + 1e-3;
+                    cull[fill[k] as usize] = [o.x as f32, o.y as f32, (r * r) as f32, 0.0];
                     fill[k] += 1;
                     zmin[k] = zmin[k].min(o.zr[0] as f32);
                     zmax[k] = zmax[k].max(o.zr[1] as f32);
@@ -254,7 +303,7 @@ impl Bins {
             }
         }
         let top = objects.iter().map(|o| o.zr[1]).fold(f64::NEG_INFINITY, f64::max);
-        Self { x0: lo[0], y0: lo[1], cell, nx, ny, start, items, zmin, zmax, top }
+        Self { x0: lo[0], y0: lo[1], cell, nx, ny, start, items, cull, zmin, zmax, top }
     }
 
     /// The objects of bin `(i, j)`.
@@ -262,6 +311,14 @@ impl Bins {
     pub fn bin(&self, i: usize, j: usize) -> &[u32] {
         let k = j * self.nx + i;
         &self.items[self.start[k] as usize..self.start[k + 1] as usize]
+    }
+
+    /// The objects of bin `(i, j)` with their culling records.
+    #[inline]
+    pub fn bin_cull(&self, i: usize, j: usize) -> (&[u32], &[[f32; 4]]) {
+        let k = j * self.nx + i;
+        let r = self.start[k] as usize..self.start[k + 1] as usize;
+        (&self.items[r.clone()], &self.cull[r])
     }
 }
 

@@ -10,6 +10,9 @@ use super::scene::{Lighting, Scene};
 
 pub type Rgb = [f32; 3];
 
+/// Grey-brown bark; trunks are the object colour mixed half-way to it, darkened ×0.45.
+const BARK: Rgb = [0.46, 0.38, 0.30];
+
 #[inline]
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -111,9 +114,12 @@ pub fn surface(scene: &Scene, hit: &Hit, p: [f64; 3], footprint: f64, cast_shado
         Part::Ground => {
             let a = scene.albedo.sample(p[0], p[1]);
             let base = [a[0] / 255.0, a[1] / 255.0, a[2] / 255.0];
-            // Soft detail: a broad brightness variation and a finer, slightly green-shifted grain.
-            let m = 1.0 + 0.30 * fbm2(p[0], p[1], 2.4, 6, footprint, 11);
-            let g = 0.10 * fbm2(p[0], p[1], 0.5, 2, footprint, 12);
+            // Soft detail: a broad brightness variation, a fine grain (grass tufts, pebbles)
+            // and a slight green/brown shift; all fade out where a pixel covers them.
+            let broad = fbm2(p[0], p[1], 2.4, 4, footprint, 11);
+            let grain = fbm2(p[0], p[1], 0.32, 4, footprint, 13);
+            let m = 1.0 + 0.28 * broad + 0.34 * grain;
+            let g = 0.12 * fbm2(p[0], p[1], 0.8, 2, footprint, 12);
             let c = [base[0] * m * (1.0 - 0.5 * g), base[1] * m * (1.0 + g), base[2] * m * (1.0 - 0.3 * g)];
             scale(c, light_factor(light, n, scene.shadow_at(p[0], p[1])))
         }
@@ -122,27 +128,30 @@ pub fn surface(scene: &Scene, hit: &Hit, p: [f64; 3], footprint: f64, cast_shado
             let ang = (p[1] - obj.y).atan2(p[0] - obj.x) * obj.p0;
             // Bark: vertical streaks (stretched along z) plus knots.
             let bark = fbm2(ang * 9.0, p[2] * 1.2, 1.0, 3, footprint * 9.0, obj.seed);
-            let c = scale(obj.color, 0.45 * (1.0 + 0.5 * bark));
+            let col = mix(obj.color, BARK, 0.5);
+            let c = scale(col, 0.45 * (1.0 + 0.6 * bark));
             // Under the canopy only sky from the sides reaches the trunk.
-            let ao = 0.55 + 0.45 * (((obj.z_base + obj.h - p[2]) / obj.h.max(0.1)).clamp(0.0, 1.0) as f32);
-            let amb = light.ambient * ao;
+            let ao = 0.6 + 0.4 * (((obj.z_base + obj.h - p[2]) / obj.h.max(0.1)).clamp(0.0, 1.0) as f32);
             // The trunk's own crown may shade it: no object is skipped.
-            scale(c, amb + (dot(n, light.sun).max(0.0) as f32) * lit(n, u32::MAX))
+            scale(c, light.ambient * ao + (dot(n, light.sun).max(0.0) as f32) * lit(n, u32::MAX))
         }
         Part::Canopy => {
             let obj = &scene.objects[hit.object as usize];
-            let rel = ((p[2] - (obj.cz - obj.b)) / (2.0 * obj.b)).clamp(0.0, 1.0) as f32;
-            // Leaf clumps at two scales; the deep gaps between clumps go dark.
+            // Position in the crown's normalised frame: radius 1 is the crown's outer hull.
+            let q = [(p[0] - obj.x) / obj.a, (p[1] - obj.y) / obj.a, (p[2] - obj.cz) / obj.b];
+            let r = dot(q, q).sqrt();
+            let core = obj.clumps[0][3] as f64;
+            let outer = if obj.p1 > 0.0 { smoothstep(core - 0.05, 1.0, r) as f32 } else { 1.0 };
+            let rel = ((q[2] + 1.0) * 0.5).clamp(0.0, 1.0) as f32;
+            // Leaves at two scales; the crevices between clumps and the underside see less sky.
             let leaf = fbm3(p[0], p[1], p[2], 0.9, 4, footprint, obj.seed ^ 0xA5A5);
-            let clump = fbm3(p[0], p[1], p[2], 2.5, 2, footprint, obj.seed ^ 0x5A5A);
-            let amp = 0.35 + 0.65 * obj.p1 as f32;
-            let m = (1.0 + amp * (0.9 * leaf + 0.6 * clump)).max(0.2);
-            let hue = 0.08 * fbm3(p[0], p[1], p[2], 4.0, 1, footprint, obj.seed);
+            let amp = 0.35 + 0.5 * obj.p1 as f32;
+            let m = (1.0 + amp * leaf).max(0.2);
+            let hue = 0.10 * fbm3(p[0], p[1], p[2], 3.0, 1, footprint, obj.seed);
             let c = [obj.color[0] * m * (1.0 + hue), obj.color[1] * m, obj.color[2] * m * (1.0 - hue)];
-            // Self-occlusion: the underside and the crown's interior see less sky.
-            let ao = 0.45 + 0.55 * rel;
-            let vis = lit(n, hit.object);
-            scale(c, light.ambient * ao + (dot(n, light.sun).max(0.0) as f32) * vis * (0.55 + 0.45 * rel))
+            let ao = (0.4 + 0.6 * outer) * (0.55 + 0.45 * rel);
+            let vis = lit(n, hit.object) * (0.55 + 0.45 * outer);
+            scale(c, light.ambient * ao + (dot(n, light.sun).max(0.0) as f32) * vis)
         }
         Part::Blob => {
             let obj = &scene.objects[hit.object as usize];

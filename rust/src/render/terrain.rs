@@ -7,6 +7,7 @@
 //! pyramid where it could touch the surface and skips whole nodes where it passes above them;
 //! in a level-0 cell the ray/bilinear-patch intersection is solved exactly (a quadratic in t).
 
+use super::noise::ffloor;
 use super::scene::Raster;
 
 /// Heightfield with a max-pyramid. Grid coordinates: padded sample `(i, j)` sits at world
@@ -26,6 +27,9 @@ pub struct Terrain {
     pub h_min: f64,
     pub h_max: f64,
 }
+
+/// Pyramid level of the blocks the march skips (blocks of 8 × 8 cells).
+const BLOCK_LEVEL: usize = 3;
 
 /// A terrain hit: ray parameter and the (unit) surface normal.
 #[derive(Debug, Clone, Copy)]
@@ -95,8 +99,8 @@ impl Terrain {
     pub fn height_grad(&self, x: f64, y: f64) -> (f64, [f64; 2]) {
         let gx = (x / self.res + 0.5).clamp(0.0, (self.pw - 1) as f64);
         let gy = (y / self.res + 0.5).clamp(0.0, (self.ph - 1) as f64);
-        let ci = (gx.floor() as usize).min(self.pw - 2);
-        let cj = (gy.floor() as usize).min(self.ph - 2);
+        let ci = (ffloor(gx) as usize).min(self.pw - 2);
+        let cj = (ffloor(gy) as usize).min(self.ph - 2);
         let (u, v) = (gx - ci as f64, gy - cj as f64);
         let (a, b, c, d) = self.patch(ci, cj);
         let h = a + b * u + c * v + d * u * v;
@@ -161,42 +165,76 @@ impl Terrain {
         if gd[0] == 0.0 && gd[1] == 0.0 {
             return self.vertical(o, d, t0, t1);
         }
-        let top = self.levels.len() - 1;
-        let mut level = top.min(4);
-        let mut t = t0;
+        // Coarse-to-fine: walk blocks of 2^LB × 2^LB cells (pyramid level LB) and skip those the
+        // ray passes above; inside a block, walk its cells with an incremental 2-D DDA, skip
+        // cells by their max and solve the patch exactly where the ray can touch it.
+        let lb = BLOCK_LEVEL.min(self.levels.len() - 1);
+        let (bnx, bny, ref bmax) = self.levels[lb];
+        let bsize = (1usize << lb) as f64;
+        let inv_b = 1.0 / bsize;
+        let (cnx, cny, ref cmax) = self.levels[0];
+        let inv = [if gd[0] != 0.0 { 1.0 / gd[0] } else { f64::INFINITY }, if gd[1] != 0.0 { 1.0 / gd[1] } else { f64::INFINITY }];
+        let step = [if gd[0] > 0.0 { 1isize } else { -1 }, if gd[1] > 0.0 { 1isize } else { -1 }];
+        let dt_cell = [inv[0].abs(), inv[1].abs()];
+        let z_at = |t: f64| o[2] + t * d[2];
+        let exit = |g0: f64, inv: f64, gdk: f64, idx: usize, size: f64| -> f64 {
+            if gdk > 0.0 {
+                ((idx + 1) as f64 * size - g0) * inv
+            } else if gdk < 0.0 {
+                (idx as f64 * size - g0) * inv
+            } else {
+                f64::INFINITY
+            }
+        };
         let eps = 1e-9 * (1.0 + t1.abs());
-        let inv = [1.0 / gd[0], 1.0 / gd[1]];
+        let mut t = t0;
         for _ in 0..1_000_000 {
             if t > t1 {
                 return None;
             }
-            let (nx, ny, ref maxv) = self.levels[level];
-            let size = (1usize << level) as f64;
             let px = go[0] + t * gd[0];
             let py = go[1] + t * gd[1];
-            let ci = ((px / size).floor().max(0.0) as usize).min(nx - 1);
-            let cj = ((py / size).floor().max(0.0) as usize).min(ny - 1);
-            let bx = if gd[0] > 0.0 { (ci + 1) as f64 * size } else { ci as f64 * size };
-            let by = if gd[1] > 0.0 { (cj + 1) as f64 * size } else { cj as f64 * size };
-            let tx = if gd[0] != 0.0 { (bx - go[0]) * inv[0] } else { f64::INFINITY };
-            let ty = if gd[1] != 0.0 { (by - go[1]) * inv[1] } else { f64::INFINITY };
-            let t_exit = tx.min(ty).min(t1).max(t);
-            let z_lo = (o[2] + t * d[2]).min(o[2] + t_exit * d[2]);
-            if z_lo > maxv[cj * nx + ci] as f64 {
-                t = t_exit + eps;
-                if level < top {
-                    level += 1;
+            let bi = (ffloor(px * inv_b).max(0.0) as usize).min(bnx - 1);
+            let bj = (ffloor(py * inv_b).max(0.0) as usize).min(bny - 1);
+            let t_bexit = exit(go[0], inv[0], gd[0], bi, bsize).min(exit(go[1], inv[1], gd[1], bj, bsize)).min(t1).max(t);
+            if z_at(t).min(z_at(t_bexit)) > bmax[bj * bnx + bi] as f64 {
+                t = t_bexit + eps;
+                continue;
+            }
+            // Cells of this block.
+            let mut ci = (ffloor(px).max(0.0) as usize).min(cnx - 1);
+            let mut cj = (ffloor(py).max(0.0) as usize).min(cny - 1);
+            let mut tx = exit(go[0], inv[0], gd[0], ci, 1.0);
+            let mut ty = exit(go[1], inv[1], gd[1], cj, 1.0);
+            let mut tc = t;
+            loop {
+                let t_cexit = tx.min(ty).min(t_bexit).max(tc);
+                if z_at(tc).min(z_at(t_cexit)) <= cmax[cj * cnx + ci] as f64 {
+                    if let Some(hit) = self.cell_hit(ci, cj, o, d, go, gd, tc, t_cexit) {
+                        return Some(hit);
+                    }
                 }
-                continue;
+                if t_cexit >= t_bexit {
+                    break;
+                }
+                tc = t_cexit;
+                if tx < ty {
+                    let n = ci as isize + step[0];
+                    if n < 0 || n as usize >= cnx {
+                        return None;
+                    }
+                    ci = n as usize;
+                    tx += dt_cell[0];
+                } else {
+                    let n = cj as isize + step[1];
+                    if n < 0 || n as usize >= cny {
+                        return None;
+                    }
+                    cj = n as usize;
+                    ty += dt_cell[1];
+                }
             }
-            if level > 0 {
-                level -= 1;
-                continue;
-            }
-            if let Some(hit) = self.cell_hit(ci, cj, o, d, go, gd, t, t_exit) {
-                return Some(hit);
-            }
-            t = t_exit + eps;
+            t = t_bexit + eps;
         }
         None
     }
