@@ -49,7 +49,7 @@ class Scene:
             (N may be 0). kind 0 = tree: trunk cylinder of radius p0 (0 <= p0 <= a) up to the
             canopy base at z_base + h, canopy ellipsoid with horizontal semi-axis a and vertical
             semi-axis b centred at z_base + h + b, colour (r, g, b_col) in [0, 1] (trunk: the
-            colour darkened x0.45 and mixed towards bark brown), p1 in [0, 1] canopy lumpiness.
+            colour darkened x0.45, mixed half-way to a grey-brown bark), p1 in [0, 1] canopy lumpiness.
             kind 1 = bush/rock: ellipsoid (a, a, b) centred at z_base + b * p0 (p0 = 0.6 rocks,
             shaded as stone when p0 < 0.7; 0.8 bushes, shaded as foliage), p1 texture amplitude.
             kind 2 = building: box with half-extents a (x) and b (y), height h > 0 from z_base,

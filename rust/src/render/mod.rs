@@ -14,7 +14,7 @@
 //! Object rows `[kind, x, y, z_base, a, b, h, r, g, b_col, p0, p1]`:
 //! * `0` tree: trunk cylinder of radius `p0` from the ground to the canopy base at `z_base + h`;
 //!   canopy ellipsoid with horizontal semi-axis `a`, vertical `b`, centred at `z_base + h + b`,
-//!   lumpy by `p1` ∈ [0, 1]; trunk colour = colour × 0.45.
+//!   lumpy by `p1` ∈ [0, 1]; trunk colour = colour × 0.45 mixed half-way to a grey-brown bark.
 //! * `1` bush/rock: ellipsoid `(a, a, b)` centred at `z_base + b·p0` (rocks ≈ 0.6 and are shaded
 //!   as stone when `p0 < 0.7`, bushes ≈ 0.8 as foliage); texture amplitude `p1`.
 //! * `2` building: box of half-extents `a` (x), `b` (y), height `h`, yawed by `p0` (rad) about its

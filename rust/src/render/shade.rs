@@ -10,8 +10,8 @@ use super::scene::{Lighting, Scene};
 
 pub type Rgb = [f32; 3];
 
-/// Grey-brown bark; trunks are the object colour mixed half-way to it, darkened ×0.45.
-const BARK: Rgb = [0.46, 0.38, 0.30];
+/// Grey-brown bark; trunks are the object colour darkened ×0.45, mixed half-way to it.
+const BARK: Rgb = [0.40, 0.33, 0.26];
 
 #[inline]
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -118,7 +118,7 @@ pub fn surface(scene: &Scene, hit: &Hit, p: [f64; 3], footprint: f64, cast_shado
             // and a slight green/brown shift; all fade out where a pixel covers them.
             let broad = fbm2(p[0], p[1], 2.4, 4, footprint, 11);
             let grain = fbm2(p[0], p[1], 0.32, 4, footprint, 13);
-            let m = 1.0 + 0.28 * broad + 0.34 * grain;
+            let m = 1.0 + 0.28 * broad + 0.45 * grain;
             let g = 0.12 * fbm2(p[0], p[1], 0.8, 2, footprint, 12);
             let c = [base[0] * m * (1.0 - 0.5 * g), base[1] * m * (1.0 + g), base[2] * m * (1.0 - 0.3 * g)];
             scale(c, light_factor(light, n, scene.shadow_at(p[0], p[1])))
@@ -128,10 +128,10 @@ pub fn surface(scene: &Scene, hit: &Hit, p: [f64; 3], footprint: f64, cast_shado
             let ang = (p[1] - obj.y).atan2(p[0] - obj.x) * obj.p0;
             // Bark: vertical streaks (stretched along z) plus knots.
             let bark = fbm2(ang * 9.0, p[2] * 1.2, 1.0, 3, footprint * 9.0, obj.seed);
-            let col = mix(obj.color, BARK, 0.5);
-            let c = scale(col, 0.45 * (1.0 + 0.6 * bark));
+            let col = mix(scale(obj.color, 0.45), BARK, 0.5);
+            let c = scale(col, 1.0 + 0.6 * bark);
             // Under the canopy only sky from the sides reaches the trunk.
-            let ao = 0.6 + 0.4 * (((obj.z_base + obj.h - p[2]) / obj.h.max(0.1)).clamp(0.0, 1.0) as f32);
+            let ao = 0.7 + 0.3 * (((obj.z_base + obj.h - p[2]) / obj.h.max(0.1)).clamp(0.0, 1.0) as f32);
             // The trunk's own crown may shade it: no object is skipped.
             scale(c, light.ambient * ao + (dot(n, light.sun).max(0.0) as f32) * lit(n, u32::MAX))
         }
