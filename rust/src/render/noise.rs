@@ -40,18 +40,14 @@ pub fn hash_unit(x: u32) -> f32 {
 }
 
 #[inline]
-fn lattice2(ix: i32, iy: i32, seed: u32) -> f32 {
-    let h = hash32((ix as u32).wrapping_mul(0x9e37_79b1) ^ hash32((iy as u32) ^ seed.wrapping_mul(0x85eb_ca77)));
+fn unit(h: u32) -> f32 {
     (h >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
+/// Lattice value from a partial hash of the other coordinates and this axis' coordinate.
 #[inline]
-fn lattice3(ix: i32, iy: i32, iz: i32, seed: u32) -> f32 {
-    let h = hash32(
-        (ix as u32).wrapping_mul(0x9e37_79b1)
-            ^ hash32((iy as u32).wrapping_mul(0x85eb_ca77) ^ hash32((iz as u32) ^ seed.wrapping_mul(0xc2b2_ae3d))),
-    );
-    (h >> 8) as f32 * (1.0 / 16_777_216.0)
+fn corner(partial: u32, i: i32) -> u32 {
+    hash32((i as u32).wrapping_mul(0x9e37_79b1) ^ partial)
 }
 
 #[inline]
@@ -71,11 +67,13 @@ pub fn value2(x: f64, y: f64, seed: u32) -> f32 {
     let (ix, iy) = (fx as i64 as i32, fy as i64 as i32);
     let tx = fade((x - fx) as f32);
     let ty = fade((y - fy) as f32);
-    let v00 = lattice2(ix, iy, seed);
-    let v10 = lattice2(ix.wrapping_add(1), iy, seed);
-    let v01 = lattice2(ix, iy.wrapping_add(1), seed);
-    let v11 = lattice2(ix.wrapping_add(1), iy.wrapping_add(1), seed);
-    lerp(lerp(v00, v10, tx), lerp(v01, v11, tx), ty)
+    let s = seed.wrapping_mul(0x85eb_ca77);
+    let h0 = hash32((iy as u32) ^ s);
+    let h1 = hash32((iy.wrapping_add(1) as u32) ^ s);
+    let jx = ix.wrapping_add(1);
+    let a = lerp(unit(corner(h0, ix)), unit(corner(h0, jx)), tx);
+    let b = lerp(unit(corner(h1, ix)), unit(corner(h1, jx)), tx);
+    lerp(a, b, ty)
 }
 
 /// 3-D value noise in `[0, 1)`, one lattice cell per unit.
@@ -85,10 +83,18 @@ pub fn value3(x: f64, y: f64, z: f64, seed: u32) -> f32 {
     let tx = fade((x - fx) as f32);
     let ty = fade((y - fy) as f32);
     let tz = fade((z - fz) as f32);
-    let (jx, jy, jz) = (ix.wrapping_add(1), iy.wrapping_add(1), iz.wrapping_add(1));
-    let a = lerp(lerp(lattice3(ix, iy, iz, seed), lattice3(jx, iy, iz, seed), tx), lerp(lattice3(ix, jy, iz, seed), lattice3(jx, jy, iz, seed), tx), ty);
-    let b = lerp(lerp(lattice3(ix, iy, jz, seed), lattice3(jx, iy, jz, seed), tx), lerp(lattice3(ix, jy, jz, seed), lattice3(jx, jy, jz, seed), tx), ty);
-    lerp(a, b, tz)
+    let s = seed.wrapping_mul(0xc2b2_ae3d);
+    let (jx, jy) = (ix.wrapping_add(1), iy.wrapping_add(1));
+    let mut planes = [0.0f32; 2];
+    for (k, plane) in planes.iter_mut().enumerate() {
+        let hz = hash32((iz.wrapping_add(k as i32) as u32) ^ s);
+        let hy0 = hash32((iy as u32).wrapping_mul(0x85eb_ca77) ^ hz);
+        let hy1 = hash32((jy as u32).wrapping_mul(0x85eb_ca77) ^ hz);
+        let a = lerp(unit(corner(hy0, ix)), unit(corner(hy0, jx)), tx);
+        let b = lerp(unit(corner(hy1, ix)), unit(corner(hy1, jx)), tx);
+        *plane = lerp(a, b, ty);
+    }
+    lerp(planes[0], planes[1], tz)
 }
 
 /// Weight of an octave of wavelength `wavelength` seen with pixel footprint `footprint` (both in

@@ -116,10 +116,10 @@ pub fn surface(scene: &Scene, hit: &Hit, p: [f64; 3], footprint: f64, cast_shado
             let base = [a[0] / 255.0, a[1] / 255.0, a[2] / 255.0];
             // Soft detail: a broad brightness variation, a fine grain (grass tufts, pebbles)
             // and a slight green/brown shift; all fade out where a pixel covers them.
-            let broad = fbm2(p[0], p[1], 2.4, 4, footprint, 11);
-            let grain = fbm2(p[0], p[1], 0.32, 4, footprint, 13);
+            let broad = fbm2(p[0], p[1], 2.4, 3, footprint, 11);
+            let grain = fbm2(p[0], p[1], 0.3, 3, footprint, 13);
             let m = 1.0 + 0.28 * broad + 0.45 * grain;
-            let g = 0.12 * fbm2(p[0], p[1], 0.8, 2, footprint, 12);
+            let g = 0.12 * fbm2(p[0], p[1], 0.8, 1, footprint, 12);
             let c = [base[0] * m * (1.0 - 0.5 * g), base[1] * m * (1.0 + g), base[2] * m * (1.0 - 0.3 * g)];
             scale(c, light_factor(light, n, scene.shadow_at(p[0], p[1])))
         }
