@@ -16,7 +16,8 @@
 //! at its centre: cell pixel `[i, j]` runs east with `i` and north with `j`.
 
 use super::chips::{extract_chips, Chips};
-use super::image::{ImageView, Sample};
+use super::image::ImageView;
+use super::lanes::Lanes;
 use crate::error::{BevlocError, Result};
 
 /// Cell centres of a crop: `centers[a * per_axis + b]` in pixels `(u, v)`.
@@ -61,7 +62,7 @@ pub fn cell_grid(center: [f64; 2], crop_size: usize, cell_size: usize, stride: u
 
 /// Sample every cell of the crop at `center` (yaw 0, scale 1). Cells running off the image are
 /// padded with 0 and flagged invalid exactly like chips.
-pub fn extract_cells<T: Sample>(
+pub fn extract_cells<T: Lanes>(
     image: &ImageView<'_, T>,
     center: [f64; 2],
     crop_size: usize,

@@ -4,9 +4,13 @@
 
 use rayon::prelude::*;
 
-use super::image::{ImageView, Sample};
+use super::image::ImageView;
+use super::lanes::{bilinear, store4, store_n, Lanes};
 use crate::error::{fmt_shape, BevlocError, Result};
 use crate::parallel;
+
+/// Rows at least this far (pixels) inside the valid rectangle take the fixed-point fast path.
+const INTERIOR_MARGIN: f64 = 1e-6;
 
 /// A batch of chips: `data` is `(B, S, S, C)` row-major, `valid` is `(B, S, S)`.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,7 +45,7 @@ struct Sampler<'a, T> {
     down: usize,
 }
 
-impl<'a, T: Sample> Sampler<'a, T> {
+impl<'a, T: Lanes> Sampler<'a, T> {
     fn new(image: &ImageView<'a, T>) -> Self {
         let (h, w, c) = (image.height(), image.width(), image.channels());
         Self {
@@ -61,56 +65,140 @@ impl<'a, T: Sample> Sampler<'a, T> {
         u >= 0.0 && u <= self.max_u && v >= 0.0 && v <= self.max_v
     }
 
-    /// Bilinear sample at an in-bounds `(u, v)` into `out[..ch]`. `ch` is passed (not read from
-    /// `self`) so that callers with a literal channel count get a specialised loop.
+    /// The top-left pixel of the bilinear cell of an in-bounds `(u, v)`, and the weights of its
+    /// right and lower neighbours. The cell is clamped so that `u = W - 1` uses cell `W - 2`
+    /// with weight 1 on its right column (likewise for `v`).
     #[inline(always)]
-    fn bilinear(&self, u: f64, v: f64, out: &mut [f32], ch: usize) {
-        // Clamp the cell so that u = W - 1 uses cell W - 2 with weight 1 on its right column.
+    fn cell(&self, u: f64, v: f64) -> (usize, f32, f32) {
         let iu = (u as usize).min(self.width.saturating_sub(2));
         let iv = (v as usize).min(self.height.saturating_sub(2));
-        let fu = (u - iu as f64) as f32;
-        let fv = (v - iv as f64) as f32;
-        let p = (iv * self.width + iu) * self.channels;
-        let top = &self.data[p..p + self.right + ch];
-        let bottom = &self.data[p + self.down..p + self.down + self.right + ch];
-        let out = &mut out[..ch];
-        for c in 0..ch {
-            let a = top[c].to_f32();
-            let b = top[self.right + c].to_f32();
-            let d = bottom[c].to_f32();
-            let e = bottom[self.right + c].to_f32();
-            let t = a + fu * (b - a);
-            let s = d + fu * (e - d);
-            out[c] = t + fv * (s - t);
+        ((iv * self.width + iu) * self.channels, (u - iu as f64) as f32, (v - iv as f64) as f32)
+    }
+
+    /// One chip row with a compile-time channel count `C` (1, 3 or 4). Rows that lie inside
+    /// the image with a margin (the common case) take a fast path; rows near or across an edge,
+    /// and 1-pixel wide or high images, go sample by sample through `row_any`.
+    #[inline(always)]
+    fn row_fixed<const C: usize>(&self, line: RowLine, out: &mut [f32], ok: &mut [bool]) {
+        // The 4-lane path reads one element past a 3-channel pixel, so with C = 3 it also keeps
+        // off the image's last row (whose last pixel has nothing after it).
+        let bottom_margin = if C == 3 { 1.0 } else { 0.0 };
+        if self.right == C && self.down > 0 && self.row_in_interior(line, ok.len(), bottom_margin) {
+            if C == 1 {
+                self.row_interior_scalar(line, out);
+            } else {
+                self.row_interior_lanes::<C>(line, out);
+            }
+            ok.fill(true);
+        } else {
+            self.row_any(line, out, ok);
         }
     }
 
-    /// Fill one chip row (`out`: `S * ch` values, `ok`: `S` flags).
+    /// Both ends of the row (hence all of it) at least `INTERIOR_MARGIN` px inside the valid
+    /// rectangle, and `bottom` px more above its last row.
     #[inline(always)]
-    fn row(&self, line: RowLine, out: &mut [f32], ok: &mut [bool], ch: usize) {
-        let n = ok.len();
+    fn row_in_interior(&self, line: RowLine, n: usize, bottom: f64) -> bool {
         let last = (n - 1) as f64;
-        let all_inside = self.inside(line.u0, line.v0) && self.inside(line.u0 + last * line.du, line.v0 + last * line.dv);
+        let (lo, hi_u, hi_v) = (INTERIOR_MARGIN, self.max_u - INTERIOR_MARGIN, self.max_v - INTERIOR_MARGIN - bottom);
+        let ok = |u: f64, v: f64| u >= lo && u <= hi_u && v >= lo && v <= hi_v;
+        ok(line.u0, line.v0) && ok(line.u0 + last * line.du, line.v0 + last * line.dv)
+    }
+
+    /// The fixed-point walk along an interior row: for every sample, the element offset of its
+    /// cell's top-left pixel and its bilinear weights `(fu, fv)`. Positions step in 32.32 fixed
+    /// point (exact integer steps, no float -> int conversion per sample). The interior margin
+    /// (1e-6 px) exceeds the fixed-point drift (< 1e-8 px over a row), so every cell lies in
+    /// `[0, W - 2] x [0, H - 2]`.
+    #[inline(always)]
+    fn walk(&self, line: RowLine, n: usize, channels: usize, mut f: impl FnMut(usize, usize, f32, f32)) {
+        const ONE: f64 = (1u64 << 32) as f64;
+        const INV: f32 = 1.0 / (1u64 << 32) as f32;
+        let (mut u, mut v) = ((line.u0 * ONE).round() as i64, (line.v0 * ONE).round() as i64);
+        let (du, dv) = ((line.du * ONE).round() as i64, (line.dv * ONE).round() as i64);
+        let stride = self.width * channels;
+        for j in 0..n {
+            let (iu, iv) = ((u >> 32) as usize, (v >> 32) as usize);
+            let (fu, fv) = ((u & 0xffff_ffff) as f32 * INV, (v & 0xffff_ffff) as f32 * INV);
+            f(j, iv * stride + iu * channels, fu, fv);
+            u += du;
+            v += dv;
+        }
+    }
+
+    /// Interior row, one channel.
+    #[inline(always)]
+    fn row_interior_scalar(&self, line: RowLine, out: &mut [f32]) {
+        let (data, stride) = (self.data, self.width);
+        self.walk(line, out.len(), 1, |j, p, fu, fv| {
+            let top = &data[p..p + 2];
+            let bottom = &data[p + stride..p + stride + 2];
+            let t = top[0].to_f32() + fu * (top[1].to_f32() - top[0].to_f32());
+            let s = bottom[0].to_f32() + fu * (bottom[1].to_f32() - bottom[0].to_f32());
+            out[j] = t + fv * (s - t);
+        });
+    }
+
+    /// Interior row, 3 or 4 channels interpolated together as the 4 lanes of one vector
+    /// (`lanes`); with 3 channels the 4th lane reads the next pixel's first element and is
+    /// overwritten by the next sample (the row's last sample stores only 3 lanes).
+    #[inline(always)]
+    fn row_interior_lanes<const C: usize>(&self, line: RowLine, out: &mut [f32])
+    where
+        T: Lanes,
+    {
+        let (data, stride) = (self.data, self.width * C);
+        let n = out.len() / C;
+        self.walk(line, n, C, |j, p, fu, fv| {
+            let top = &data[p..p + C + 4];
+            let bottom = &data[p + stride..p + stride + C + 4];
+            let px = bilinear(T::load4(top), T::load4(&top[C..]), T::load4(bottom), T::load4(&bottom[C..]), fu, fv);
+            if C == 4 || j + 1 < n {
+                store4(px, &mut out[j * C..]);
+            } else {
+                store_n(px, &mut out[j * C..], C);
+            }
+        });
+    }
+
+    /// One chip row for any channel count.
+    fn row_any(&self, line: RowLine, out: &mut [f32], ok: &mut [bool]) {
+        let ch = self.channels;
+        let all_inside = self.row_inside(line, ok.len());
         for (j, (px, flag)) in out.chunks_exact_mut(ch).zip(ok.iter_mut()).enumerate() {
             let u = line.u0 + j as f64 * line.du;
             let v = line.v0 + j as f64 * line.dv;
-            // A segment with both ends in the (convex) valid rectangle lies inside it.
-            if all_inside || self.inside(u, v) {
-                self.bilinear(u, v, px, ch);
-                *flag = true;
-            } else {
+            if !(all_inside || self.inside(u, v)) {
                 px.fill(0.0);
                 *flag = false;
+                continue;
             }
+            let (p, fu, fv) = self.cell(u, v);
+            let top = &self.data[p..p + self.right + ch];
+            let bottom = &self.data[p + self.down..p + self.down + self.right + ch];
+            for c in 0..ch {
+                let (a, b) = (top[c].to_f32(), top[self.right + c].to_f32());
+                let (d, e) = (bottom[c].to_f32(), bottom[self.right + c].to_f32());
+                let t = a + fu * (b - a);
+                let s = d + fu * (e - d);
+                px[c] = t + fv * (s - t);
+            }
+            *flag = true;
         }
+    }
+
+    #[inline(always)]
+    fn row_inside(&self, line: RowLine, n: usize) -> bool {
+        let last = (n - 1) as f64;
+        self.inside(line.u0, line.v0) && self.inside(line.u0 + last * line.du, line.v0 + last * line.dv)
     }
 
     fn row_dispatch(&self, line: RowLine, out: &mut [f32], ok: &mut [bool]) {
         match self.channels {
-            1 => self.row(line, out, ok, 1),
-            3 => self.row(line, out, ok, 3),
-            4 => self.row(line, out, ok, 4),
-            ch => self.row(line, out, ok, ch),
+            1 => self.row_fixed::<1>(line, out, ok),
+            3 => self.row_fixed::<3>(line, out, ok),
+            4 => self.row_fixed::<4>(line, out, ok),
+            _ => self.row_any(line, out, ok),
         }
     }
 }
@@ -141,7 +229,7 @@ fn check_inputs(centers: &[[f64; 2]], yaws: &[f64], size: usize, scale: f64) -> 
 /// * `scale`: map pixels per chip pixel (1 = native resolution, 2 = twice the footprint).
 ///
 /// Samples whose bilinear footprint leaves the image are 0 with `valid = false`.
-pub fn extract_chips<T: Sample>(image: &ImageView<'_, T>, centers: &[[f64; 2]], yaws: &[f64], size: usize, scale: f64) -> Result<Chips> {
+pub fn extract_chips<T: Lanes>(image: &ImageView<'_, T>, centers: &[[f64; 2]], yaws: &[f64], size: usize, scale: f64) -> Result<Chips> {
     check_inputs(centers, yaws, size, scale)?;
     let (batch, ch) = (centers.len(), image.channels());
     let too_big = || BevlocError::value("size", format!("{batch} chips of {size} x {size} x {ch} do not fit in memory"));
@@ -179,6 +267,6 @@ pub fn extract_chips<T: Sample>(image: &ImageView<'_, T>, centers: &[[f64; 2]], 
 }
 
 /// One chip: the map around `center` rotated into the heading `yaw` (`extract_chips` with B = 1).
-pub fn rotate_crop<T: Sample>(image: &ImageView<'_, T>, center: [f64; 2], yaw: f64, size: usize) -> Result<Chips> {
+pub fn rotate_crop<T: Lanes>(image: &ImageView<'_, T>, center: [f64; 2], yaw: f64, size: usize) -> Result<Chips> {
     extract_chips(image, &[center], &[yaw], size, 1.0)
 }

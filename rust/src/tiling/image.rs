@@ -3,7 +3,7 @@
 use crate::error::{fmt_shape, BevlocError, Result};
 
 /// A pixel component the kernels can read: `u8` and `f32` (two monomorphised paths).
-pub trait Sample: Copy + Send + Sync + 'static {
+pub trait Sample: Copy + Default + Send + Sync + 'static {
     fn to_f32(self) -> f32;
 }
 

@@ -19,10 +19,12 @@
 mod cells;
 mod chips;
 mod image;
+mod lanes;
 
 pub use cells::{cell_grid, extract_cells, CellGrid, Cells};
 pub use chips::{extract_chips, rotate_crop, Chips};
 pub use image::{ImageView, Sample};
+pub use lanes::Lanes;
 
 #[cfg(test)]
 mod tests;

@@ -75,15 +75,12 @@ fn footprint_off_the_image_is_zero_and_invalid() {
     let out = extract_chips(&img, &centers, &[0.0; 6], 1, 1.0).unwrap();
     assert_eq!(out.valid, vec![true, false, false, true, false, false]);
     assert_eq!(out.data, vec![9.0, 0.0, 0.0, 9.0, 0.0, 0.0]);
-    // A chip half off the map: only the samples inside are valid.
+    // A chip half off the map: only the samples inside are valid (u = i - 1.5, v = 3.5 - j).
     let out = extract_chips(&img, &[[0.0, 2.0]], &[0.0], 4, 1.0).unwrap();
     for i in 0..4 {
         for j in 0..4 {
-            let inside = i >= 2; // x = i - 1.5 east of u = 0
-            assert_eq!(out.valid[i * 4 + j], inside && (j == 1 || j == 2 || j == 0 || j == 3) && {
-                let v = 2.0 - (j as f64 - 1.5);
-                (0.0..=4.0).contains(&v)
-            });
+            let (u, v) = (i as f64 - 1.5, 3.5 - j as f64);
+            assert_eq!(out.valid[i * 4 + j], (0.0..=6.0).contains(&u) && (0.0..=4.0).contains(&v), "i{i} j{j}");
         }
     }
     // Far away: everything invalid, nothing read.
@@ -153,4 +150,64 @@ fn cells_tile_the_crop() {
     let chips = extract_chips(&img, &cells.grid.centers, &vec![0.0; 25], 8, 1.0).unwrap();
     assert_eq!(cells.chips, chips);
     assert!(cells.chips.valid.iter().all(|&v| v));
+}
+
+/// Exact bilinear interpolation in f64, the definition the kernels must follow.
+fn naive(data: &[f32], h: usize, w: usize, c: usize, u: f64, v: f64, k: usize) -> Option<f64> {
+    if !(u >= 0.0 && u <= (w - 1) as f64 && v >= 0.0 && v <= (h - 1) as f64) {
+        return None;
+    }
+    let iu = (u.floor() as usize).min(w.saturating_sub(2));
+    let iv = (v.floor() as usize).min(h.saturating_sub(2));
+    let (fu, fv) = (u - iu as f64, v - iv as f64);
+    let at = |uu: usize, vv: usize| data[(vv.min(h - 1) * w + uu.min(w - 1)) * c + k] as f64;
+    let t = at(iu, iv) * (1.0 - fu) + at(iu + 1, iv) * fu;
+    let s = at(iu, iv + 1) * (1.0 - fu) + at(iu + 1, iv + 1) * fu;
+    Some(t * (1.0 - fv) + s * fv)
+}
+
+/// Every path (interior fast paths for 1, 3, 4 channels, edge rows, any other C), for u8 and
+/// f32, against the f64 definition — including chips that touch the last row and column.
+#[test]
+fn all_paths_match_the_definition() {
+    let mut seed = 12345u64;
+    let mut next = move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (h, w) = (23, 31);
+    for c in [1usize, 2, 3, 4, 5] {
+        let bytes: Vec<u8> = (0..h * w * c).map(|_| (next() * 256.0) as u8).collect();
+        let floats: Vec<f32> = bytes.iter().map(|&b| b as f32 * 0.5 - 20.0).collect();
+        let mut centers: Vec<[f64; 2]> = (0..40).map(|_| [next() * 40.0 - 5.0, next() * 30.0 - 4.0]).collect();
+        centers.extend([[(w - 1) as f64 - 3.0, (h - 1) as f64 - 3.0], [3.0, 3.0], [15.0, (h - 1) as f64 - 2.5]]);
+        let yaws: Vec<f64> = (0..centers.len()).map(|k| if k % 5 == 0 { 0.0 } else { next() * 7.0 - 3.5 }).collect();
+        let size = 7;
+        let half = size as f64 / 2.0;
+        let as_f32: Vec<f32> = bytes.iter().map(|&b| b as f32).collect();
+        let out8 = extract_chips(&ImageView::new(&bytes, h, w, c).unwrap(), &centers, &yaws, size, 1.0).unwrap();
+        let outf = extract_chips(&ImageView::new(&floats, h, w, c).unwrap(), &centers, &yaws, size, 1.0).unwrap();
+        for (b, (center, yaw)) in centers.iter().zip(&yaws).enumerate() {
+            let (sin, cos) = yaw.sin_cos();
+            for i in 0..size {
+                for j in 0..size {
+                    let (x, y) = (i as f64 + 0.5 - half, j as f64 + 0.5 - half);
+                    let (u, v) = (center[0] + cos * x - sin * y, center[1] - (sin * x + cos * y));
+                    let s = (b * size + i) * size + j;
+                    for k in 0..c {
+                        for (out, data) in [(&out8, &as_f32), (&outf, &floats)] {
+                            match naive(data, h, w, c, u, v, k) {
+                                Some(want) => {
+                                    assert!(out.valid[s], "c{c} b{b} i{i} j{j}: should be valid at ({u}, {v})");
+                                    let got = out.data[s * c + k] as f64;
+                                    assert!((got - want).abs() < 1e-3, "c{c} b{b} i{i} j{j} k{k}: {got} vs {want}");
+                                }
+                                None => assert!(!out.valid[s] && out.data[s * c + k] == 0.0),
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
