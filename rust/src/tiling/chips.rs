@@ -150,8 +150,9 @@ impl<'a, T: Lanes> Sampler<'a, T> {
         let (data, stride) = (self.data, self.width * C);
         let n = out.len() / C;
         self.walk(line, n, C, |j, p, fu, fv| {
-            let top = &data[p..p + C + 4];
-            let bottom = &data[p + stride..p + stride + C + 4];
+            // One bounds check covers all four neighbours (top row at 0, bottom row at stride).
+            let quad = &data[p..p + stride + C + 4];
+            let (top, bottom) = (&quad[..C + 4], &quad[stride..]);
             let px = bilinear(T::load4(top), T::load4(&top[C..]), T::load4(bottom), T::load4(&bottom[C..]), fu, fv);
             if C == 4 || j + 1 < n {
                 store4(px, &mut out[j * C..]);
