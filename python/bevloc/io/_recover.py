@@ -34,6 +34,7 @@ class Damage(Exception):
         self.offset = offset
         self.reason = reason
         self.messages_before = messages_before
+        self.file = ""  #: set by the caller that knows which file was scanned
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,16 @@ class ScanMessage:
     data: bytes  #: serialized payload (ROS1 or CDR)
     offset: int  #: byte offset of the record (of its chunk, for chunked records)
     index: int  #: 0-based position among the messages of the file
+
+
+def _check_magic(head: bytes, magic: bytes, what: str) -> None:
+    if head == magic:
+        return
+    if not head:
+        raise Damage(0, "the file is empty", 0)
+    if magic.startswith(head):
+        raise Damage(0, f"the file ends inside the {what} magic (truncated)", 0)
+    raise Damage(0, f"not a {what}: bad magic bytes", 0)
 
 
 def _normalize(msgtype: str) -> str:
@@ -143,8 +154,7 @@ def scan_ros1(path: Path) -> Iterator[ScanConnection | ScanMessage]:
     count = 0
     conns: dict[int, ScanConnection] = {}
     with path.open("rb") as f:
-        if f.read(len(_ROS1_MAGIC)) != _ROS1_MAGIC:
-            raise Damage(0, "not a ROS1 bag (bad '#ROSBAG V2.0' magic)", 0)
+        _check_magic(f.read(len(_ROS1_MAGIC)), _ROS1_MAGIC, "ROS1 bag ('#ROSBAG V2.0')")
         index_pos = None
         while True:
             where = f.tell()
@@ -163,16 +173,18 @@ def scan_ros1(path: Path) -> Iterator[ScanConnection | ScanMessage]:
                 if len(op) != 1:
                     raise Damage(where, "record header lacks its 'op' code", count)
                 if dl > size - f.tell():
-                    raise Damage(where, f"record (op {op[0]}) needs {dl} data bytes but the file ends at byte {size} (truncated)", count)
+                    what = "index record" if index_pos is not None and where >= index_pos else "record"
+                    reason = f"{what} (op {op[0]}) needs {dl} data bytes but the file ends at byte {size} (truncated)"
+                    raise Damage(where, reason, count)
                 data = f.read(dl)
                 if op[0] == 0x03:  # bag header: remember where the index starts
                     (ip,) = struct.unpack("<Q", fields.get("index_pos", b"\0" * 8)[:8].ljust(8, b"\0"))
                     index_pos = ip if 0 < ip <= size else None
                     continue
-                if index_pos is not None and where >= index_pos:
-                    return  # the index section holds no further messages
-                if op[0] != 0x05:
-                    if op[0] not in (0x04, 0x06, 0x07, 0x02):
+                if index_pos is not None and where >= index_pos and op[0] not in (0x06, 0x07):
+                    raise Damage(where, f"record op {op[0]} inside the index section", count)
+                if op[0] != 0x05:  # index data, chunk info, connection (index) records
+                    if op[0] not in (0x04, 0x06, 0x07):
                         raise Damage(where, f"unknown record op code {op[0]}", count)
                     continue
                 raw = _decompress_chunk(fields, data, where)
@@ -238,8 +250,7 @@ def scan_mcap(path: Path) -> Iterator[ScanConnection | ScanMessage]:
     conns: dict[int, ScanConnection] = {}
     count = 0
     with path.open("rb") as f:
-        if f.read(8) != _MCAP_MAGIC:
-            raise Damage(0, "not an MCAP file (bad magic)", 0)
+        _check_magic(f.read(8), _MCAP_MAGIC, "MCAP file")
         while True:
             where = f.tell()
             head = f.read(9)

@@ -5,7 +5,8 @@ odometry, GPS) into arrays; the second streams colour and depth images in record
 through a sync window that holds only the colour images still waiting for a depth partner and
 the depth images that may still be one (``stats.max_pending`` reports the most it ever held).
 Each colour image is paired with the depth image of nearest stamp within ``sync_tolerance``;
-colour images without one are dropped and counted. Stamps are header stamps, seconds.
+colour images without one are dropped and counted. Stamps are header stamps, seconds (the
+record time for images whose header stamp is zero).
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
+import cv2
 import numpy as np
 
-from ..errors import ConfigError, CorruptBagError, InvalidValueError, ShapeError, TransformNotFoundError
+from ..errors import ConfigError, CorruptBagError, InvalidValueError, ShapeError, TopicNotFoundError, TransformNotFoundError
 from ._se3 import as_transform
 from .encodings import decode_color, decode_depth
 from .frame import Frame
@@ -73,6 +75,10 @@ def camera_model(msg: Any, topic: str, use_projection: bool) -> CameraModel:
     return CameraModel(K, D, int(msg.width), int(msg.height), str(msg.header.frame_id), use_projection)
 
 
+def _same_aspect(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
+    return abs(a[0] / a[1] - b[0] / b[1]) <= 0.01 * (b[0] / b[1])
+
+
 class BagReader:
     """Synchronised frames of a bag; iterate it (each iteration is a fresh pass).
 
@@ -90,6 +96,9 @@ class BagReader:
         max_pending: bound on the colour images held waiting for depth.
         use_projection: take intrinsics from ``P`` (rectified images); None = when the image
             topic name contains ``rect``.
+        resize_depth: when the depth image has the colour image's aspect ratio but another
+            resolution (MultiSense depth can be coarser), resample it to the colour size with
+            nearest-neighbour (no invented depths); False raises ``ShapeError`` instead.
     """
 
     def __init__(
@@ -105,8 +114,11 @@ class BagReader:
         gps_window: float = 0.25,
         max_pending: int = 64,
         use_projection: bool | None = None,
+        resize_depth: bool = True,
     ) -> None:
-        for name, v in (("sync_tolerance", sync_tolerance), ("odom_max_gap", odom_max_gap), ("gps_max_gap", gps_max_gap), ("gps_window", gps_window)):
+        seconds = {"sync_tolerance": sync_tolerance, "odom_max_gap": odom_max_gap, "gps_max_gap": gps_max_gap,
+                   "gps_window": gps_window}
+        for name, v in seconds.items():
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"{name}: expected a finite number >= 0 (seconds), got {v!r}")
         if int(max_pending) < 1:
@@ -114,11 +126,17 @@ class BagReader:
         self.sync_tolerance, self.odom_max_gap = float(sync_tolerance), float(odom_max_gap)
         self.gps_max_gap, self.gps_window, self.max_pending = float(gps_max_gap), float(gps_window), int(max_pending)
         self.config = topics
+        self.resize_depth = bool(resize_depth)
         self.source = BagSource(path, lenient=lenient)
         self.lenient = bool(lenient)
         self.stats = ReaderStats()
         try:
-            self.topics: ResolvedTopics = resolve_topics(self.source.topics, topics, bag=self.source.name)
+            try:
+                self.topics: ResolvedTopics = resolve_topics(self.source.topics, topics, bag=self.source.name)
+            except TopicNotFoundError as err:
+                if self.source.damage is None:
+                    raise
+                raise CorruptBagError(f"{self.source.damage}; the intact part before it lacks a required topic: {err}") from None
             first = self._first(self.topics.image)
             self.camera_frame = str(first.msg.header.frame_id) if first is not None else ""
             self.camera = self._camera(use_projection)
@@ -148,10 +166,9 @@ class BagReader:
 
     def _extrinsics(self, override: np.ndarray | None) -> np.ndarray:
         if override is not None:
-            T = as_transform(override, "T_base_cam")
             if np.asarray(override).shape != (4, 4):
                 raise ShapeError(f"T_base_cam: expected shape (4, 4), got {np.asarray(override).shape}")
-            return T
+            return as_transform(override, "T_base_cam")
         cam = self.camera_frame or (self.camera.frame_id if self.camera else "")
         if self.topics.tf_static is None:
             raise TransformNotFoundError(
@@ -195,7 +212,7 @@ class BagReader:
         last_depth = last_color = -math.inf
         wanted = [image] + ([depth_topic] if depth_topic else [])
         for m in self.source.messages(wanted):
-            t = stamp_of(m.msg)
+            t = stamp_of(m.msg) or m.timestamp * 1e-9  # drivers that leave the header unstamped
             if m.topic == image:
                 st.color_images += 1
                 pending.append((t, m))
@@ -236,12 +253,21 @@ class BagReader:
             depth = np.full(rgb.shape[:2], np.nan, np.float32)
         elif (depth := self._decode(decode_depth, match, d_t)) is None:
             return None
-        if depth.shape != rgb.shape[:2]:
-            raise ShapeError(f"{self.source.name}: depth {self.topics.depth} is {depth.shape[1]}x{depth.shape[0]} but image {self.topics.image} is {rgb.shape[1]}x{rgb.shape[0]}; depth must be registered to the colour image")
+        if depth.shape != rgb.shape[:2] and self.resize_depth and _same_aspect(depth.shape, rgb.shape[:2]):
+            depth = cv2.resize(depth, (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_NEAREST)
         cam = self.camera
         assert cam is not None
+        size = f"{rgb.shape[1]}x{rgb.shape[0]}"
+        if depth.shape != rgb.shape[:2]:
+            raise ShapeError(
+                f"{self.source.name}: depth {self.topics.depth} is {depth.shape[1]}x{depth.shape[0]} but image "
+                f"{self.topics.image} is {size}; depth must be registered to the colour image"
+            )
         if (cam.width, cam.height) != (rgb.shape[1], rgb.shape[0]):
-            raise ShapeError(f"{self.source.name}: camera_info {self.topics.camera_info} is {cam.width}x{cam.height} but image {self.topics.image} is {rgb.shape[1]}x{rgb.shape[0]}")
+            raise ShapeError(
+                f"{self.source.name}: camera_info {self.topics.camera_info} is {cam.width}x{cam.height} "
+                f"but image {self.topics.image} is {size}"
+            )
         o = odom.interpolate(t, self.odom_max_gap, self.sync_tolerance) if odom is not None else None
         fix = gps.at(t, self.gps_max_gap, self.gps_window) if gps is not None else None
         st.no_odometry += o is None

@@ -18,7 +18,7 @@ from ..types import wrap_angle
 from ._se3 import make_transform, quat_to_matrix, yaw_of
 from .frame import GpsFix
 
-__all__ = ["OdometryTrack", "GpsTrack", "odometry_track", "gps_track", "stamp_of", "slerp"]
+__all__ = ["OdometryTrack", "GpsTrack", "ImuTrack", "odometry_track", "gps_track", "imu_track", "stamp_of", "slerp"]
 
 
 def stamp_of(msg: Any) -> float:
@@ -32,11 +32,12 @@ def slerp(q0: np.ndarray, q1: np.ndarray, a: float) -> np.ndarray:
     d = float(np.dot(q0, q1))
     if d < 0:
         q1, d = -q1, -d
-    if d > 0.9995:
+    th = 2.0 * float(np.arctan2(np.linalg.norm(q1 - q0), np.linalg.norm(q1 + q0)))  # stable near 0
+    if th < 1e-9:  # (nearly) equal rotations: the normalised chord is exact to rounding
         q = q0 + a * (q1 - q0)
         return q / np.linalg.norm(q)
-    th = np.arccos(min(d, 1.0))
-    return (np.sin((1 - a) * th) * q0 + np.sin(a * th) * q1) / np.sin(th)
+    q = (np.sin((1 - a) * th) * q0 + np.sin(a * th) * q1) / np.sin(th)
+    return q / np.linalg.norm(q)
 
 
 @dataclass(frozen=True)
@@ -143,7 +144,8 @@ def gps_track(msgs: Iterable[Any]) -> GpsTrack:
     """Build a ``GpsTrack`` from ``sensor_msgs/NavSatFix`` messages (any order)."""
     rows = sorted(
         (
-            (stamp_of(m), m.latitude, m.longitude, m.altitude, np.asarray(m.position_covariance, np.float64).reshape(3, 3), m.status.status)
+            (stamp_of(m), m.latitude, m.longitude, m.altitude,
+             np.asarray(m.position_covariance, np.float64).reshape(3, 3), m.status.status)
             for m in msgs
         ),
         key=lambda r: r[0],
@@ -157,6 +159,37 @@ def gps_track(msgs: Iterable[Any]) -> GpsTrack:
     )
 
 
-def require(track: OdometryTrack | GpsTrack, what: str) -> None:
+@dataclass(frozen=True)
+class ImuTrack:
+    """Every ``sensor_msgs/Imu`` of a topic, sorted by stamp (in the IMU's frame)."""
+
+    stamps: np.ndarray  #: (N,) float64 seconds
+    angular_velocity: np.ndarray  #: (N, 3) rad/s
+    linear_acceleration: np.ndarray  #: (N, 3) m/s^2
+    orientation: np.ndarray  #: (N, 4) quaternion (x, y, z, w); NaN rows where the IMU gives none
+    frame_id: str = ""  #: header.frame_id of the last message
+
+    def __len__(self) -> int:
+        return int(self.stamps.size)
+
+
+def imu_track(msgs: Iterable[Any]) -> ImuTrack:
+    """Build an ``ImuTrack`` from ``sensor_msgs/Imu`` messages (any order)."""
+    rows = []
+    frame = ""
+    for m in msgs:
+        w, a, o = m.angular_velocity, m.linear_acceleration, m.orientation
+        q = [o.x, o.y, o.z, o.w] if m.orientation_covariance[0] != -1 else [np.nan] * 4
+        rows.append((stamp_of(m), [w.x, w.y, w.z], [a.x, a.y, a.z], q))
+        frame = m.header.frame_id
+    rows.sort(key=lambda r: r[0])
+    if not rows:
+        return ImuTrack(np.zeros((0,)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4)))
+    cols = list(zip(*rows))
+    w, a, q = (np.array(c, np.float64) for c in cols[1:])
+    return ImuTrack(np.array(cols[0]), w, a, q, frame)
+
+
+def require(track: OdometryTrack | GpsTrack | ImuTrack, what: str) -> None:
     if len(track) == 0:
         raise EmptyInputError(f"{what}: the topic has no messages")

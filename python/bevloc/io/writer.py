@@ -30,7 +30,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from ..errors import BagError, ConfigError, DtypeError, InvalidValueError, ShapeError
 from ._se3 import as_transform, matrix_to_quat
-from .encodings import encode_compressed_depth, encode_image
+from .encodings import encode_compressed_depth, encode_disparity, encode_image
 
 __all__ = ["BagWriter", "stamp_to_time"]
 
@@ -74,6 +74,11 @@ def _matrix(a: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
     return m
 
 
+def _cov9(a: Any, name: str) -> np.ndarray:
+    """A (3, 3) covariance as the 9 row-major values of a message (zeros when None)."""
+    return np.zeros(9) if a is None else _matrix(a, (3, 3), name).ravel()
+
+
 class BagWriter:
     """Context manager writing one bag atomically.
 
@@ -85,6 +90,7 @@ class BagWriter:
         storage: ROS2 storage plugin, ``"mcap"`` or ``"sqlite3"``.
         jpeg_quality: JPEG quality (0-100) of compressed colour images.
         overwrite: replace an existing bag at ``path`` on close (else refuse to start).
+        chunk_threshold: ROS1 chunk size in bytes before compression (rosbags' default 1 MiB).
     """
 
     def __init__(
@@ -97,6 +103,7 @@ class BagWriter:
         storage: Literal["mcap", "sqlite3"] = "mcap",
         jpeg_quality: int = 90,
         overwrite: bool = False,
+        chunk_threshold: int = 1 << 20,
     ) -> None:
         self.path = Path(path)
         self.ros2 = bool(ros2)
@@ -111,6 +118,9 @@ class BagWriter:
             raise ConfigError(f"jpeg_quality: expected 0..100, got {jpeg_quality!r}")
         if self.path.exists() and not overwrite:
             raise BagError(f"{self.path}: already exists (pass overwrite=True to replace it)")
+        if int(chunk_threshold) < 1:
+            raise ConfigError(f"chunk_threshold: expected >= 1 byte, got {chunk_threshold!r}")
+        self.chunk_threshold = int(chunk_threshold)
         self.compression = compression
         self.storage = storage
         self.jpeg_quality = int(jpeg_quality)
@@ -140,6 +150,7 @@ class BagWriter:
             self._writer = Writer2(self._tmp, version=Writer2.VERSION_LATEST, storage_plugin=plugin)
         else:
             self._writer = Writer1(self._tmp)
+            self._writer.chunk_threshold = self.chunk_threshold
             if self.compression != "none":
                 self._writer.set_compression(Writer1.CompressionFormat[self.compression.upper()])
         self._writer.open()
@@ -198,8 +209,14 @@ class BagWriter:
         self._seq[topic] = seq + 1
         return Header(seq=seq, stamp=self._time(stamp), frame_id=str(frame_id))
 
-    def write_message(self, topic: str, msgtype: str, msg: Any, stamp: float, latched: bool = False) -> None:
-        """Serialize and append any typestore message (``msgtype`` like ``sensor_msgs/msg/Imu``)."""
+    def write_message(
+        self, topic: str, msgtype: str, msg: Any, stamp: float, latched: bool = False, record_time: float | None = None
+    ) -> None:
+        """Serialize and append any typestore message (``msgtype`` like ``sensor_msgs/msg/Imu``).
+
+        ``record_time``: bag record time (s) when it differs from ``stamp`` (a message that
+        reached the recorder late).
+        """
         if self._writer is None:
             raise BagError(f"{self.path}: writer is not open (use it as a context manager)")
         if self._deferred:
@@ -222,7 +239,7 @@ class BagWriter:
             raw = self.typestore.serialize_cdr(msg, msgtype)
         else:
             raw = self.typestore.serialize_ros1(msg, msgtype)
-        sec, nsec = stamp_to_time(float(stamp))
+        sec, nsec = stamp_to_time(float(stamp if record_time is None else record_time))
         self._writer.write(conn[0], sec * 1_000_000_000 + nsec, raw)
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
@@ -315,6 +332,7 @@ class BagWriter:
         frame_id: str,
         is_bigendian: bool = False,
         header: Any = None,
+        record_time: float | None = None,
     ) -> None:
         """A ``sensor_msgs/Image`` from already-laid-out bytes (any encoding, padding, endianness)."""
         buf = np.frombuffer(bytes(data) if not isinstance(data, np.ndarray) else data.tobytes(), dtype=np.uint8)
@@ -329,7 +347,7 @@ class BagWriter:
             step=int(step),
             data=buf,
         )
-        self.write_message(topic, "sensor_msgs/msg/Image", msg, stamp)
+        self.write_message(topic, "sensor_msgs/msg/Image", msg, stamp, record_time=record_time)
 
     def write_depth(
         self,
@@ -361,6 +379,41 @@ class BagWriter:
             return
         data, step, _ = encode_image(d, encoding)
         self.write_image_raw(topic, stamp, data, d.shape[0], d.shape[1], encoding, step, frame_id, header=header)
+
+    def write_disparity(
+        self,
+        topic: str,
+        stamp: float,
+        depth_m: np.ndarray,
+        frame_id: str,
+        f: float,
+        baseline: float,
+    ) -> None:
+        """``stereo_msgs/DisparityImage`` (32FC1 disparity px = f * baseline / depth; -1 invalid)
+        of ``depth_m`` (H, W) float32 metres, ``f`` the focal length (px), ``baseline`` (m)."""
+        d = np.asarray(depth_m)
+        if d.dtype != np.float32:
+            raise DtypeError(f"depth_m: expected float32, got {d.dtype}")
+        if d.ndim != 2 or d.size == 0:
+            raise ShapeError(f"depth_m: expected shape (H, W), got {d.shape}")
+        if not (np.isfinite(f) and np.isfinite(baseline) and f > 0 and baseline > 0):
+            raise InvalidValueError(f"f/baseline: expected positive, got {f}, {baseline}")
+        disp = encode_disparity(d, float(f), float(baseline))
+        h, w = d.shape
+        T_ = self._T
+        header = self._header(topic, stamp, frame_id)
+        image = T_["sensor_msgs/msg/Image"](
+            header=header, height=h, width=w, encoding="32FC1", is_bigendian=0, step=4 * w,
+            data=np.frombuffer(disp.astype("<f4").tobytes(), np.uint8),
+        )
+        valid = disp[disp > 0]
+        roi = T_["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=h, width=w, do_rectify=False)
+        fields = {"t" if self.ros2 else "T": float(baseline)}
+        msg = T_["stereo_msgs/msg/DisparityImage"](
+            header=header, image=image, f=float(f), valid_window=roi,
+            min_disparity=0.0, max_disparity=float(valid.max()) if valid.size else 0.0, delta_d=0.0, **fields,
+        )
+        self.write_message(topic, "stereo_msgs/msg/DisparityImage", msg, stamp)
 
     # ---------------------------------------------------------------- state
     def write_odometry(
@@ -458,10 +511,12 @@ class BagWriter:
             ocov[0] = -1.0
         else:
             q = _matrix(np.ravel(orientation), (4,), "orientation")
+            if np.linalg.norm(q) < 1e-12:
+                raise InvalidValueError("orientation: expected a non-zero quaternion (x, y, z, w)")
             q = q / np.linalg.norm(q)
-            ocov = np.zeros(9) if orientation_covariance is None else _matrix(orientation_covariance, (3, 3), "orientation_covariance").ravel()
-        wcov = np.zeros(9) if angular_velocity_covariance is None else _matrix(angular_velocity_covariance, (3, 3), "angular_velocity_covariance").ravel()
-        acov = np.zeros(9) if linear_acceleration_covariance is None else _matrix(linear_acceleration_covariance, (3, 3), "linear_acceleration_covariance").ravel()
+            ocov = _cov9(orientation_covariance, "orientation_covariance")
+        wcov = _cov9(angular_velocity_covariance, "angular_velocity_covariance")
+        acov = _cov9(linear_acceleration_covariance, "linear_acceleration_covariance")
         V3 = T_["geometry_msgs/msg/Vector3"]
         msg = T_["sensor_msgs/msg/Imu"](
             header=self._header(topic, stamp, frame_id),
