@@ -98,3 +98,16 @@ def test_bad_arguments(world: Path):
         SynthDataset(world, "train", config=SampleConfig(window=40))
     with pytest.raises(ConfigError, match="cell_size"):
         SampleConfig(crop_size=16, cell_size=32)
+    with pytest.raises(ConfigError, match="no splits.json"):
+        SynthDataset(world / "nowhere")
+    with pytest.raises(ConfigError, match="world"):
+        SynthDataset(world, "train", world="heldout")
+
+
+def test_bag_map_dataset_needs_ground_truth(world: Path, tmp_path: Path):
+    from bevloc.data import BagMapDataset
+
+    with pytest.raises(ConfigError, match="ground truth"):
+        BagMapDataset([(world / "train_00.bag", tmp_path / "missing.tum")], world / "map.tif", tmp_path)
+    with pytest.raises(ConfigError, match="at least one"):
+        BagMapDataset([], world / "map.tif", tmp_path)

@@ -276,6 +276,27 @@ def test_generation_is_deterministic(small_world: Path, tmp_path: Path):
             np.testing.assert_array_equal(fa.depth, fb.depth)
 
 
+@needs_renderer
+def test_ros2_bags_with_imu(tmp_path: Path):
+    from rosbags.highlevel import AnyReader
+
+    from bevloc.io import BagReader, TopicConfig
+    from bevloc.synth.pipeline import generate
+
+    cfg = _tiny()
+    cfg = replace(cfg, ros2=True, gps=replace(cfg.gps, imu=True), splits=replace(cfg.splits, frames=5))
+    generate(cfg, tmp_path, progress=False)
+    bag = tmp_path / "train_00"
+    assert bag.is_dir() and any(p.suffix == ".mcap" for p in bag.iterdir())
+    with AnyReader([bag]) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+    top = TopicConfig()
+    assert counts[top.image] == 5 and counts[top.imu] >= 40  # 100 Hz over 0.4 s
+    with BagReader(bag) as r:
+        frames = list(r)
+    assert len(frames) == 5 and frames[0].rgb.shape == (120, 160, 3)
+
+
 def test_cli_maps_options_to_the_config(tmp_path: Path, capsys, monkeypatch):
     import argparse
 

@@ -197,6 +197,8 @@ class SynthDataset(BagMapDataset):
     def __init__(self, root: str | Path, split: str = "train", world: str = "world",
                  cache_dir: str | Path | None = None, config: SampleConfig = SampleConfig()) -> None:
         root = Path(root)
+        if not (root / "splits.json").is_file():
+            raise ConfigError(f"{root}: no splits.json (not a `bevloc synth` folder)")
         doc = json.loads((root / "splits.json").read_text())
         if world not in doc:
             raise ConfigError(f"world: expected one of {[k for k in ('world', 'heldout') if k in doc]}, got {world!r}")
