@@ -181,6 +181,20 @@ def test_cast_shadow_of_a_box_matches_geometry():
     assert sh[:, :].mean() > 0.9
 
 
+def test_domain_gap_strength():
+    from bevloc.synth.world import build_world
+
+    cfg = preset("small")
+    same = build_world(replace(cfg, gap=replace(cfg.gap, strength=0.0)))
+    np.testing.assert_array_equal(same.ground.albedo, same.map_day.albedo)
+    np.testing.assert_array_equal(same.ground.objects, same.map_day.objects)
+    np.testing.assert_allclose(same.ground.sun, same.map_day.sun)
+    full = build_world(cfg)
+    assert len(full.map_day.objects) < len(full.ground.objects)  # some trees gone
+    diff = np.abs(full.ground.albedo.astype(int) - full.map_day.albedo.astype(int)).mean()
+    assert diff > 5.0 and np.degrees(np.arccos(np.clip(full.ground.sun @ full.map_day.sun, -1, 1))) > 20
+
+
 @pytest.mark.skipif(not (shared_data_dir() / "elevation" / "hag.tif").is_file(), reason="shared elevation data absent")
 def test_tree_statistics_from_real_canopy():
     from bevloc.synth.objects import tree_statistics

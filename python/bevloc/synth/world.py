@@ -118,7 +118,8 @@ def build_world(cfg: SynthConfig) -> World:
     el = w.sun_elevation_deg + g.strength * (g.sun_elevation_deg - w.sun_elevation_deg)
     sun_m = sun_vector(az, el)
     alb_g = paint_albedo(rng[5], naip_g, n_alb, w.albedo_res, forest, tdist, tkind, height)
-    alb_m = paint_albedo(rng[6], naip_m, n_alb, w.albedo_res, forest, tdist, tkind, height,
+    # the same texture-detail stream for both days: only the day's colours/land cover differ
+    alb_m = paint_albedo(np.random.default_rng(seeds[5]), naip_m, n_alb, w.albedo_res, forest, tdist, tkind, height,
                          season=g.season_shift * g.strength)
     ground = Day(alb_g, obj_g, sun_g, cast_shadow(obj_g, w.size, w.shadow_res, sun_g), naip_g.source)
     mday = Day(alb_m, obj_m, sun_m, cast_shadow(obj_m, w.size, w.shadow_res, sun_m), naip_m.source)
