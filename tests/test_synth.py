@@ -128,6 +128,27 @@ def test_gps_rate_noise_and_outages():
 
 
 # ---------------------------------------------------------------- world pieces
+def test_tum_ground_truth_round_trip(tmp_path: Path):
+    from bevloc.data import read_tum
+    from bevloc.synth.export import write_tum
+    from bevloc.synth.trajectory import rotation_zyx
+
+    rng = np.random.default_rng(0)
+    n = 50
+    yaw, pitch, roll = rng.uniform(-3, 3, n), rng.uniform(-0.1, 0.1, n), rng.uniform(-0.1, 0.1, n)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = rotation_zyx(yaw, pitch, roll)
+    T[:, :3, 3] = rng.uniform(0, 500, (n, 3))
+    stamps = 1.69e9 + np.arange(n) * 0.1
+    write_tum(tmp_path / "a.gt.tum", stamps, T, (585000.0, 4476000.0))
+    st, pose = read_tum(tmp_path / "a.gt.tum")
+    np.testing.assert_allclose(st, stamps, atol=1e-6)
+    np.testing.assert_allclose(pose[:, :2], T[:, :2, 3] + [585000.0, 4476000.0], atol=1e-4)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (pose[:, 2] - yaw))), 0.0, atol=1e-6)
+    R = rotation_zyx(yaw[:1], pitch[:1], roll[:1])[0]
+    assert np.allclose(R @ R.T, np.eye(3)) and R[2, 0] == pytest.approx(-np.sin(pitch[0]))
+
+
 def test_trails_connected_and_rasterised():
     rng = np.random.default_rng(0)
     net = make_trails(rng, 600.0, 45.0, 2.6, 5.0)
