@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bevloc import _core
 from bevloc.errors import ConfigError
@@ -55,6 +57,27 @@ def test_s21_intrinsics_scaling():
     ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
     p = K @ ray
     np.testing.assert_allclose(p[:2] / p[2], [(u + 0.5) * 512 / w0 - 0.5, (v + 0.5) * 384 / h0 - 0.5])
+
+
+@settings(max_examples=40, deadline=None)
+@given(w=st.integers(16, 4096), h=st.integers(16, 4096), u=st.floats(-0.5, 1023.5), v=st.floats(-0.5, 543.5))
+def test_s21_intrinsics_scaling_property(w, h, u, v):
+    """Resizing maps the native pixel (u, v) to ((u + 0.5) sx - 0.5, (v + 0.5) sy - 0.5)."""
+    _, _, fx, fy, cx, cy, _ = S21_NATIVE
+    p = s21_intrinsics(w, h) @ np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
+    np.testing.assert_allclose(p[:2], [(u + 0.5) * w / 1024 - 0.5, (v + 0.5) * h / 544 - 0.5], rtol=1e-9, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-50, 50), st.floats(-50, 50)), min_size=1, max_size=30),
+       st.floats(0.1, 20.0))
+def test_overlap_fraction_property(points, radius):
+    """Matches a brute-force count, and a set always fully overlaps itself."""
+    a = np.asarray(points)
+    b = a[::-1] + 3.0
+    brute = np.mean([np.min(np.hypot(*(b - p).T)) <= radius for p in a])
+    assert overlap_fraction(a, b, radius) == pytest.approx(brute)
+    assert overlap_fraction(a, a, radius) == 1.0
 
 
 def test_T_base_cam_is_a_forward_camera():
