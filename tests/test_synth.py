@@ -45,6 +45,7 @@ def test_presets_and_validation():
         SynthConfig(world=WorldConfig(size=10.0))
     held = SynthConfig().heldout()
     assert held.seed != SynthConfig().seed and held.world.naip_year != SynthConfig().world.naip_year
+    assert held.world.crs_origin[0] == SynthConfig().world.crs_origin[0] + 5000.0
 
 
 # ---------------------------------------------------------------- sensors

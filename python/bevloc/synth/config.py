@@ -169,8 +169,9 @@ class SynthConfig:
 
     def heldout(self) -> SynthConfig:
         """The held-out world: another seed and other texture statistics (other NAIP years,
-        other sun, denser and more open-land vegetation)."""
-        world = replace(self.world, naip_year=2012, sun_azimuth_deg=120.0, sun_elevation_deg=55.0,
+        other sun, denser and more open-land vegetation), georeferenced 5 km further east."""
+        e0, n0 = self.world.crs_origin
+        world = replace(self.world, naip_year=2012, crs_origin=(e0 + 5000.0, n0), sun_azimuth_deg=120.0, sun_elevation_deg=55.0,
                         forest_fraction=min(0.9, self.world.forest_fraction + 0.1),
                         tree_density_scale=self.world.tree_density_scale * 0.8, bush_density=160.0)
         gap = replace(self.gap, naip_year=2015, sun_azimuth_deg=235.0)
