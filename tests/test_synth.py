@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bevloc import _core
 from bevloc.errors import ConfigError
@@ -43,6 +45,7 @@ def test_presets_and_validation():
         SynthConfig(world=WorldConfig(size=10.0))
     held = SynthConfig().heldout()
     assert held.seed != SynthConfig().seed and held.world.naip_year != SynthConfig().world.naip_year
+    assert held.world.crs_origin[0] == SynthConfig().world.crs_origin[0] + 5000.0
 
 
 # ---------------------------------------------------------------- sensors
@@ -55,6 +58,27 @@ def test_s21_intrinsics_scaling():
     ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
     p = K @ ray
     np.testing.assert_allclose(p[:2] / p[2], [(u + 0.5) * 512 / w0 - 0.5, (v + 0.5) * 384 / h0 - 0.5])
+
+
+@settings(max_examples=40, deadline=None)
+@given(w=st.integers(16, 4096), h=st.integers(16, 4096), u=st.floats(-0.5, 1023.5), v=st.floats(-0.5, 543.5))
+def test_s21_intrinsics_scaling_property(w, h, u, v):
+    """Resizing maps the native pixel (u, v) to ((u + 0.5) sx - 0.5, (v + 0.5) sy - 0.5)."""
+    _, _, fx, fy, cx, cy, _ = S21_NATIVE
+    p = s21_intrinsics(w, h) @ np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
+    np.testing.assert_allclose(p[:2], [(u + 0.5) * w / 1024 - 0.5, (v + 0.5) * h / 544 - 0.5], rtol=1e-9, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-50, 50), st.floats(-50, 50)), min_size=1, max_size=30),
+       st.floats(0.1, 20.0))
+def test_overlap_fraction_property(points, radius):
+    """Matches a brute-force count, and a set always fully overlaps itself."""
+    a = np.asarray(points)
+    b = a[::-1] + 3.0
+    brute = np.mean([np.min(np.hypot(*(b - p).T)) <= radius for p in a])
+    assert overlap_fraction(a, b, radius) == pytest.approx(brute)
+    assert overlap_fraction(a, a, radius) == 1.0
 
 
 def test_T_base_cam_is_a_forward_camera():
@@ -128,6 +152,27 @@ def test_gps_rate_noise_and_outages():
 
 
 # ---------------------------------------------------------------- world pieces
+def test_tum_ground_truth_round_trip(tmp_path: Path):
+    from bevloc.data import read_tum
+    from bevloc.synth.export import write_tum
+    from bevloc.synth.trajectory import rotation_zyx
+
+    rng = np.random.default_rng(0)
+    n = 50
+    yaw, pitch, roll = rng.uniform(-3, 3, n), rng.uniform(-0.1, 0.1, n), rng.uniform(-0.1, 0.1, n)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = rotation_zyx(yaw, pitch, roll)
+    T[:, :3, 3] = rng.uniform(0, 500, (n, 3))
+    stamps = 1.69e9 + np.arange(n) * 0.1
+    write_tum(tmp_path / "a.gt.tum", stamps, T, (585000.0, 4476000.0))
+    st, pose = read_tum(tmp_path / "a.gt.tum")
+    np.testing.assert_allclose(st, stamps, atol=1e-6)
+    np.testing.assert_allclose(pose[:, :2], T[:, :2, 3] + [585000.0, 4476000.0], atol=1e-4)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (pose[:, 2] - yaw))), 0.0, atol=1e-6)
+    R = rotation_zyx(yaw[:1], pitch[:1], roll[:1])[0]
+    assert np.allclose(R @ R.T, np.eye(3)) and R[2, 0] == pytest.approx(-np.sin(pitch[0]))
+
+
 def test_trails_connected_and_rasterised():
     rng = np.random.default_rng(0)
     net = make_trails(rng, 600.0, 45.0, 2.6, 5.0)
@@ -179,6 +224,20 @@ def test_cast_shadow_of_a_box_matches_geometry():
     assert dark.min() == pytest.approx(48.0 - 10.0, abs=1.0) and dark.max() <= 52.5
     assert sh[row, xs > 53.0].min() == 1.0  # nothing on the sun's side
     assert sh[:, :].mean() > 0.9
+
+
+def test_domain_gap_strength():
+    from bevloc.synth.world import build_world
+
+    cfg = preset("small")
+    same = build_world(replace(cfg, gap=replace(cfg.gap, strength=0.0)))
+    np.testing.assert_array_equal(same.ground.albedo, same.map_day.albedo)
+    np.testing.assert_array_equal(same.ground.objects, same.map_day.objects)
+    np.testing.assert_allclose(same.ground.sun, same.map_day.sun)
+    full = build_world(cfg)
+    assert len(full.map_day.objects) < len(full.ground.objects)  # some trees gone
+    diff = np.abs(full.ground.albedo.astype(int) - full.map_day.albedo.astype(int)).mean()
+    assert diff > 5.0 and np.degrees(np.arccos(np.clip(full.ground.sun @ full.map_day.sun, -1, 1))) > 20
 
 
 @pytest.mark.skipif(not (shared_data_dir() / "elevation" / "hag.tif").is_file(), reason="shared elevation data absent")
@@ -274,6 +333,27 @@ def test_generation_is_deterministic(small_world: Path, tmp_path: Path):
         for fa, fb in zip(a, b):
             np.testing.assert_array_equal(fa.rgb, fb.rgb)
             np.testing.assert_array_equal(fa.depth, fb.depth)
+
+
+@needs_renderer
+def test_ros2_bags_with_imu(tmp_path: Path):
+    from rosbags.highlevel import AnyReader
+
+    from bevloc.io import BagReader, TopicConfig
+    from bevloc.synth.pipeline import generate
+
+    cfg = _tiny()
+    cfg = replace(cfg, ros2=True, gps=replace(cfg.gps, imu=True), splits=replace(cfg.splits, frames=5))
+    generate(cfg, tmp_path, progress=False)
+    bag = tmp_path / "train_00"
+    assert bag.is_dir() and any(p.suffix == ".mcap" for p in bag.iterdir())
+    with AnyReader([bag]) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+    top = TopicConfig()
+    assert counts[top.image] == 5 and counts[top.imu] >= 40  # 100 Hz over 0.4 s
+    with BagReader(bag) as r:
+        frames = list(r)
+    assert len(frames) == 5 and frames[0].rgb.shape == (120, 160, 3)
 
 
 def test_cli_maps_options_to_the_config(tmp_path: Path, capsys, monkeypatch):
