@@ -15,6 +15,7 @@ import json
 import os
 import time
 
+import cv2
 import numpy as np
 
 from bevloc import _core
@@ -28,8 +29,8 @@ def build_world(size: float, n_objects: int, seed: int = 0) -> tuple[_core.Scene
     r, c = np.mgrid[0:n, 0:n]
     height = (3.0 * np.sin(c / 17.0) + 2.0 * np.cos(r / 23.0) + 0.4 * np.sin(r / 3.1 + c / 4.3)).astype(np.float32)
     na = int(size / ares)
-    coarse = rng.uniform(0.75, 1.25, (na // 64, na // 64, 1)).astype(np.float32)
-    patch = np.kron(coarse, np.ones((64, 64, 1), np.float32))
+    coarse = rng.uniform(0.75, 1.25, (na // 64, na // 64)).astype(np.float32)
+    patch = cv2.resize(coarse, (na, na), interpolation=cv2.INTER_CUBIC)[..., None]
     albedo = np.clip(np.array([72, 96, 48], np.float32) * patch, 0, 255).astype(np.uint8)
     xs = np.arange(0.0, size, 1.0)
     trail = size / 2 + 8.0 * np.sin(xs / 40.0)
@@ -73,8 +74,7 @@ def build_world(size: float, n_objects: int, seed: int = 0) -> tuple[_core.Scene
     off = -sun[:2] / np.linalg.norm(sun[:2]) / np.tan(el)
     for o in objs[objs[:, 0] == 0]:
         cx, cy = o[1] + off[0] * (o[6] + o[5]), o[2] + off[1] * (o[6] + o[5])
-        r0, c0, rad = int((size - cy) / sres), int(cx / sres), int(o[4] / sres)
-        shadow[max(r0 - rad, 0):r0 + rad, max(c0 - rad, 0):c0 + rad] = 0.2
+        cv2.circle(shadow, (int(cx / sres), int((size - cy) / sres)), int(o[4] / sres), 0.2, -1)
     scene = _core.Scene(height, hres, albedo, ares, objs, sun_dir=sun, shadow=shadow)
     return scene, trail
 
