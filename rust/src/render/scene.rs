@@ -68,11 +68,6 @@ impl<T: Copy + Into<f32>, const C: usize> Raster<T, C> {
         }
         out
     }
-
-    /// World extent covered by the sample cells: `(width, height)` in metres.
-    pub fn extent(&self) -> (f64, f64) {
-        (self.cols as f64 * self.res, self.rows as f64 * self.res)
-    }
 }
 
 /// What an object is; see the module docs of `crate::render` for the parameters.

@@ -83,13 +83,6 @@ impl Terrain {
         self.h[j * self.pw + i] as f64
     }
 
-    /// World extent of the surface `[x_min, y_min, x_max, y_max]` (half a sample beyond the
-    /// outermost sample centres on each side).
-    pub fn bounds(&self) -> [f64; 4] {
-        let r = self.res;
-        [-0.5 * r, -0.5 * r, (self.pw as f64 - 1.5) * r, (self.ph as f64 - 1.5) * r]
-    }
-
     /// World extent of the height raster `(width, height)`, m.
     pub fn extent(&self) -> (f64, f64) {
         ((self.pw - 2) as f64 * self.res, (self.ph - 2) as f64 * self.res)
