@@ -55,6 +55,15 @@ def test_sample_contents_match_the_bag(world: Path):
     assert np.hypot(*(c - gt[5, :2])) <= 32 * 0.3 * np.sqrt(0.5) + 1e-6  # the GT lies in that cell
     assert s["crop"].shape == (96, 96, 3) and s["chip"].shape == (32, 32, 3)
     np.testing.assert_allclose(s["odom_rel"][-1].numpy(), 0.0)
+    odom = s["odom"].numpy()
+
+    def se2(p):
+        c, sn = np.cos(p[2]), np.sin(p[2])
+        return np.array([[c, -sn, p[0]], [sn, c, p[1]], [0.0, 0.0, 1.0]])
+
+    for k in range(len(odom)):  # odom_rel[k] = T_ref_k = inv(T_odom_ref) T_odom_k
+        T = np.linalg.inv(se2(odom[-1])) @ se2(odom[k])
+        np.testing.assert_allclose(s["odom_rel"][k].numpy(), [T[0, 2], T[1, 2], np.arctan2(T[1, 0], T[0, 0])], atol=1e-9)
 
 
 def test_cache_is_reused(world: Path, monkeypatch):

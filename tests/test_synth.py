@@ -22,6 +22,7 @@ from bevloc.synth.terrain import sample_bilinear
 from bevloc.synth.textures import shared_data_dir
 from bevloc.synth.trails import make_trails, trail_distance
 from bevloc.synth.trajectory import Trajectory, drive, plan_route
+from bevloc.types import wrap_angle
 
 needs_renderer = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="bevloc._core.Scene (synth-render) not built")
 
@@ -120,7 +121,7 @@ def test_depth_noise_grows_with_range_squared():
 def test_odometry_drift_model():
     tr = _straight()
     exact = OdometryConfig(scale_std=0.0, yaw_rate_bias_std_deg=0.0, yaw_rate_bias_walk_deg=0.0,
-                           yaw_noise_deg=0.0, distance_noise=0.0)
+                           yaw_noise_deg=0.0, distance_noise=0.0, enu_aligned=False)
     od = odometry(np.random.default_rng(0), tr, exact)
     np.testing.assert_allclose(od[0], 0.0)
     np.testing.assert_allclose(od[-1, :2], [np.hypot(*(tr.xy[-1] - tr.xy[0])), 0.0], atol=1e-9)
@@ -132,6 +133,19 @@ def test_odometry_drift_model():
     b = np.deg2rad(draws.normal(0.0, 1.0))
     assert np.sum(np.hypot(*np.diff(od[:, :2], axis=0).T)) == pytest.approx(length * (1 + s), rel=1e-9)
     assert od[-1, 2] == pytest.approx(b * tr.t[-1], rel=1e-6)
+
+
+def test_enu_aligned_odometry_starts_at_the_true_heading():
+    tr = _straight()
+    exact = OdometryConfig(scale_std=0.0, yaw_rate_bias_std_deg=0.0, yaw_rate_bias_walk_deg=0.0,
+                           yaw_noise_deg=0.0, distance_noise=0.0, enu_aligned=True, heading_error_deg=0.0)
+    od = odometry(np.random.default_rng(0), tr, exact)
+    assert od[0, 2] == pytest.approx(wrap_angle(tr.yaw[0]), abs=1e-12)
+    # with no drift the odometry track is the true track, translated to the origin
+    np.testing.assert_allclose(od[:, :2], tr.xy - tr.xy[0], atol=1e-9)
+    noisy = replace(exact, heading_error_deg=2.0)
+    errs = [wrap_angle(odometry(np.random.default_rng(k), tr, noisy)[0, 2] - tr.yaw[0]) for k in range(200)]
+    assert np.std(errs) == pytest.approx(np.deg2rad(2.0), rel=0.2)
 
 
 def test_gps_rate_noise_and_outages():

@@ -176,8 +176,10 @@ class BagMapDataset(Dataset):
         chip = extract_chips(self.map, last[None, :2], [float(last[2])], c.chip_size)
         d = np.hypot(*(cells.centers - last[:2]).T)
         odom = cache.meta["odom"][idx]
-        rel = odom - odom[-1]
-        rel[:, 2] = wrap_angle(rel[:, 2])
+        # T_ref_k: pose of window frame k in the reference (last) frame's body frame
+        dxy = odom[:, :2] - odom[-1, :2]
+        c, sn = np.cos(odom[-1, 2]), np.sin(odom[-1, 2])
+        rel = np.column_stack([c * dxy[:, 0] + sn * dxy[:, 1], -sn * dxy[:, 0] + c * dxy[:, 1], wrap_angle(odom[:, 2] - odom[-1, 2])])
         t = torch.from_numpy
         return {
             "rgb": t(rgb), "depth": t(depth), "K": t(cache.meta["K"][idx]),

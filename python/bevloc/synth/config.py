@@ -102,6 +102,11 @@ class OdometryConfig:
     yaw_rate_bias_walk_deg: float = 0.05  #: bias random walk, deg/s/sqrt(s)
     yaw_noise_deg: float = 0.05  #: white heading-increment noise per step, deg
     distance_noise: float = 0.002  #: white distance-increment noise per step, m
+    #: the odometry frame is ENU-aligned (an INS with a compass, like TartanDrive's
+    #: /odometry/filtered_odom): it starts at the true heading (plus ``heading_error_deg`` noise)
+    #: instead of yaw 0; bevloc's fusion reads the initial heading from it by default
+    enu_aligned: bool = True
+    heading_error_deg: float = 2.0  #: std of the initial compass heading error, deg
 
 
 @dataclass(frozen=True)

@@ -66,8 +66,9 @@ def noisy_depth(rng: np.random.Generator, depth: np.ndarray, K: np.ndarray, cfg:
 
 def odometry(rng: np.random.Generator, traj: Trajectory, cfg: OdometryConfig) -> np.ndarray:
     """Drifting SE(2) odometry T_odom_base as (T, 3) [x, y, yaw] at the trajectory's rate,
-    starting at the identity: distance scaled by (1 + s), yaw rate biased (constant + random
-    walk), white increment noise."""
+    starting at the origin with yaw 0 — or, when ``cfg.enu_aligned``, with the true initial heading
+    plus a compass error — distance scaled by (1 + s), yaw rate biased (constant + random walk),
+    white increment noise."""
     n = len(traj)
     dt = np.diff(traj.t)
     c, s = np.cos(traj.yaw[:-1]), np.sin(traj.yaw[:-1])
@@ -82,6 +83,8 @@ def odometry(rng: np.random.Generator, traj: Trajectory, cfg: OdometryConfig) ->
     fwd_m = fwd * scale + rng.normal(0.0, cfg.distance_noise, n - 1)
     lat_m = lat * scale
     out = np.zeros((n, 3))
+    if cfg.enu_aligned:
+        out[0, 2] = traj.yaw[0] + np.deg2rad(rng.normal(0.0, cfg.heading_error_deg))
     for i in range(n - 1):
         x, y, th = out[i]
         out[i + 1] = (x + np.cos(th) * fwd_m[i] - np.sin(th) * lat_m[i],
