@@ -118,7 +118,7 @@ def test_checkpoint_roundtrip_and_mismatch(tmp_path):
                         coarse=cfg.coarse, fine=cfg.fine)
     with pytest.raises(CheckpointError, match=r"ground\.frames: 3 != 2"):
         load_checkpoint(path, expected=other)
-    assert not list(tmp_path.glob("*.tmp"))  # atomic write left no temp file
+    assert sorted(tmp_path.iterdir()) == [path]  # the atomic write left no temporary file
 
 
 def test_not_a_checkpoint(tmp_path):

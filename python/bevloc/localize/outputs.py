@@ -15,11 +15,12 @@ import csv
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .._atomic import write_bytes_atomic
 
 __all__ = ["TrajectoryWriter", "write_tum", "write_json_atomic", "read_tum"]
 
@@ -48,18 +49,8 @@ def read_tum(path: str | Path) -> np.ndarray:
 
 
 def _write_text_atomic(path: Path, text: str) -> Path:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    write_bytes_atomic(Path(path), text.encode())
+    return Path(path)
 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> Path:

@@ -6,23 +6,16 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_path
 from ..maps import AerialMap
 
 __all__ = ["plot_trajectory", "plot_volume"]
 
 
 def _save(fig, path: Path) -> Path:
-    import os
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    return path
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    return Path(path)
 
 
 def plot_trajectory(path: Path, m: AerialMap, tracks: dict[str, np.ndarray], registrations: np.ndarray | None = None, margin_m: float = 40.0) -> Path:

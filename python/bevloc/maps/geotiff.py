@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MapError
-from ._atomic import atomic_path
+from .._atomic import atomic_path
 from .aerial import AerialMap
 
 __all__ = ["load_geotiff", "save_geotiff"]

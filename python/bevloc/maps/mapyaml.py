@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 from ..errors import MapError
-from ._atomic import write_bytes_atomic
+from .._atomic import write_bytes_atomic
 from .aerial import AerialMap
 
 __all__ = ["load_yaml_map", "save_yaml_map"]

@@ -8,12 +8,12 @@ gives an expected config, names every mismatched field.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from .._atomic import atomic_path
 from ..errors import CheckpointError
 from .config import ModelConfig, diff_configs, from_dict, to_dict
 
@@ -28,16 +28,11 @@ def save_checkpoint(path: str | Path, config: ModelConfig, model_state: dict[str
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"format": "bevloc-checkpoint", "version": FORMAT_VERSION, "config": to_dict(config), "model": model_state, **extra}
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
+    with atomic_path(path) as tmp:
+        with tmp.open("wb") as f:
             torch.save(payload, f)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 
