@@ -16,11 +16,11 @@ fi
 STAMP="$VENV/.bevloc-deps-$(sha256sum "$ROOT/pyproject.toml" | cut -c1-16)"
 if [ ! -f "$STAMP" ]; then
   echo "[env] installing Python dependencies (first run: torch from PyPI is a CUDA build, ~3 GB; it runs on the CPU)"
-  "$VENV/bin/python" -m pip install -q --upgrade pip
+  "$VENV/bin/python" -m pip install -q --upgrade pip "maturin>=1.9,<2"
   "$VENV/bin/python" -m pip install -q -e "$ROOT[test]"
   rm -f "$VENV"/.bevloc-deps-*
   touch "$STAMP"
 fi
-echo "[env] building the Rust extension (release)"
-( cd "$ROOT" && VIRTUAL_ENV="$VENV" "$VENV/bin/maturin" develop --release --skip-install -q 2>&1 | grep -vE '^(📦|🔗|🐍|💻|📖|🛠|✏️|⚠️ +Warning: .*is not a valid)' || true )
+echo "[env] building the Rust extension (release, incremental)"
+( cd "$ROOT" && VIRTUAL_ENV="$VENV" "$VENV/bin/maturin" develop --release --skip-install --quiet )
 "$VENV/bin/python" -c "import bevloc; print('[env] bevloc', bevloc.__version__, 'ready')"
