@@ -37,6 +37,23 @@ class BEVLocModel(nn.Module):
         self.coarse = AerialEncoder(cfg.coarse)
         self.fine = AerialEncoder(cfg.fine)
 
+    def forward(
+        self,
+        ground: tuple[torch.Tensor, ...] | None = None,
+        coarse: torch.Tensor | None = None,
+        fine: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
+        """All three encoders in one call (what DDP needs to synchronise their gradients).
+
+        ground: the ``GroundEncoder.forward`` arguments (images, depth, K, T_base_cam, poses);
+        coarse: map-aligned cells [M x 3 x S x S]; fine: robot-aligned chips [F x 3 x S x S]
+        -> (E_G [N x D], E_AC [M x D], E_AF [F x D]), None for an input that is None.
+        """
+        e_g = self.ground(*ground) if ground is not None else None
+        e_c = self.coarse(coarse) if coarse is not None else None
+        e_f = self.fine(fine) if fine is not None else None
+        return e_g, e_c, e_f
+
     @classmethod
     def from_checkpoint(cls, path: str, expected: ModelConfig | None = None) -> BEVLocModel:
         """Build the model a checkpoint describes and load its weights."""

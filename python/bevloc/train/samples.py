@@ -1,0 +1,152 @@
+"""Training samples: a ``BagMapDataset`` window plus the fine-loss chips, cut in the workers.
+
+On top of the dataset's dict (frames, odometry, ground truth, crop, coarse cells, positive cell)
+each sample carries, all cut by ``bevloc.maps.tiling.extract_chips`` (Rust) in the DataLoader
+workers:
+
+* ``offset_chips`` [n_off x 3 x S x S]: robot-aligned chips at the true heading whose centres are
+  moved by ``mining.sample_offsets`` (area-uniform in the disk of radius sqrt(2) tau_d), with
+  ``offset_labels`` [n_off] (1 inside tau_d) and ``offset_dist_px`` [n_off] (the offset's physical
+  length in *map* pixels, for the Gaussian weight with sigma_o = 64 px);
+* ``rot_chips`` [n_rot x 3 x S x S]: chips at the true position rotated by ``rot_delta`` [n_rot]
+  rad (``mining.sample_rotations``) from the true heading;
+* ``batch_chips`` [B x 3 x S x S] and ``batch_xy`` [B x 2] (m, map CRS): the chip at every window
+  frame's ground-truth pose and that position (the within-batch loss).
+
+Chip geometry. A fine chip must show the ground the ground BEV shows: its footprint is the
+``GroundConfig.grid``'s x-y extent (``nx * vx`` by ``ny * vy`` metres; the paper's 107 x 0.3 m =
+32.1 m) and its centre is the grid's centre expressed in the map (the robot position when the
+grid is centred on the robot). It is cut with ``AerialConfig.chip_px`` pixels across at
+``extent / chip_px`` metres per pixel, so the fine encoder sees exactly the resolution it is fed
+(no resize). The BEV layout of chips (axis 1 forward, axis 2 left) is the BEV's. Non-square grids
+use the larger extent (chips are square). Chips are float32 RGB in [0, 1], channels first.
+
+Determinism: each sample's RNG is ``numpy.random.default_rng((seed, epoch, index))``, so a sample
+depends only on those three numbers, not on the worker, the process or what came before — a
+resumed run sees identical samples. Call ``set_epoch`` before building each epoch's loader.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..data import BagMapDataset
+from ..errors import ConfigError, OutOfBoundsError
+from ..mining import MiningConfig, sample_offsets, sample_rotations
+from ..models.config import ModelConfig
+
+__all__ = ["ChipGeometry", "TrainSamples", "batch_to", "chip_geometry", "collate"]
+
+
+@dataclass(frozen=True)
+class ChipGeometry:
+    """Where and how fine chips are cut relative to a robot pose."""
+
+    size_px: int  #: chip side in pixels (= AerialConfig.chip_px of the fine encoder)
+    resolution: float  #: metres per chip pixel (= grid extent / size_px)
+    center_body: tuple[float, float] = (0.0, 0.0)  #: grid centre in the body frame (FLU), m
+
+
+def chip_geometry(model_cfg: ModelConfig) -> ChipGeometry:
+    """The fine-chip geometry matching the ground BEV footprint of ``model_cfg`` (module doc)."""
+    g = model_cfg.ground.grid
+    extent = max(g.shape[0] * g.voxel_size[0], g.shape[1] * g.voxel_size[1])
+    cx = g.origin[0] + 0.5 * g.shape[0] * g.voxel_size[0]
+    cy = g.origin[1] + 0.5 * g.shape[1] * g.voxel_size[1]
+    px = model_cfg.fine.chip_px
+    return ChipGeometry(size_px=px, resolution=extent / px, center_body=(cx, cy))
+
+
+def _to_chw(images: np.ndarray, scale: float) -> torch.Tensor:
+    """(N, S, S, C) map samples -> (N, 3, S, S) float32 in [0, 1] (first three channels)."""
+    return torch.from_numpy(np.ascontiguousarray(images[..., :3].transpose(0, 3, 1, 2) * scale, dtype=np.float32))
+
+
+@dataclass
+class TrainSamples(Dataset):
+    """``base`` samples extended with the fine-loss chips (see the module docstring)."""
+
+    base: BagMapDataset  #: the windows (frames, GT, crop, cells)
+    model_cfg: ModelConfig  #: fixes the chip geometry and the window length
+    mining: MiningConfig = field(default_factory=MiningConfig)  #: offsets / rotations per sample
+    seed: int = 0  #: with the epoch and the index, seeds every sample's RNG
+    epoch: int = 0  #: set with ``set_epoch`` before each epoch's loader is built
+
+    def __post_init__(self) -> None:
+        window, frames = self.base.config.window, self.model_cfg.ground.frames
+        if window != frames:
+            raise ConfigError(f"SampleConfig.window: expected {frames} (GroundConfig.frames), got {window}")
+        self.geometry = chip_geometry(self.model_cfg)
+        self.map = self.base.map
+        self.scale = 1.0 / 255.0 if self.map.image.dtype == np.uint8 else 1.0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def rng(self, index: int) -> np.random.Generator:
+        """The RNG of sample ``index`` in the current epoch."""
+        return np.random.default_rng((self.seed, self.epoch, int(index)))
+
+    def chips(self, xy: np.ndarray, yaws: np.ndarray) -> torch.Tensor:
+        """Fine chips for robot poses xy [N x 2] m, yaws [N] rad -> [N x 3 x S x S] in [0, 1]."""
+        from ..maps.tiling import extract_chips
+
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        yaws = np.asarray(yaws, dtype=np.float64).reshape(-1)
+        c, s = np.cos(yaws), np.sin(yaws)
+        bx, by = self.geometry.center_body
+        centers = xy + np.stack([c * bx - s * by, s * bx + c * by], axis=1)
+        g = self.geometry
+        return _to_chw(extract_chips(self.map, centers, yaws, g.size_px, chip_resolution=g.resolution).images, self.scale)
+
+    def _offsets(self, rng: np.random.Generator, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        off, labels = sample_offsets(self.mining.n_offsets, self.mining.tau_d_m, rng)
+        inside = self.map.contains(xy[None] + off)
+        off[~inside] *= -1.0  # near the map edge: the mirrored offset (same length and label)
+        if not self.map.contains(xy[None] + off).all():
+            raise OutOfBoundsError(f"ground truth ({xy[0]:.3f}, {xy[1]:.3f}) m is within tau_d of the map edge: {self.map.describe_bounds()}")
+        return off, labels
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        sample = self.base[index]
+        rng = self.rng(index)
+        gt = sample["gt"].numpy()
+        xy, yaw = gt[-1, :2], float(gt[-1, 2])
+        off, labels = self._offsets(rng, xy)
+        delta = sample_rotations(self.mining.n_rot, self.mining.max_rot_deg, rng)
+        sample["cells"] = _to_chw(sample["cells"].numpy(), self.scale)
+        sample["offset_chips"] = self.chips(xy[None] + off, np.full(len(off), yaw))
+        sample["offset_labels"] = torch.from_numpy(labels.astype(np.float32))
+        sample["offset_dist_px"] = torch.from_numpy((np.linalg.norm(off, axis=1) / self.map.resolution).astype(np.float32))
+        sample["rot_chips"] = self.chips(np.repeat(xy[None], len(delta), axis=0), yaw + delta)
+        sample["rot_delta"] = torch.from_numpy(delta.astype(np.float32))
+        sample["batch_chips"] = self.chips(gt[:, :2], gt[:, 2])
+        sample["batch_xy"] = torch.from_numpy(gt[:, :2].copy())
+        sample["cell_size_m"] = torch.tensor(self.base.config.cell_size * self.map.resolution)
+        sample["index"] = torch.tensor(int(index))
+        del sample["crop"], sample["crop_valid"], sample["chip"], sample["chip_valid"]  # unused by the losses
+        return sample
+
+
+def collate(samples: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
+    """Stack samples into a batch; ground images become float [0, 1] (N x B x 3 x H x W)."""
+    if not samples:
+        raise ConfigError("collate: expected at least one sample")
+    batch = {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
+    rgb = batch.pop("rgb")
+    batch["images"] = rgb.permute(0, 1, 4, 2, 3).to(torch.float32) / 255.0 if rgb.dtype == torch.uint8 else rgb.permute(0, 1, 4, 2, 3).float()
+    return batch
+
+
+def batch_to(batch: dict[str, torch.Tensor], device: torch.device | str) -> dict[str, torch.Tensor]:
+    """Every tensor of a batch on ``device`` (non-blocking where pinned)."""
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
