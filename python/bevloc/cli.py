@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("bevloc.io.cli", "list a bag's topics and the camera, extrinsics and topics bevloc reads from it"),
     "localize": ("bevloc.localize.cli", "localize a bag in an aerial map (writes trajectory.tum/.csv/.png, summary.json)"),
     "synth": ("bevloc.synth.cli", "generate a synthetic off-road world: bags, ground truth, aerial map and splits"),
+    "train": ("bevloc.train.cli", "train the ground, aerial-coarse and aerial-fine networks on a `bevloc synth` folder (DDP via torchrun)"),
 }
 
 

@@ -1,0 +1,185 @@
+"""Setting up a training run over a ``bevloc synth`` folder: configs, datasets, loaders, DDP.
+
+A run's configuration is one ``RunConfig`` (model, training, samples, miners, losses, validation).
+It is built from a preset, then a YAML/JSON file of partial overrides (the same nesting, e.g.
+``{"train": {"lr_ground": 1e-4}, "model": {"ground": {"frames": 2}}}``), and written to
+``RUN_DIR/config.json``; ``--resume`` reads it back so the resumed run is the same run.
+
+Sample geometry (the paper: "the size of the BEV local map and the size of the grid cell are the
+same"): unless the ``sample`` section sets them, a coarse cell is the ground BEV's footprint in map
+pixels and the local crop is ``cells_per_axis`` cells across; ``window`` is the ground encoder's
+frame count. Fine chips follow ``samples.chip_geometry``.
+
+Under ``torchrun`` (``WORLD_SIZE`` set) the process group is initialised here (gloo on CPU, nccl on
+CUDA, one GPU per ``LOCAL_RANK``) and each epoch's batches come from a ``DistributedSampler``
+(``set_epoch`` per epoch); without it, a ``RandomSampler`` seeded from (seed, epoch).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
+
+from ..data import SampleConfig, SynthDataset
+from ..errors import ConfigError
+from ..losses import LossConfig
+from ..mining import MiningConfig
+from ..models import BEVLocModel, ModelConfig
+from ..models.config import from_dict, to_dict
+from .config import TrainConfig
+from .loop import Trainer, TrainResult
+from .objective import BEVLocObjective
+from .samples import TrainSamples, collate
+from .validate import ValidationConfig, validate
+
+__all__ = ["RunConfig", "build_config", "write_config", "setup_distributed", "make_trainer", "train"]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a training run is made of."""
+
+    model: ModelConfig = field(default_factory=ModelConfig.small)  #: the networks (the shipped small one)
+    train: TrainConfig = field(default_factory=TrainConfig)  #: optimisation and bookkeeping
+    sample: dict[str, int] = field(default_factory=dict)  #: SampleConfig overrides (see the module doc)
+    cells_per_axis: int = 5  #: local crop side in coarse cells when the sample section leaves it open
+    mining: MiningConfig = field(default_factory=MiningConfig)  #: offsets / rotations / coarse share
+    losses: LossConfig = field(default_factory=LossConfig)  #: the paper's margins
+    validation: ValidationConfig = field(default_factory=ValidationConfig)  #: the validation pass
+
+    def sample_config(self, map_resolution: float) -> SampleConfig:
+        """The SampleConfig of this run for a map of ``map_resolution`` m/px."""
+        g = self.model.ground.grid
+        cell = max(1, round(max(g.shape[0] * g.voxel_size[0], g.shape[1] * g.voxel_size[1]) / map_resolution))
+        base = {"window": self.model.ground.frames, "cell_size": cell, "crop_size": self.cells_per_axis * cell, "chip_size": cell}
+        unknown = set(self.sample) - set(SampleConfig.__dataclass_fields__)
+        if unknown:
+            raise ConfigError(f"sample: unknown field(s) {sorted(unknown)}; known: {sorted(SampleConfig.__dataclass_fields__)}")
+        return SampleConfig(**{**base, **self.sample})
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any], path: str = "") -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        if k not in base:
+            raise ConfigError(f"config: unknown field {path + k!r}; known: {sorted(base)}")
+        out[k] = _merge(base[k], v, f"{path}{k}.") if isinstance(v, dict) and isinstance(base[k], dict) and base[k] else v
+    return out
+
+
+def build_config(preset: str = "small", overrides: dict[str, Any] | None = None) -> RunConfig:
+    """A RunConfig from a preset (``small`` = ModelConfig.small(), ``paper`` = ModelConfig())
+    and nested partial overrides."""
+    if preset not in ("small", "paper"):
+        raise ConfigError(f"preset: expected 'small' or 'paper', got {preset!r}")
+    base = RunConfig(model=ModelConfig.small() if preset == "small" else ModelConfig())
+    return from_dict(RunConfig, _merge(to_dict(base), overrides or {}), "config") if overrides else base
+
+
+def read_overrides(path: str | Path) -> dict[str, Any]:
+    """A YAML or JSON file of config overrides -> dict."""
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"--config: no such file {p}")
+    doc = json.loads(p.read_text()) if p.suffix == ".json" else yaml.safe_load(p.read_text())
+    if not isinstance(doc, dict):
+        raise ConfigError(f"--config: {p} must hold a mapping, got {type(doc).__name__}")
+    return doc
+
+
+def write_config(cfg: RunConfig, path: Path) -> None:
+    """``cfg`` as JSON, atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(to_dict(cfg), f, indent=2)
+    os.replace(tmp, path)
+
+
+def setup_distributed(device: str) -> tuple[int, int, str]:
+    """(rank, world size, device) — initialises the process group under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1, device
+    if not dist.is_initialized():
+        dist.init_process_group("gloo" if device == "cpu" else "nccl")
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    if device != "cpu":
+        torch.cuda.set_device(local)
+        device = f"cuda:{local}"
+    else:
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // world))
+    return dist.get_rank(), world, device
+
+
+def _samples(root: Path, split: str, cfg: RunConfig) -> TrainSamples:
+    doc = json.loads((root / "splits.json").read_text()) if (root / "splits.json").is_file() else {}
+    res = doc.get("world", {}).get("map", {}).get("resolution")
+    if res is None:
+        raise ConfigError(f"{root}: splits.json names no map resolution (not a `bevloc synth` folder)")
+    ds = SynthDataset(root, split, config=cfg.sample_config(float(res)))
+    return TrainSamples(ds, cfg.model, cfg.mining, seed=cfg.train.seed)
+
+
+def make_trainer(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, progress: bool = True) -> tuple[Trainer, TrainSamples | None]:
+    """The Trainer of a run (model seeded from ``cfg.train.seed``) and the validation samples
+    (None when the folder has no validation split)."""
+    root = Path(data_dir)
+    rank, world, device = setup_distributed(cfg.train.device)
+    tc = replace(cfg.train, device=device)
+    train_set = _samples(root, "train", cfg)
+    if len(train_set) < tc.batch_size * world:
+        raise ConfigError(f"train split: {len(train_set)} windows, fewer than batch_size {tc.batch_size} x {world} process(es)")
+    try:
+        val_set: TrainSamples | None = _samples(root, "val", cfg)
+    except ConfigError:
+        val_set = None
+
+    def make_loader(epoch: int) -> DataLoader:
+        train_set.set_epoch(epoch)
+        if world > 1:
+            sampler: Any = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=tc.seed, drop_last=True)
+            sampler.set_epoch(epoch)
+        else:
+            sampler = RandomSampler(train_set, generator=torch.Generator().manual_seed(tc.seed * 1_000_003 + epoch))
+        return DataLoader(train_set, batch_size=tc.batch_size, sampler=sampler, num_workers=tc.num_workers,
+                          collate_fn=collate, drop_last=True, pin_memory=device != "cpu")
+
+    def run_validation(model: BEVLocModel) -> dict[str, float]:
+        return validate(model, val_set, replace(cfg.validation, max_queries=tc.val_queries), device) if val_set is not None else {}
+
+    torch.manual_seed(tc.seed)
+    model = BEVLocModel(cfg.model)
+    trainer = Trainer(tc, model, run_dir, make_loader, BEVLocObjective(tc, cfg.losses, cfg.mining),
+                      run_validation if val_set is not None else None, progress=progress)
+    return trainer, val_set
+
+
+def train(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, resume: bool = False, progress: bool = True) -> TrainResult:
+    """Train (or, with ``resume``, continue) a run; rank 0 writes ``config.json``, ``log.csv``,
+    ``validation.jsonl`` and ``checkpoint.pt`` into ``run_dir``."""
+    run_dir = Path(run_dir)
+    if not resume and (run_dir / "checkpoint.pt").is_file():
+        raise ConfigError(f"--out: {run_dir} already holds a checkpoint; pass --resume to continue it or choose another folder")
+    trainer, val_set = make_trainer(data_dir, run_dir, cfg, progress)
+    resumed = resume and trainer.resume()
+    if trainer.step == 0 and val_set is not None and (not dist.is_initialized() or dist.get_rank() == 0):
+        run_dir.mkdir(parents=True, exist_ok=True)
+        init = validate(trainer.model, val_set, replace(cfg.validation, max_queries=cfg.train.val_queries), trainer.cfg.device)
+        with (run_dir / "validation.jsonl").open("a") as f:  # the untrained model, for comparison
+            f.write(json.dumps({"step": 0, **init}) + "\n")
+    if not dist.is_initialized() or dist.get_rank() == 0:
+        write_config(cfg, run_dir / "config.json")
+    if resumed is False and resume and progress:
+        print(f"no checkpoint in {run_dir}: starting a new run")
+    return trainer.run()
