@@ -30,8 +30,9 @@ TINY = {
         "fine": {"backbone": {"out_channels": 8}, "embedding_dim": 8, "chip_px": 16, "head_grid": 2},
     },
     "train": {"steps": 4, "batch_size": 2, "warmup_steps": 1, "checkpoint_every": 2, "log_every": 1, "val_every": 100,
-              "val_queries": 3, "num_workers": 0},
+              "val_queries": 2, "num_workers": 0},
     "mining": {"n_offsets": 4, "n_rot": 4},
+    "validation": {"fine_step_m": 1.5},
     "cells_per_axis": 3,
 }
 

@@ -1,8 +1,9 @@
 """Validation: coarse recall@1/5/10 and the fine position error over a split, model in eval mode.
 
 Coarse: each query window's E_G is scored against E_AC of every cell of the map-aligned crop around
-the ground truth (score = E_AC . E_G, the correlation the miner uses); ``eval.metrics.coarse_hits``
-counts a hit at k when one of the k best cells contains the ground truth.
+the ground truth (score = E_AC . E_G, the correlation the miner uses); cells mostly off the map
+(valid share < 1/2, zero-padded) are no candidates, as they are no negatives in training;
+``eval.metrics.coarse_hits`` counts a hit at k when one of the k best cells contains the ground truth.
 
 Fine (the paper's fine error): fine chips at the true heading are cut on a square grid of offsets
 (``fine_half_width_m`` either side of the ground truth, every ``fine_step_m``); the estimate is the
@@ -73,6 +74,8 @@ def validate(model: BEVLocModel, samples: TrainSamples, cfg: ValidationConfig = 
             e_g, e_c, _ = model((batch["images"], batch["depth"], batch["K"], T, batch["odom"]), batch["cells"].flatten(0, 1), None)
             e_c = e_c.reshape(n, -1, e_g.shape[1])
             scores = torch.einsum("nmd,nd->nm", e_c, e_g).cpu().numpy()
+            on_map = batch["cells_valid"].flatten(2).float().mean(dim=2).cpu().numpy() >= 0.5
+            scores[~on_map] = -np.inf  # cells mostly off the map are never candidates
             for i, item in enumerate(items):
                 gt = item["gt"][-1].numpy()
                 hits.append(coarse_hits(scores[i], item["cell_centers"].numpy(), float(item["cell_size_m"]), gt[:2]))
