@@ -261,3 +261,23 @@ def test_bad_config_names_the_field(tmp_path):
         build_config("small", {"train": {"lr_grund": 1.0}})
     with pytest.raises(ConfigError, match="preset"):
         build_config("huge")
+
+
+def test_bad_inputs_raise_named_errors(world, samples, tmp_path):
+    from bevloc.data import SampleConfig, SynthDataset
+    from bevloc.errors import ConfigError
+    from bevloc.train.samples import TrainSamples, collate
+
+    ds = SynthDataset(world, "train", config=SampleConfig(window=3, crop_size=96, cell_size=32))
+    with pytest.raises(ConfigError, match=r"SampleConfig.window: expected 2 \(GroundConfig.frames\), got 3"):
+        TrainSamples(ds, samples.model_cfg)
+    with pytest.raises(ConfigError, match="collate"):
+        collate([])
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error raised when no CUDA device exists")
+def test_cli_cuda_without_a_gpu(world, tmp_path, capsys):
+    from bevloc.cli import main
+
+    assert main(["train", str(world), "--out", str(tmp_path / "r"), "--device", "cuda", "--no-progress"]) == 2
+    assert "no CUDA device" in capsys.readouterr().err
