@@ -206,6 +206,7 @@ def _ddp_worker(rank: int, world_dir: str, out: str, port: int) -> None:
     dist.destroy_process_group()
 
 
+@pytest.mark.slow  # fresh interpreters (spawn / subprocess): ~25-35 s on 2 busy cores
 def test_ddp_two_processes_keep_identical_replicas(world, tmp_path):
     import torch.multiprocessing as mp
 
@@ -229,6 +230,7 @@ def test_ddp_two_processes_keep_identical_replicas(world, tmp_path):
     assert (tmp_path / "run" / "checkpoint.pt").is_file()
 
 
+@pytest.mark.slow  # fresh interpreters (spawn / subprocess): ~25-35 s on 2 busy cores
 def test_cli_smoke_and_resume(world, tmp_path):
     cfg_file = tmp_path / "tiny.json"
     cfg_file.write_text(json.dumps(TINY))
