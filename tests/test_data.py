@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,15 +15,8 @@ pytestmark = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="bevloc._cor
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory) -> Path:
-    from bevloc.synth import preset
-    from bevloc.synth.pipeline import generate
-
-    out = tmp_path_factory.mktemp("data") / "w"
-    cfg = preset("small")
-    cfg = replace(cfg, camera=replace(cfg.camera, width=160, height=120), splits=replace(cfg.splits, frames=16))
-    generate(cfg, out, progress=False)
-    return out
+def world(tiny_world) -> Path:
+    return tiny_world(16)
 
 
 def _config():

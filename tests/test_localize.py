@@ -16,15 +16,8 @@ pytestmark = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="the synthet
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory) -> Path:
-    from bevloc.synth import preset
-    from bevloc.synth.pipeline import generate
-
-    out = tmp_path_factory.mktemp("loc") / "w"
-    cfg = preset("small")
-    cfg = replace(cfg, camera=replace(cfg.camera, width=160, height=120), splits=replace(cfg.splits, frames=25))
-    generate(cfg, out, progress=False)
-    return out
+def world(tiny_world) -> Path:
+    return tiny_world(25)
 
 
 def _bag(world: Path) -> Path:

@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ConfigError
-from ..grid import GridSpec
 from .aerial import AerialConfig
 from .backbones import BackboneConfig
 from .ground import GroundConfig
