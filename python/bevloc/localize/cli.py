@@ -20,11 +20,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--classical", action="store_true", default=True,
                    help="RGB local-map registration (no model; the only mode until a trained model ships)")
-    p.add_argument("--rgb-topic")
-    p.add_argument("--depth-topic")
-    p.add_argument("--camera-info-topic")
+    p.add_argument("--rgb-topic", help="colour image topic (Image or CompressedImage; default TartanDrive's)")
+    p.add_argument("--depth-topic", help="depth topic registered to the colour image (32FC1 m, 16UC1 mm, compressedDepth)")
+    p.add_argument("--camera-info-topic", help="CameraInfo of the colour image")
     p.add_argument("--odom-topic", help="nav_msgs/Odometry topic ('none': use the built-in RGB-D visual odometry)")
-    p.add_argument("--gps-topic")
+    p.add_argument("--gps-topic", help="sensor_msgs/NavSatFix topic")
     p.add_argument("--gt", help="ground-truth trajectory (TUM, map CRS) for the metrics summary")
     p.add_argument("--max-frames", type=int, help="stop after this many frames")
     p.add_argument("--volumes", type=int, default=4, help="correlation-volume pictures to write (default 4)")
@@ -59,7 +59,7 @@ def _check_explicit_topics(args: argparse.Namespace, reader) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..errors import OutOfBoundsError
+    from ..errors import ConfigError
     from ..eval.metrics import trajectory_errors
     from ..fusion.args import config_from_args
     from ..io import BagReader, TopicConfig
@@ -121,7 +121,10 @@ def run(args: argparse.Namespace) -> int:
         writer.close()
     elapsed = time.time() - t0
     if not est_rows:
-        raise OutOfBoundsError(f"{args.bag}: no pose could be estimated ({n} frames read; an initial GPS fix or --initial-yaw is needed)")
+        raise ConfigError(
+            f"{args.bag}: no pose could be estimated ({n} frames read): the initial pose needs a GPS fix "
+            "(check --gps-topic and --gps) and a heading (ENU odometry, --initial-yaw, or a GPS track)"
+        )
     est = np.asarray(est_rows)
     (out / "trajectory.tum").replace(out / "trajectory_online.tum")
     smoothed = loc.smooth()
