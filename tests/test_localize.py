@@ -70,3 +70,16 @@ def test_missing_depth_topic_lists_topics(world, tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert "/no/such/depth" in err and "/multisense/left/image_rect_color" in err
+
+
+def test_without_gps_the_initial_pose_must_be_given(world, tmp_path, capsys):
+    args = ["localize", str(_bag(world)), "--map", str(world / "map.tif"), "--gps", "none"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 2
+    assert "initial_position" in capsys.readouterr().err
+    gt = read_tum(Path(str(_bag(world))[:-4] + ".gt.tum"))
+    start = f"{gt[0, 1]:.2f},{gt[0, 2]:.2f}"
+    assert main([*args, "--out", str(tmp_path / "b"), "--initial-position", start, "--volumes", "0"]) == 0
+    traj = read_tum(tmp_path / "b" / "trajectory.tum")
+    assert np.hypot(*(traj[0, 1:3] - gt[0, 1:3])) < 3.0  # the given position has a 2 m prior; registrations move it
+    assert main([*args, "--out", str(tmp_path / "c"), "--initial-position", "12;4"]) == 2
+    assert "--initial-position" in capsys.readouterr().err

@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import math
 
+from ..errors import ConfigError
 from .config import FusionConfig
 from .schedule import parse_gps_mode, parse_outages
 
@@ -22,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--gps", metavar="MODE", help="GPS fixes used: first | none | all | every:SECONDS (default every:10, the paper's)")
     g.add_argument("--gps-outage", metavar="A-B[,C-D]", help="GPS outage intervals, seconds since the first frame")
     g.add_argument("--initial-yaw", type=float, metavar="DEG", help="heading of the initial pose, degrees CCW from east")
+    g.add_argument("--initial-position", metavar="E,N", help="position of the initial pose in the map CRS, metres (default: the first GPS fix)")
     g.add_argument(
         "--odom-not-enu", action="store_true",
         help="the odometry frame is not ENU-aligned: take the initial heading from the GPS track, not the odometry yaw",
@@ -38,6 +40,12 @@ def config_from_args(args: argparse.Namespace, base: FusionConfig | None = None)
         changes["gps_mode"] = args.gps.strip().lower()
     if getattr(args, "gps_outage", None) is not None:
         changes["gps_outages"] = parse_outages(args.gps_outage)
+    if getattr(args, "initial_position", None) is not None:
+        try:
+            e, n = (float(v) for v in args.initial_position.split(","))
+        except ValueError:
+            raise ConfigError(f"--initial-position: expected 'EASTING,NORTHING' in metres, got {args.initial_position!r}") from None
+        changes["initial_position"] = (e, n)
     if getattr(args, "initial_yaw", None) is not None:
         changes["initial_yaw"] = math.radians(args.initial_yaw)
     if getattr(args, "odom_not_enu", False):
