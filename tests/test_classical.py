@@ -65,3 +65,26 @@ def test_featureless_map_is_ambiguous():
     colour = rng.random((3, 64, 64)).astype(np.float32)
     reg = ClassicalMatcher(m, ClassicalConfig(grid=GRID, search_radius_m=8.0)).register(0.0, colour, np.ones((64, 64), np.float32), xy, 0.0)
     assert not reg.accepted
+
+
+def test_search_window_follows_the_prior_uncertainty():
+    m = textured_map()
+    cfg = ClassicalConfig(grid=GRID)
+    matcher = ClassicalMatcher(m, cfg)
+    assert matcher.search_window(None, None) == (cfg.search_radius_m, cfg.yaw_range_deg)
+    r, a = matcher.search_window(np.diag([1.0, 0.25]), math.radians(1.0) ** 2)
+    assert r == pytest.approx(3.0 * 1.0 + cfg.search_margin_m)
+    assert a == pytest.approx(max(cfg.min_yaw_range_deg, 3.0 + cfg.yaw_margin_deg))
+    assert matcher.search_window(np.eye(2) * 0.01, 0.0) == (cfg.min_search_radius_m, cfg.min_yaw_range_deg)
+    assert matcher.search_window(np.eye(2) * 400.0, 1.0) == (cfg.search_radius_m, cfg.yaw_range_deg)
+
+
+def test_narrow_window_still_finds_a_close_prior():
+    rng = np.random.default_rng(2)
+    m = textured_map()
+    truth = m.pixel_to_world(np.array([[340.0, 360.0]]))[0]
+    colour, weight = bev_at(m, truth, 0.4, rng)
+    reg = ClassicalMatcher(m, ClassicalConfig(grid=GRID)).register(0.0, colour, weight, truth + [1.5, -1.0], 0.4 + math.radians(3), 4.0, 6.0)
+    assert reg.accepted, reg.reason
+    assert np.hypot(reg.x - truth[0], reg.y - truth[1]) < 0.6
+    assert reg.extras["search_radius_m"] == 4.0

@@ -86,7 +86,8 @@ class Localizer:
             prior = self.graph.estimate()
             colour, weight = self.bev.render()
             if self.map.contains(np.array([[prior.x, prior.y]]))[0]:
-                reg = self.matcher.register(frame.stamp, colour, weight, np.array([prior.x, prior.y]), prior.yaw)
+                radius, yaw_range = self.matcher.search_window(prior.covariance[:2, :2], float(prior.covariance[2, 2]))
+                reg = self.matcher.register(frame.stamp, colour, weight, np.array([prior.x, prior.y]), prior.yaw, radius, yaw_range)
             else:
                 reg = self.matcher._rejected(frame.stamp, np.array([prior.x, prior.y]), prior.yaw, "estimate outside the map")
             status = self.graph.add_registration(reg).reason

@@ -38,8 +38,14 @@ class ClassicalConfig:
     stride: int = 2  #: lifting stride on the image (speed; 2 = every other pixel)
     min_depth: float = 2.5  #: m, stereo near limit
     max_depth: float = 25.0  #: m; farther returns are too sparse on the ground to match
-    search_radius_m: float = 16.0  #: x, y searched in [-r, r] around the estimate (paper: G/2)
-    yaw_range_deg: float = 20.0  #: yaw searched in [-range, range] around the estimate (paper)
+    search_radius_m: float = 16.0  #: largest x, y search [-r, r] around the estimate (paper: G/2)
+    yaw_range_deg: float = 20.0  #: largest yaw search [-range, range] around the estimate (paper)
+    #: the localizer narrows the search to 3 sigma of the estimate's covariance plus these margins,
+    #: never below the minima (a confident track costs a small scan; a lost one the full window)
+    search_margin_m: float = 2.0
+    min_search_radius_m: float = 4.0
+    yaw_margin_deg: float = 3.0
+    min_yaw_range_deg: float = 6.0
     yaw_step_deg: float = 2.5  #: yaw step
     min_coverage: float = 0.15  #: share of BEV cells with data needed to try a registration
     min_overlap: float = 0.5  #: offsets overlapping less of the template's data score -inf
@@ -54,6 +60,8 @@ class ClassicalConfig:
             raise ConfigError(f"ClassicalConfig: window_frames and stride must be >= 1, got {self.window_frames}, {self.stride}")
         if not (self.search_radius_m > 0 and self.yaw_step_deg > 0 and self.temperature > 0):
             raise ConfigError("ClassicalConfig: search_radius_m, yaw_step_deg and temperature must be > 0")
+        if not (0 < self.min_search_radius_m <= self.search_radius_m and 0 <= self.min_yaw_range_deg <= self.yaw_range_deg):
+            raise ConfigError("ClassicalConfig: need 0 < min_search_radius_m <= search_radius_m and min_yaw_range_deg <= yaw_range_deg")
 
 
 class LocalBev:
@@ -103,32 +111,49 @@ class ClassicalMatcher:
         if nx != ny:
             raise ConfigError(f"ClassicalConfig.grid: the scanner needs a square BEV, got {nx} x {ny}")
         self.cell = float(self.cfg.grid.voxel_size[0])
-        self.radius_px = int(math.ceil(self.cfg.search_radius_m / self.cell))
-        self.target_px = nx + 2 * self.radius_px
-        n = int(round(2 * self.cfg.yaw_range_deg / self.cfg.yaw_step_deg)) + 1
-        self.yaw_offsets = np.deg2rad(np.linspace(-self.cfg.yaw_range_deg, self.cfg.yaw_range_deg, n))
         self.scan_cfg = DenseScanConfig(normalize="ncc", min_overlap=self.cfg.min_overlap)
         self.last_volume: np.ndarray | None = None  #: scores of the latest scan (R, U, V), for pictures
 
-    def register(self, stamp: float, colour: np.ndarray, weight: np.ndarray, prior_xy: np.ndarray, prior_yaw: float) -> Registration:
-        """Match a BEV (colour (3, nx, ny), weight (nx, ny)) around the prior (world m, rad)."""
+    def search_window(self, position_cov: np.ndarray | None, yaw_var: float | None) -> tuple[float, float]:
+        """(radius m, yaw range deg) for a prior with this covariance: 3 sigma plus the margins,
+        clipped to [minimum, configured maximum]; None = the full window."""
         cfg = self.cfg
+        r, a = cfg.search_radius_m, cfg.yaw_range_deg
+        if position_cov is not None and np.all(np.isfinite(position_cov)):
+            sigma = math.sqrt(max(float(np.linalg.eigvalsh(np.asarray(position_cov)[:2, :2]).max()), 0.0))
+            r = min(cfg.search_radius_m, max(cfg.min_search_radius_m, 3.0 * sigma + cfg.search_margin_m))
+        if yaw_var is not None and math.isfinite(yaw_var):
+            a = min(cfg.yaw_range_deg, max(cfg.min_yaw_range_deg, 3.0 * math.degrees(math.sqrt(max(yaw_var, 0.0))) + cfg.yaw_margin_deg))
+        return r, a
+
+    def register(
+        self, stamp: float, colour: np.ndarray, weight: np.ndarray, prior_xy: np.ndarray, prior_yaw: float,
+        search_radius_m: float | None = None, yaw_range_deg: float | None = None,
+    ) -> Registration:
+        """Match a BEV (colour (3, nx, ny), weight (nx, ny)) around the prior (world m, rad),
+        over x, y in [-r, r] and yaw in [-a, a] deg (default: the configured maxima)."""
+        cfg = self.cfg
+        radius = cfg.search_radius_m if search_radius_m is None else float(search_radius_m)
+        yaw_range = cfg.yaw_range_deg if yaw_range_deg is None else float(yaw_range_deg)
+        target_px = self.cfg.grid.shape[0] + 2 * int(math.ceil(radius / self.cell))
+        n_yaw = 2 * int(math.ceil(yaw_range / cfg.yaw_step_deg)) + 1
+        yaw_offsets = np.deg2rad(np.linspace(-yaw_range, yaw_range, n_yaw))
         coverage = float((weight > 0.5).mean())
         if coverage < cfg.min_coverage:
             return self._rejected(stamp, prior_xy, prior_yaw, f"coverage {coverage:.2f} < {cfg.min_coverage}")
         prior_xy = np.asarray(prior_xy, dtype=np.float64).reshape(2)
-        chips = extract_chips(self.map, prior_xy[None], [0.0], self.target_px, chip_resolution=self.cell)
+        chips = extract_chips(self.map, prior_xy[None], [0.0], target_px, chip_resolution=self.cell)
         target = np.ascontiguousarray(chips.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
         target_mask = chips.valid[0].astype(np.float32)
-        yaws = wrap_angle(prior_yaw + self.yaw_offsets)
+        yaws = wrap_angle(prior_yaw + yaw_offsets)
         scores = dense_scan(colour, weight, target, target_mask, np.asarray(yaws), self.scan_cfg)
         self.last_volume = scores
         if not np.isfinite(scores).any():
             return self._rejected(stamp, prior_xy, prior_yaw, "no offset overlaps the map enough")
         cu, cv = offset_centres(target.shape, colour.shape)
         # target index a -> world offset (a + 0.5 - S/2) * cell from the chip centre (yaw-0 layout)
-        xs = prior_xy[0] + (cu + 0.5 - self.target_px / 2) * self.cell
-        ys = prior_xy[1] + (cv + 0.5 - self.target_px / 2) * self.cell
+        xs = prior_xy[0] + (cu + 0.5 - target_px / 2) * self.cell
+        ys = prior_xy[1] + (cv + 0.5 - target_px / 2) * self.cell
         st = volume_stats(scores, xs, ys, np.asarray(yaws, dtype=np.float64), cfg.temperature, top_k=8, nms_radius=int(round(2.0 / self.cell)))
         best = float(st.peak_score[0])
         second = float(st.peak_score[1]) if len(st.peak_score) > 1 else -1.0
@@ -145,7 +170,8 @@ class ClassicalMatcher:
             stamp=float(stamp), x=float(st.mean[0]), y=float(st.mean[1]), yaw=float(st.yaw_mean),
             covariance=cov, yaw_variance=float(st.yaw_var) + math.radians(cfg.yaw_step_deg) ** 2 / 12,
             score=best, accepted=reason == "ok", reason=reason,
-            extras={"coverage": coverage, "second_peak": second, "peak_xyyaw": st.peak_xyyaw[0].tolist(), "sigma_max": sigma_max},
+            extras={"coverage": coverage, "second_peak": second, "peak_xyyaw": st.peak_xyyaw[0].tolist(), "sigma_max": sigma_max,
+                    "search_radius_m": radius, "yaw_range_deg": yaw_range},
         )
 
     def _rejected(self, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
