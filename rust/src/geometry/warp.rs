@@ -7,7 +7,7 @@
 //! `grid_sample(padding_mode="zeros", align_corners=False)` with the matching grid.
 //!
 //! The taps (four neighbour offsets and weights per output cell) depend only on the pose, so
-//! they are computed once per frame and applied to every channel, four channels at a time.
+//! they are computed once per frame and applied to every channel, eight channels at a time.
 
 use rayon::prelude::*;
 
@@ -15,7 +15,7 @@ use super::se::{relative_poses, Se2};
 use crate::error::{BevlocError, Result};
 
 /// Channels per parallel task.
-const BLOCK: usize = 4;
+const BLOCK: usize = 8;
 
 /// The planar part of a grid: cell size `(vx, vy)` and origin `(x0, y0)`, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
