@@ -66,6 +66,17 @@ def test_warp_and_stack_shapes():
     np.testing.assert_array_equal(geometry.warp_bev(bevs[0], [0.0, 0.0, 0.0], GRID), bevs[0])
 
 
+def test_temporal_stack_with_full_and_partial_channel_blocks_matches_the_reference():
+    # 11 channels: one full block of channels shares the taps, the last three go one at a time.
+    from bevloc.reference import geometry as ref
+
+    bevs = np.random.default_rng(3).standard_normal((3, 11, 30, 20)).astype(np.float32)
+    poses = np.array([[0.0, 0.0, 0.0], [0.7, -0.4, 0.3], [1.1, 0.2, -0.2]])
+    xy = ((0.3, 0.3), (-4.5, -3.0))
+    got = _core.temporal_stack(bevs, poses, *xy)
+    np.testing.assert_allclose(got, ref.temporal_stack(bevs, poses, *xy), rtol=1e-4, atol=1e-4)
+
+
 @pytest.mark.parametrize(
     "call, exc, match",
     [
