@@ -7,15 +7,17 @@
 //! `grid_sample(padding_mode="zeros", align_corners=False)` with the matching grid.
 //!
 //! The taps (four neighbour offsets and weights per output cell) depend only on the pose, so
-//! they are computed once per frame and applied to every channel, eight channels at a time.
+//! they are computed once per frame and applied to every channel, sixteen channels at a time.
 
 use rayon::prelude::*;
 
 use super::se::{relative_poses, Se2};
 use crate::error::{BevlocError, Result};
 
-/// Channels per parallel task.
-const BLOCK: usize = 8;
+/// Channels per parallel task: each tap is loaded once per block.
+const BLOCK: usize = 16;
+/// Block size for the channels left over after the full blocks (then one at a time).
+const SMALL_BLOCK: usize = 4;
 
 /// The planar part of a grid: cell size `(vx, vy)` and origin `(x0, y0)`, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -198,7 +200,7 @@ fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) 
         for k in 0..stack.count {
             let mut c0 = 0;
             while c0 < c {
-                let b = if c - c0 >= BLOCK { BLOCK } else { 1 };
+                let b = if c - c0 >= BLOCK { BLOCK } else if c - c0 >= SMALL_BLOCK { SMALL_BLOCK } else { 1 };
                 let (head, tail) = rest.split_at_mut(b * plane);
                 tasks.push((k, c0, b, head));
                 rest = tail;
@@ -209,6 +211,8 @@ fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) 
             let src = &stack.data[(k * c + c0) * plane..(k * c + c0 + b) * plane];
             if b == BLOCK {
                 apply::<BLOCK>(&taps[k], ny, src, dst);
+            } else if b == SMALL_BLOCK {
+                apply::<SMALL_BLOCK>(&taps[k], ny, src, dst);
             } else {
                 apply::<1>(&taps[k], ny, src, dst);
             }
@@ -279,7 +283,7 @@ mod tests {
 
     #[test]
     fn identity_copies_and_channels_are_independent() {
-        let (c, n) = (6, 5);
+        let (c, n) = (22, 5); // a block of 16, one of 4, two single channels
         let bev: Vec<f32> = (0..c * n * n).map(|q| q as f32).collect();
         let s = BevStack::new(&bev, 1, c, n, n, "bev").unwrap();
         assert_eq!(warp_bev(&s, [0.0; 3], &grid(n)).unwrap(), bev);
