@@ -79,7 +79,8 @@ def test_without_gps_the_initial_pose_must_be_given(world, tmp_path, capsys):
     gt = read_tum(Path(str(_bag(world))[:-4] + ".gt.tum"))
     start = f"{gt[0, 1]:.2f},{gt[0, 2]:.2f}"
     assert main([*args, "--out", str(tmp_path / "b"), "--initial-position", start, "--volumes", "0"]) == 0
-    traj = read_tum(tmp_path / "b" / "trajectory.tum")
-    assert np.hypot(*(traj[0, 1:3] - gt[0, 1:3])) < 3.0  # the given position has a 2 m prior; registrations move it
+    online = read_tum(tmp_path / "b" / "trajectory_online.tum")
+    # the first online estimate is P0 itself (no registration before the local BEV has 3 frames)
+    np.testing.assert_allclose(online[0, 1:3], [round(gt[0, 1], 2), round(gt[0, 2], 2)], atol=2e-4)
     assert main([*args, "--out", str(tmp_path / "c"), "--initial-position", "12;4"]) == 2
     assert "--initial-position" in capsys.readouterr().err
