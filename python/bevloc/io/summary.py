@@ -52,28 +52,25 @@ def _topic(src: BagSource, role: str, topic: str | None) -> str:
     return name
 
 
-def read_odometry(path: PathLike, topic: str | None = None, lenient: bool = False) -> OdometryTrack:
-    """Every ``nav_msgs/Odometry`` of ``topic`` (default: TartanDrive's, else the only one)."""
+def _read_track(path: PathLike, role: str, topic: str | None, lenient: bool, build):
+    """All messages of the ``role`` topic of a bag, turned into a track by ``build``."""
     with BagSource(path, lenient=lenient) as src:
-        name = _topic(src, "odometry", topic)
-        track = odometry_track(m.msg for m in src.messages([name]))
+        name = _topic(src, role, topic)
+        track = build(m.msg for m in src.messages([name]))
     require(track, f"{src.name} {name}")
     return track
+
+
+def read_odometry(path: PathLike, topic: str | None = None, lenient: bool = False) -> OdometryTrack:
+    """Every ``nav_msgs/Odometry`` of ``topic`` (default: TartanDrive's, else the only one)."""
+    return _read_track(path, "odometry", topic, lenient, odometry_track)
 
 
 def read_gps(path: PathLike, topic: str | None = None, lenient: bool = False) -> GpsTrack:
     """Every ``sensor_msgs/NavSatFix`` of ``topic`` (default: TartanDrive's, else the only one)."""
-    with BagSource(path, lenient=lenient) as src:
-        name = _topic(src, "gps", topic)
-        track = gps_track(m.msg for m in src.messages([name]))
-    require(track, f"{src.name} {name}")
-    return track
+    return _read_track(path, "gps", topic, lenient, gps_track)
 
 
 def read_imu(path: PathLike, topic: str | None = None, lenient: bool = False) -> ImuTrack:
     """Every ``sensor_msgs/Imu`` of ``topic`` (default: TartanDrive's, else the only one)."""
-    with BagSource(path, lenient=lenient) as src:
-        name = _topic(src, "imu", topic)
-        track = imu_track(m.msg for m in src.messages([name]))
-    require(track, f"{src.name} {name}")
-    return track
+    return _read_track(path, "imu", topic, lenient, imu_track)
