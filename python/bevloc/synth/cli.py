@@ -15,7 +15,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world-size", type=float, default=None, metavar="M", help="world edge length, m")
     p.add_argument("--trajectories", type=int, default=None, metavar="N",
                    help="number of TRAINING trajectories (val/test keep the preset's counts)")
-    p.add_argument("--frames", type=int, default=None, metavar="N", help="images per trajectory")
+    p.add_argument("--frames", type=int, default=None, metavar="N", help="images per train/val trajectory")
+    p.add_argument("--test-frames", type=int, default=None, metavar="N",
+                   help="images per test trajectory (0 = as --frames; standard preset: 600)")
     p.add_argument("--ros2", action="store_true", help="write ROS2 mcap bags instead of ROS1 .bag")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -29,10 +31,11 @@ def run(args: argparse.Namespace) -> int:
     cfg = preset(args.preset, seed=args.seed, ros2=args.ros2)
     if args.world_size is not None:
         cfg = replace(cfg, world=replace(cfg.world, size=args.world_size))
-    if args.trajectories is not None or args.frames is not None:
+    if args.trajectories is not None or args.frames is not None or args.test_frames is not None:
         sp = cfg.splits
         cfg = replace(cfg, splits=replace(sp, train=sp.train if args.trajectories is None else args.trajectories,
-                                          frames=sp.frames if args.frames is None else args.frames))
+                                          frames=sp.frames if args.frames is None else args.frames,
+                                          test_frames=sp.test_frames if args.test_frames is None else args.test_frames))
     path = generate(cfg, args.out_dir, progress=not args.no_progress)
     doc = json.loads(path.read_text())
     worlds = [doc["world"]] + ([doc["heldout"]] if "heldout" in doc else [])

@@ -132,9 +132,16 @@ class SplitConfig:
     val: int = 2  #: validation trajectories (2)
     test: int = 3  #: test trajectories (3)
     heldout_test: int = 3  #: test trajectories in the held-out world (0 = no held-out world)
-    frames: int = 200  #: images per trajectory (10 Hz -> 20 s; sized for the 20 min budget)
+    frames: int = 200  #: images per train/val trajectory (10 Hz -> 20 s; sized for the 20 min budget)
+    #: images per test trajectory (both worlds; 0 = ``frames``): longer, so that odometry drift
+    #: has time to grow and the GPS-denied trajectory error means something (60 s)
+    test_frames: int = 600
     overlap_radius: float = 5.0  #: a test pose "overlaps" when a train pose is this close, m
     max_overlap: float = 0.05  #: required test-vs-train overlap fraction (paper: < 5 %)
+
+    def frames_of(self, split: str) -> int:
+        """Images per trajectory of ``split`` ("train", "val" or "test")."""
+        return self.test_frames if split == "test" and self.test_frames > 0 else self.frames
 
 
 @dataclass(frozen=True)
@@ -164,6 +171,8 @@ class SynthConfig:
             ("drive.speed_min/max", 0 < d.speed_min <= d.speed_max, f"0 < min <= max, got {d.speed_min}, {d.speed_max}"),
             ("drive.camera_rate", 0 < d.camera_rate <= d.sim_rate, f"0 < camera_rate <= sim_rate, got {d.camera_rate}"),
             ("splits.frames", self.splits.frames >= 2, f">= 2, got {self.splits.frames}"),
+            ("splits.test_frames", self.splits.test_frames == 0 or self.splits.test_frames >= 2,
+             f"0 or >= 2, got {self.splits.test_frames}"),
         ]
         for name, ok, msg in checks:
             if not ok:
@@ -186,7 +195,7 @@ class SynthConfig:
 def _small() -> SynthConfig:
     return SynthConfig(
         world=WorldConfig(size=200.0, trail_nodes_per_km2=150.0, buildings=25),
-        splits=SplitConfig(train=1, val=0, test=0, heldout_test=0, frames=30),
+        splits=SplitConfig(train=1, val=0, test=0, heldout_test=0, frames=30, test_frames=0),
     )
 
 

@@ -94,7 +94,7 @@ def write_trajectory(world: World, scene, plan: PlannedTrajectory, out_dir: Path
     Tbc = T_base_cam(cam)
     t0 = START_STAMP + 3600.0 * index
     ratio = int(round(cfg.drive.sim_rate / cfg.drive.camera_rate))
-    cam_idx = np.arange(0, len(tr), ratio)[: cfg.splits.frames]
+    cam_idx = np.arange(0, len(tr), ratio)[: cfg.splits.frames_of(plan.split)]
     T_wb = tr.matrices()
     odom = odometry(rng, tr, cfg.odometry)
     gps = gps_fixes(rng, tr, cfg.gps, cfg.world.crs, cfg.world.crs_origin, cfg.drive.sim_rate)

@@ -53,10 +53,10 @@ def generate(cfg: SynthConfig, out_dir: str | Path, progress: bool = True) -> Pa
     out.mkdir(parents=True, exist_ok=True)
     sp = cfg.splits
     t0 = time.perf_counter()
-    total = sp.frames * (sp.train + sp.val + sp.test + sp.heldout_test)
+    total = sp.frames * (sp.train + sp.val) + sp.frames_of("test") * (sp.test + sp.heldout_test)
     bar = tqdm(total=total, unit="frame", desc="bevloc synth", disable=not progress)
     doc: dict = {"format": "bevloc-synth/1", "seed": cfg.seed, "ros2": cfg.ros2,
-                 "frames_per_trajectory": sp.frames, "camera_rate_hz": cfg.drive.camera_rate,
+                 "frames_per_trajectory": sp.frames, "frames_per_test_trajectory": sp.frames_of("test"), "camera_rate_hz": cfg.drive.camera_rate,
                  "image_size": [cfg.camera.width, cfg.camera.height]}
     doc["world"] = {"dir": ".", **_world(cfg, out, {"train": sp.train, "val": sp.val, "test": sp.test}, 0, bar)}
     if sp.heldout_test > 0:

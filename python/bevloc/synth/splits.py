@@ -60,16 +60,16 @@ def overlap_fraction(test_xy: np.ndarray, train_xy: np.ndarray, radius: float) -
 
 def plan_trajectories(cfg: SynthConfig, net: TrailNetwork, height: np.ndarray,
                       counts: dict[str, int], seed: int, zoned: bool = True) -> list[PlannedTrajectory]:
-    """Drive ``counts[split]`` trajectories of ``cfg.splits.frames`` images per split."""
+    """Drive ``counts[split]`` trajectories of ``cfg.splits.frames_of(split)`` images per split."""
     d, sp = cfg.drive, cfg.splits
-    duration = (sp.frames - 1) / d.camera_rate
-    length = duration * d.speed_max * 1.2 + 60.0
     zones = zone_edges(net, cfg.world.size) if zoned else {}
     out = []
     for si, split in enumerate(("train", "val", "test")):
         allowed = zones.get(split, np.ones(len(net.edges), bool))
         if counts.get(split, 0) and not allowed.any():
             raise ConfigError(f"no trail edge in the {split} zone; use a larger world or more trail nodes")
+        duration = (sp.frames_of(split) - 1) / d.camera_rate
+        length = duration * d.speed_max * 1.2 + 60.0
         for k in range(counts.get(split, 0)):
             rng = np.random.default_rng([seed, si, k])
             start = _largest_component_node(net, allowed, rng)
