@@ -12,6 +12,6 @@ if [ ! -f "$WORLD/splits.json" ]; then
   "$VENV/bin/bevloc" synth "$WORLD" --preset small --seed 0 --frames 300 --world-size 400
 fi
 BAG="$(ls "$WORLD"/*.bag | head -n 1)"
-"$VENV/bin/bevloc" localize "$BAG" --map "$WORLD/map.tif" --out "$OUT/localize" \
+"$VENV/bin/bevloc" localize --classical "$BAG" --map "$WORLD/map.tif" --out "$OUT/localize" \
   --gt "${BAG%.bag}.gt.tum" --gps first
 echo "[quickstart] open $OUT/localize/trajectory.png"

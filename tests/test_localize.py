@@ -27,7 +27,7 @@ def _bag(world: Path) -> Path:
 def test_localize_writes_every_output(world, tmp_path, capsys):
     bag = _bag(world)
     gt = bag.with_suffix("").with_suffix(".gt.tum") if bag.name.endswith(".gt.tum") else Path(str(bag)[:-4] + ".gt.tum")
-    rc = main(["localize", str(bag), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--gt", str(gt), "--gps", "first"])
+    rc = main(["localize", "--classical", str(bag), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--gt", str(gt), "--gps", "first"])
     assert rc == 0
     for f in ("trajectory.tum", "trajectory_online.tum", "trajectory.csv", "trajectory.png", "summary.json"):
         assert (tmp_path / f).is_file(), f
@@ -48,7 +48,7 @@ def test_localize_writes_every_output(world, tmp_path, capsys):
 
 
 def test_interrupted_run_leaves_a_valid_partial_trajectory(world, tmp_path):
-    rc = main(["localize", str(_bag(world)), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--max-frames", "8", "--volumes", "0"])
+    rc = main(["localize", "--classical", str(_bag(world)), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--max-frames", "8", "--volumes", "0"])
     assert rc == 0
     part = read_tum(tmp_path / "trajectory_online.tum")
     assert 1 <= len(part) <= 8
@@ -60,20 +60,20 @@ def test_map_that_does_not_cover_the_route(world, tmp_path, capsys):
     m = load_map(world / "map.tif")
     far = replace(m, top_left=(m.top_left[0] + 50_000.0, m.top_left[1]))
     save_map(far, tmp_path / "far.tif")
-    rc = main(["localize", str(_bag(world)), "--map", str(tmp_path / "far.tif"), "--out", str(tmp_path / "o")])
+    rc = main(["localize", "--classical", str(_bag(world)), "--map", str(tmp_path / "far.tif"), "--out", str(tmp_path / "o")])
     assert rc == 2
     assert "outside the aerial map" in capsys.readouterr().err
 
 
 def test_missing_depth_topic_lists_topics(world, tmp_path, capsys):
-    rc = main(["localize", str(_bag(world)), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--depth-topic", "/no/such/depth"])
+    rc = main(["localize", "--classical", str(_bag(world)), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--depth-topic", "/no/such/depth"])
     assert rc == 2
     err = capsys.readouterr().err
     assert "/no/such/depth" in err and "/multisense/left/image_rect_color" in err
 
 
 def test_without_gps_the_initial_pose_must_be_given(world, tmp_path, capsys):
-    args = ["localize", str(_bag(world)), "--map", str(world / "map.tif"), "--gps", "none"]
+    args = ["localize", "--classical", str(_bag(world)), "--map", str(world / "map.tif"), "--gps", "none"]
     assert main([*args, "--out", str(tmp_path / "a")]) == 2
     assert "initial_position" in capsys.readouterr().err
     gt = read_tum(Path(str(_bag(world))[:-4] + ".gt.tum"))

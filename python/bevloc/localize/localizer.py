@@ -43,16 +43,33 @@ class StepResult:
 
 
 class Localizer:
-    """``Localizer(config, aerial_map)``; call ``step(frame)`` for each frame in time order."""
+    """``Localizer(config, aerial_map, model=None)``; call ``step(frame)`` for each frame in time
+    order. ``model`` (a ``BEVLocModel``) selects the learned mode; None the classical mode."""
 
-    def __init__(self, config: LocalizerConfig, aerial_map: AerialMap) -> None:
+    def __init__(self, config: LocalizerConfig, aerial_map: AerialMap, model=None) -> None:
         self.config = config
         self.map = aerial_map
+        self.model = model
         self.graph = FusionGraph(config.fusion, to_world=self._to_world)
         self.bev = LocalBev(config.classical)
         self.matcher = ClassicalMatcher(aerial_map, config.classical)
         self._vo = None
         self._checked_start = False
+        self._times: dict[str, list[float]] = {}
+
+    @property
+    def mode(self) -> str:
+        """"learned" with a model, else "classical"."""
+        return "classical" if self.model is None else "learned"
+
+    @property
+    def last_volume(self):
+        """The correlation volume (R, U, V) of the latest registration, for pictures (or None)."""
+        return self.matcher.last_volume
+
+    def timings(self) -> dict[str, float]:
+        """Median milliseconds per call of each stage so far."""
+        return {k: round(float(np.median(v)) * 1e3, 3) for k, v in self._times.items() if v}
 
     def _to_world(self, lat: float, lon: float) -> np.ndarray:
         return self.map.latlon_to_world(lat, lon).reshape(-1)[:2]

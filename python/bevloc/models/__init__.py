@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from torch import nn
 
@@ -13,6 +15,8 @@ from .ground import GroundConfig, GroundEncoder
 
 __all__ = [
     "BACKBONES",
+    "DEFAULT_CHECKPOINT",
+    "default_checkpoint",
     "AerialConfig",
     "AerialEncoder",
     "BackboneConfig",
@@ -25,6 +29,21 @@ __all__ = [
     "load_checkpoint",
     "save_checkpoint",
 ]
+
+
+#: the shipped default model (the small configuration trained on the synthetic standard set;
+#: ``configs/small.yaml`` says how)
+DEFAULT_CHECKPOINT = Path(__file__).with_name("default-small.pt")
+
+
+def default_checkpoint() -> Path:
+    """The path of the shipped default checkpoint; CheckpointError when the install lacks it."""
+    if not DEFAULT_CHECKPOINT.is_file():
+        from ..errors import CheckpointError
+
+        raise CheckpointError(f"the shipped default model {DEFAULT_CHECKPOINT} is missing from this install; "
+                              "pass --checkpoint CKPT or --classical")
+    return DEFAULT_CHECKPOINT
 
 
 class BEVLocModel(nn.Module):

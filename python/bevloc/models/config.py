@@ -36,11 +36,12 @@ class ModelConfig:
 
     @classmethod
     def small(cls) -> ModelConfig:
-        """The CPU-friendly configuration: ResNet-small backbones with 32 channels, 4-frame
-        windows on the paper's grid, 128-d embeddings, 64-pixel aerial chips."""
+        """The CPU-friendly configuration: ResNet-small backbones with 32 channels, ground images
+        pooled 2x before the backbone (feature stride 16 on the full image), 4-frame windows on
+        the paper's grid, 128-d embeddings, 64-pixel aerial chips."""
         bb = BackboneConfig(name="resnet-small", out_channels=32)
         return cls(
-            ground=GroundConfig(backbone=bb, frames=4, bev_width=32, bev_out=64, embedding_dim=128),
+            ground=GroundConfig(backbone=bb, frames=4, bev_width=32, bev_out=64, embedding_dim=128, image_downsample=2),
             coarse=AerialConfig(backbone=bb, embedding_dim=128, chip_px=64),
             fine=AerialConfig(backbone=bb, embedding_dim=128, chip_px=64),
         )

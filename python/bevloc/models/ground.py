@@ -35,10 +35,16 @@ class GroundConfig:
     bev_out: int = 128  #: channels out of the BEV trunk
     embedding_dim: int = 256  #: D of E_G
     head_grid: int = 4  #: spatial cells kept by the embedding head
+    #: images are average-pooled by this integer factor before the backbone (1 = full resolution,
+    #: the paper); depth and K stay at full resolution and the lifting samples the depth at the
+    #: centre of each feature cell (stride = backbone stride x this factor)
+    image_downsample: int = 1
 
     def __post_init__(self) -> None:
         if self.frames < 1:
             raise ConfigError(f"GroundConfig.frames: must be >= 1, got {self.frames}")
+        if self.image_downsample < 1:
+            raise ConfigError(f"GroundConfig.image_downsample: must be >= 1, got {self.image_downsample}")
         if not 0.0 <= self.min_depth < self.max_depth:
             raise ConfigError(f"GroundConfig: need 0 <= min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
 
@@ -71,8 +77,12 @@ class GroundEncoder(nn.Module):
             raise ShapeError(f"depth: expected shape {(n, b, h, w)}, got {tuple(depth.shape)}")
         from ..lift import lift_to_bev_batch, temporal_stack_torch
 
-        s = self.backbone.stride
-        feats = self.backbone(images.reshape(n * b, 3, h, w))[:, :, : h // s, : w // s]
+        ds = self.cfg.image_downsample
+        s = self.backbone.stride * ds
+        flat = images.reshape(n * b, 3, h, w)
+        if ds > 1:
+            flat = nn.functional.avg_pool2d(flat, ds)
+        feats = self.backbone(flat)[:, :, : h // s, : w // s]
         bevs, _ = lift_to_bev_batch(
             feats,
             depth.reshape(n * b, h, w).to(torch.float32),

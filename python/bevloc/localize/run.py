@@ -1,0 +1,158 @@
+"""``localize_bag``: stream a bag through a ``Localizer`` and write the outputs of ``bevloc localize``.
+
+The CLI and ``bevloc eval`` both call this, so the numbers of an evaluation are those of the command
+a user runs. See ``outputs`` for the files written and when.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["localize_bag", "load_model_for", "odom_in_world"]
+
+
+def odom_in_world(odom: np.ndarray, first_est: np.ndarray, first_odom: np.ndarray) -> np.ndarray:
+    """Odometry (N, 3) re-expressed in the world frame, anchored at the first estimate."""
+    dyaw = first_est[2] - first_odom[2]
+    c, s = math.cos(dyaw), math.sin(dyaw)
+    d = odom[:, :2] - first_odom[:2]
+    xy = first_est[:2] + np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]])
+    return np.column_stack([xy, odom[:, 2] + dyaw])
+
+
+def _check_explicit_topics(bag: str, given: dict[str, str | None], reader) -> None:
+    """A topic named on the command line must exist: no silent auto-detected substitute."""
+    from ..errors import TopicNotFoundError
+    from ..io.topics import format_topic_table
+
+    for role, name in given.items():
+        if name is not None and getattr(reader.topics, role) != name:
+            raise TopicNotFoundError(f"{bag}: {role} topic {name!r} is not in the bag; its topics are:\n{format_topic_table(reader.topics.types)}")
+
+
+def load_model_for(args: Any):
+    """The model ``bevloc localize`` runs: None with ``--classical``, the ``--checkpoint`` file, else
+    the shipped default model."""
+    if getattr(args, "classical", False):
+        return None
+    from ..models import BEVLocModel, default_checkpoint
+
+    path = args.checkpoint or default_checkpoint()
+    return BEVLocModel.from_checkpoint(str(path))
+
+
+def localize_bag(
+    bag: str | Path,
+    map_path: str | Path,
+    out: str | Path,
+    config: Any = None,
+    model: Any = None,
+    topics: Any = None,
+    gt: str | Path | None = None,
+    max_frames: int | None = None,
+    volumes: int = 4,
+    explicit_topics: dict[str, str | None] | None = None,
+    progress: bool = True,
+) -> dict:
+    """Localize ``bag`` in the map at ``map_path``; writes ``out``/trajectory.tum, trajectory_online.tum,
+    trajectory.csv, trajectory.png, volumes/ and summary.json, and returns the summary.
+
+    ``model``: a ``BEVLocModel`` (learned mode) or None (classical mode). ``gt``: a TUM file in the
+    map CRS for the metrics. ``explicit_topics``: role -> topic the user named (must exist).
+    """
+    from tqdm import tqdm
+
+    from ..errors import ConfigError
+    from ..eval.metrics import trajectory_errors
+    from ..io import BagReader, TopicConfig
+    from ..maps import load_map
+    from .localizer import Localizer, LocalizerConfig
+    from .outputs import TrajectoryWriter, read_tum, write_json_atomic, write_tum
+    from .plots import plot_trajectory, plot_volume
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    m = load_map(map_path)
+    cfg = config or LocalizerConfig()
+    reader = BagReader(bag, topics=topics or TopicConfig())
+    if explicit_topics:
+        _check_explicit_topics(str(bag), explicit_topics, reader)
+    loc = Localizer(cfg, m, model)
+    writer = TrajectoryWriter(out)
+    (out / "volumes").mkdir(exist_ok=True)
+    odoms, est_rows, gps_xy, reg_xy, first = [], [], [], [], None
+    t0 = time.time()
+    n = 0
+    bar = tqdm(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
+    try:
+        for frame in reader.frames():
+            if max_frames is not None and n >= max_frames:
+                break
+            n += 1
+            r = loc.step(frame)
+            bar.update(1)
+            if frame.gps is not None and frame.gps.status >= 0:
+                try:
+                    gps_xy.append(m.latlon_to_world(frame.gps.latitude, frame.gps.longitude).reshape(-1)[:2])
+                except Exception:  # noqa: BLE001 - a fix that does not project is just skipped
+                    pass
+            if r.estimate is None:
+                continue
+            e = r.estimate
+            if first is None:
+                first = (np.array([e.x, e.y, e.yaw]), np.asarray(r.odom, dtype=np.float64))
+            odoms.append(r.odom)
+            est_rows.append([e.stamp, e.x, e.y, e.yaw])
+            writer.write(e, r.odom, r.registration, r.registration_status)
+            if r.registration_status == "ok":
+                reg_xy.append([r.registration.x, r.registration.y])
+            if r.registration is not None and volumes > 0 and loc.last_volume is not None:
+                k = len(loc.graph.registrations)
+                if k % 25 == 1 and len(list((out / "volumes").glob("*.png"))) < volumes:
+                    colour, weight = loc.bev.render()
+                    plot_volume(out / "volumes" / f"reg_{k:05d}.png", colour, weight, loc.last_volume,
+                                f"t = {e.stamp:.1f} s: {r.registration_status}")
+            bar.set_postfix(fps=f"{n / max(1e-9, time.time() - t0):.1f}", reg=len(reg_xy))
+    finally:
+        bar.close()
+        writer.close()
+    elapsed = time.time() - t0
+    if not est_rows:
+        raise ConfigError(
+            f"{bag}: no pose could be estimated ({n} frames read): the initial pose needs a GPS fix "
+            "(check --gps-topic and --gps) and a heading (ENU odometry, --initial-yaw, or a GPS track)"
+        )
+    est = np.asarray(est_rows)
+    (out / "trajectory.tum").replace(out / "trajectory_online.tum")
+    smoothed = loc.smooth()
+    final = np.array([[s.stamp, s.x, s.y, s.yaw] for s in smoothed])
+    write_tum(out / "trajectory.tum", final)
+    odom_w = odom_in_world(np.asarray(odoms), *first)
+    summary: dict = {
+        "bag": str(bag), "map": str(map_path), "mode": loc.mode, "frames": n, "seconds": round(elapsed, 2),
+        "frames_per_second": round(n / max(elapsed, 1e-9), 2),
+        "reader": dataclasses.asdict(reader.stats) if dataclasses.is_dataclass(reader.stats) else {},
+        "fusion": loc.graph.stats(), "timings_ms": loc.timings(),
+        "topics": {k: getattr(reader.topics, k) for k in ("image", "depth", "camera_info", "odometry", "gps")},
+    }
+    tracks = {"odometry": odom_w[:, :2], "BEVLoc": final[:, 1:3]}
+    if gt:
+        g = read_tum(gt)
+        tracks = {"ground truth": g[:, 1:3], **tracks}
+        summary["metrics_vs_ground_truth"] = {
+            "bevloc": trajectory_errors(final[:, 0], final[:, 1:], g[:, 0], g[:, [1, 2, 3]]),
+            "bevloc_online": trajectory_errors(est[:, 0], est[:, 1:], g[:, 0], g[:, [1, 2, 3]]),
+            "odometry": trajectory_errors(est[:, 0], odom_w, g[:, 0], g[:, [1, 2, 3]]),
+        }
+    elif gps_xy:
+        tracks = {"GPS": np.asarray(gps_xy), **tracks}
+    plot_trajectory(out / "trajectory.png", m, tracks, np.asarray(reg_xy) if reg_xy else None)
+    write_json_atomic(out / "summary.json", summary)
+    return summary
