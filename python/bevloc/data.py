@@ -163,6 +163,12 @@ class BagMapDataset(Dataset):
         return len(self.index)
 
     def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+        return self.sample(k)
+
+    def sample(self, k: int, crop_offset: tuple[float, float] = (0.0, 0.0)) -> dict[str, torch.Tensor]:
+        """Window ``k``; the crop (and its cells) is centred at the last ground-truth position plus
+        ``crop_offset`` (m, world frame). At inference the crop is centred on the *estimate*, so the
+        robot is anywhere in its cell: training samples draw this offset (``TrainSamples``)."""
         from .maps.tiling import extract_cells, extract_chips, rotate_crop
 
         c = self.config
@@ -171,8 +177,11 @@ class BagMapDataset(Dataset):
         cache, gt = self.caches[s], self.gt[s][idx]
         rgb, depth = cache.frames(idx)
         last = gt[-1]
-        crop = rotate_crop(self.map, last[:2], 0.0, c.crop_size)
-        cells = extract_cells(self.map, last[:2], c.crop_size, c.cell_size)
+        centre = last[:2] + np.asarray(crop_offset, dtype=np.float64).reshape(2)
+        if not self.map.contains(centre[None])[0]:
+            centre = last[:2]
+        crop = rotate_crop(self.map, centre, 0.0, c.crop_size)
+        cells = extract_cells(self.map, centre, c.crop_size, c.cell_size)
         chip = extract_chips(self.map, last[None, :2], [float(last[2])], c.chip_size)
         d = np.hypot(*(cells.centers - last[:2]).T)
         odom = cache.meta["odom"][idx]

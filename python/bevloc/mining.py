@@ -34,6 +34,9 @@ class MiningConfig:
     n_offsets: int = 16  #: offset chips per sample
     n_rot: int = 8  #: rotated chips per sample (n_rot)
     max_rot_deg: float = 180.0  #: rotations sampled in [-max, max]
+    #: the coarse crop is centred at the ground truth plus an offset uniform in +-this share of a
+    #: cell per axis (0.5: the robot anywhere in its cell, as at inference; 0: always centred)
+    crop_jitter: float = 0.5
 
 
 def coarse_positive(cell_centers: np.ndarray, robot_xy: np.ndarray) -> int:

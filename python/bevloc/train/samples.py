@@ -116,8 +116,10 @@ class TrainSamples(Dataset):
         return off, labels
 
     def __getitem__(self, index: int) -> dict[str, Any]:
-        sample = self.base[index]
         rng = self.rng(index)
+        cell_m = self.base.config.cell_size * self.map.resolution
+        jitter = rng.uniform(-1.0, 1.0, 2) * self.mining.crop_jitter * cell_m
+        sample = self.base.sample(index, crop_offset=(float(jitter[0]), float(jitter[1])))
         gt = sample["gt"].numpy()
         xy, yaw = gt[-1, :2], float(gt[-1, 2])
         off, labels = self._offsets(rng, xy)
