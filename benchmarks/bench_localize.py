@@ -1,13 +1,14 @@
-"""End-to-end speed of ``bevloc localize`` (classical mode) with per-stage timings.
+"""End-to-end speed of ``bevloc localize`` (classical and learned modes) with per-stage timings.
 
 Generates a synthetic bag (small preset, 512 x 384 camera, ``--frames`` images; cached in
 ``--work``), then runs the same loop as the CLI — bag decoding, ``Localizer.step`` (fusion, lifting
 into the local BEV, registration) — and times each stage. The reference is the camera rate: a
 real-time factor > 1 means faster than the 10 Hz the frames were recorded at. Prints a table,
-then as the last line one JSON object (``fps_classical``, stage medians in ms, ``realtime_factor``).
-The learned mode has no shipped model yet, so ``fps_learned`` is not reported.
+then as the last line one JSON object (``fps_classical``, ``fps_learned`` with the shipped model,
+stage medians in ms, real-time factors, and the resident memory: the peak of the run and its growth
+per 1000 frames, extrapolated to a 10-minute bag).
 
-    python benchmarks/bench_localize.py [--frames N] [--work DIR] [--threads N]
+    python benchmarks/bench_localize.py [--frames N] [--work DIR] [--threads N] [--checkpoint CKPT]
 """
 
 from __future__ import annotations
@@ -41,41 +42,12 @@ def _world(work: Path, frames: int) -> Path:
     return out
 
 
-class _Timer:
-    def __init__(self) -> None:
-        self.samples: dict[str, list[float]] = {}
+def _run(bag: Path, m, model) -> dict:
+    """One pass over the bag with a fresh Localizer; frames/s, stage medians and memory."""
+    import resource
 
-    def wrap(self, obj, name: str, label: str) -> None:
-        fn = getattr(obj, name)
-
-        def timed(*a, **k):
-            t0 = time.perf_counter()
-            try:
-                return fn(*a, **k)
-            finally:
-                self.samples.setdefault(label, []).append(1e3 * (time.perf_counter() - t0))
-
-        setattr(obj, name, timed)
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "bevloc-bench"))
-    ap.add_argument("--threads", type=int, default=2)
-    args = ap.parse_args()
-    bevloc.set_num_threads(args.threads)
-    world = _world(Path(args.work), args.frames)
-    bag = sorted(world.glob("*.bag"))[0]
-    m = load_map(world / "map.tif")
-    loc = Localizer(LocalizerConfig(), m)
-    timer = _Timer()
-    timer.wrap(loc.bev, "add", "lift")
-    timer.wrap(loc.bev, "render", "local_bev")
-    timer.wrap(loc.matcher, "register", "register")
-    timer.wrap(loc.graph, "add_frame", "fusion_add")
-    timer.wrap(loc.graph, "add_registration", "fusion_reg")
-    decode, step = [], []
+    loc = Localizer(LocalizerConfig(), m, model)
+    decode, step, rss = [], [], []
     t_all = time.perf_counter()
     it = iter(BagReader(bag).frames())
     n = 0
@@ -90,19 +62,60 @@ def main() -> None:
         decode.append(1e3 * (t1 - t0))
         step.append(1e3 * (t2 - t1))
         n += 1
+        if n % 25 == 0:
+            rss.append((n, _rss_mb()))
     wall = time.perf_counter() - t_all
-    fps = n / wall
-    med = {k: float(np.median(v)) for k, v in timer.samples.items()}
-    print(f"{n} frames of {bag.name} (512 x 384), {args.threads} threads, load average {os.getloadavg()[0]:.1f}")
-    print(f"{'stage':<14}{'median ms':>10}{'calls':>8}")
-    print(f"{'decode':<14}{np.median(decode):>10.2f}{n:>8}")
-    for k, v in timer.samples.items():
-        print(f"{k:<14}{np.median(v):>10.2f}{len(v):>8}")
-    print(f"{'step (all)':<14}{np.median(step):>10.2f}{n:>8}")
-    print(f"classical: {fps:.1f} frames/s; real-time factor {fps / 10.0:.2f} at the 10 Hz camera rate")
-    out = {"fps_classical": round(fps, 2), "realtime_factor": round(fps / 10.0, 3), "frames": n,
-           "decode_ms": round(float(np.median(decode)), 3), "step_ms": round(float(np.median(step)), 3),
-           **{f"{k}_ms": round(v, 3) for k, v in med.items()}}
+    slope = float(np.polyfit([a for a, _ in rss], [b for _, b in rss], 1)[0]) if len(rss) >= 3 else 0.0
+    return {"fps": n / wall, "frames": n, "decode_ms": float(np.median(decode)), "step_ms": float(np.median(step)),
+            "stages": loc.timings(), "registrations": len(loc.graph.registrations),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "rss_mb_per_1000_frames": 1000.0 * slope}
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "bevloc-bench"))
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--checkpoint", default=None, help="model for the learned mode (default: the shipped one)")
+    args = ap.parse_args()
+    import torch
+
+    from bevloc.models import BEVLocModel, default_checkpoint
+
+    bevloc.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)
+    world = _world(Path(args.work), args.frames)
+    bag = sorted(world.glob("*.bag"))[0]
+    m = load_map(world / "map.tif")
+    model = BEVLocModel.from_checkpoint(str(args.checkpoint or default_checkpoint()))
+    res = {"classical": _run(bag, m, None), "learned": _run(bag, m, model)}
+    print(f"{args.frames} frames of {bag.name} (512 x 384), {args.threads} threads, load average {os.getloadavg()[0]:.1f}")
+    for mode, r in res.items():
+        print(f"-- {mode}: {r['fps']:.1f} frames/s (real-time factor {r['fps'] / 10.0:.2f} at 10 Hz), "
+              f"{r['registrations']} registrations, peak RSS {r['peak_rss_mb']:.0f} MB")
+        print(f"{'stage':<16}{'median ms':>10}")
+        print(f"{'decode':<16}{r['decode_ms']:>10.2f}")
+        for k, v in r["stages"].items():
+            print(f"{k:<16}{v:>10.2f}")
+        print(f"{'step (all)':<16}{r['step_ms']:>10.2f}")
+    c, lr = res["classical"], res["learned"]
+    # a 10-minute bag at 10 Hz: the peak of this run plus the measured growth per frame
+    mem10 = lr["peak_rss_mb"] + max(0.0, lr["rss_mb_per_1000_frames"]) * (6000 - lr["frames"]) / 1000.0
+    out = {"fps_classical": round(c["fps"], 2), "fps_learned": round(lr["fps"], 2),
+           "realtime_factor_classical": round(c["fps"] / 10.0, 3), "realtime_factor_learned": round(lr["fps"] / 10.0, 3),
+           "frames": c["frames"], "decode_ms": round(c["decode_ms"], 3),
+           **{f"classical_{k}_ms": v for k, v in c["stages"].items()}, **{f"learned_{k}_ms": v for k, v in lr["stages"].items()},
+           "peak_rss_mb": round(lr["peak_rss_mb"], 1), "rss_mb_per_1000_frames": round(lr["rss_mb_per_1000_frames"], 2),
+           "est_rss_mb_10min_bag": round(mem10, 1)}
     print(json.dumps(out))
 
 

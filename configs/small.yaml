@@ -1,13 +1,13 @@
-# The run that trained the shipped default model (python/bevloc/data/default-small.pt):
+# The run that trained the shipped default model (python/bevloc/models/default-small.pt, model weights only):
 #   bevloc synth data/standard --preset standard --seed 0
 #   bevloc train data/standard --out runs/small --preset small --config configs/small.yaml
-# Overrides of the `small` preset, sized for about an hour on 2 CPU cores.
+# Overrides of the `small` preset, sized for about 45 minutes on 2 CPU cores (2-3 s per step).
 train:
-  steps: 900
+  steps: 1000
   batch_size: 4
-  warmup_steps: 50
+  warmup_steps: 100
   checkpoint_every: 50
-  val_every: 300
+  val_every: 250
   val_queries: 100
   log_every: 10
 mining:

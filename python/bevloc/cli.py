@@ -14,6 +14,7 @@ import sys
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("bevloc.demo", "lift a generated RGB-D frame to a BEV and write pictures of it"),
+    "export": ("bevloc.train.export", "write a training run's weights and validation-calibrated temperature as an inference checkpoint"),
     "inspect": ("bevloc.io.cli", "list a bag's topics and the camera, extrinsics and topics bevloc reads from it"),
     "localize": ("bevloc.localize.cli", "localize a bag in an aerial map (writes trajectory.tum/.csv/.png, summary.json)"),
     "synth": ("bevloc.synth.cli", "generate a synthetic off-road world: bags, ground truth, aerial map and splits"),

@@ -8,6 +8,7 @@ estimate (never the ground truth), and the graph gates and adds the registration
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +18,7 @@ from ..fusion import FusionConfig, FusionGraph
 from ..io.frame import Frame
 from ..maps import AerialMap
 from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
+from ..matching.learned import LearnedConfig, LearnedGround, LearnedMatcher
 from ..types import Estimate, Registration
 
 __all__ = ["LocalizerConfig", "Localizer", "StepResult"]
@@ -24,9 +26,10 @@ __all__ = ["LocalizerConfig", "Localizer", "StepResult"]
 
 @dataclass(frozen=True)
 class LocalizerConfig:
-    """What the localizer runs: the classical registration and the fusion."""
+    """What the localizer runs: the classical or learned registration, and the fusion."""
 
     classical: ClassicalConfig = field(default_factory=ClassicalConfig)
+    learned: LearnedConfig = field(default_factory=LearnedConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
     min_window_frames: int = 3  #: frames in the local BEV before the first registration
 
@@ -51,8 +54,12 @@ class Localizer:
         self.map = aerial_map
         self.model = model
         self.graph = FusionGraph(config.fusion, to_world=self._to_world)
-        self.bev = LocalBev(config.classical)
-        self.matcher = ClassicalMatcher(aerial_map, config.classical)
+        self.bev = LocalBev(config.classical)  # the coloured BEV (classical matching; pictures in both modes)
+        self.matcher: ClassicalMatcher | LearnedMatcher = ClassicalMatcher(aerial_map, config.classical)
+        self.ground: LearnedGround | None = None
+        if model is not None:
+            self.ground = LearnedGround(model)
+            self.matcher = LearnedMatcher(aerial_map, model, config.learned, temperature=getattr(model, "calibration", {}).get("temperature"))
         self._vo = None
         self._checked_start = False
         self._times: dict[str, list[float]] = {}
@@ -84,10 +91,19 @@ class Localizer:
         step = self._vo.step(frame.stamp, frame.rgb, frame.depth)
         return step.odom, None, step.increment_covariance, bool(step.fallback)
 
+    def _timed(self, name: str, fn, *args, **kwargs):
+        t = time.perf_counter()
+        out = fn(*args, **kwargs)
+        self._times.setdefault(name, []).append(time.perf_counter() - t)
+        return out
+
     def step(self, frame: Frame) -> StepResult:
-        odom, odom_cov, inc_cov, fallback = self._odometry(frame)
-        key = self.graph.add_frame(frame.stamp, odom, odom_covariance=odom_cov, gps=frame.gps, increment_covariance=inc_cov)
-        self.bev.add(frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
+        odom, odom_cov, inc_cov, fallback = self._timed("odometry", self._odometry, frame)
+        key = self._timed("graph", self.graph.add_frame, frame.stamp, odom, odom_covariance=odom_cov, gps=frame.gps,
+                          increment_covariance=inc_cov)
+        self._timed("colour_bev", self.bev.add, frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
+        if self.ground is not None:
+            self._timed("ground_frame", self.ground.add, frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
         if key is None:
             return StepResult(None, None, None, odom, fallback)
         if not self._checked_start:
@@ -99,16 +115,25 @@ class Localizer:
                     "(wrong map for this bag, or a map in another CRS?)"
                 )
         reg = status = None
-        if len(self.bev) >= self.config.min_window_frames and self.graph.registration_due(frame.stamp):
+        ready = self.ground.ready() if self.ground is not None else len(self.bev) >= self.config.min_window_frames
+        if ready and self.graph.registration_due(frame.stamp):
             prior = self.graph.estimate()
-            colour, weight = self.bev.render()
-            if self.map.contains(np.array([[prior.x, prior.y]]))[0]:
-                radius, yaw_range = self.matcher.search_window(prior.covariance[:2, :2], float(prior.covariance[2, 2]))
-                reg = self.matcher.register(frame.stamp, colour, weight, np.array([prior.x, prior.y]), prior.yaw, radius, yaw_range)
+            xy = np.array([prior.x, prior.y])
+            if not self.map.contains(xy[None])[0]:
+                reg = self._rejected(frame.stamp, xy, prior.yaw, "estimate outside the map")
+            elif isinstance(self.matcher, LearnedMatcher):
+                e_g = self._timed("ground_window", self.ground.embedding)
+                reg = self._timed("register", self.matcher.register, frame.stamp, e_g, self.ground.coverage(), xy, prior.yaw,
+                                  prior.covariance[:2, :2])
             else:
-                reg = self.matcher._rejected(frame.stamp, np.array([prior.x, prior.y]), prior.yaw, "estimate outside the map")
+                colour, weight = self.bev.render()
+                radius, yaw_range = self.matcher.search_window(prior.covariance[:2, :2], float(prior.covariance[2, 2]))
+                reg = self._timed("register", self.matcher.register, frame.stamp, colour, weight, xy, prior.yaw, radius, yaw_range)
             status = self.graph.add_registration(reg).reason
         return StepResult(self.graph.estimate(), reg, status, odom, fallback)
+
+    def _rejected(self, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
+        return Registration(float(stamp), float(xy[0]), float(xy[1]), float(yaw), np.eye(2) * 1e6, None, float("-inf"), False, reason)
 
     def smooth(self) -> list[Estimate]:
         """The batch (Levenberg-Marquardt) result over every keyframe so far."""

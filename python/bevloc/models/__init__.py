@@ -55,6 +55,9 @@ class BEVLocModel(nn.Module):
         self.ground = GroundEncoder(cfg.ground)
         self.coarse = AerialEncoder(cfg.coarse)
         self.fine = AerialEncoder(cfg.fine)
+        #: inference calibration stored with the weights (e.g. {"temperature": T}); see
+        #: ``bevloc.matching.calibrate``
+        self.calibration: dict = {}
 
     def forward(
         self,
@@ -83,7 +86,10 @@ class BEVLocModel(nn.Module):
             from ..errors import CheckpointError
 
             raise CheckpointError(f"checkpoint: {path} weights do not fit: missing {missing[:5]}, unexpected {unexpected[:5]}")
+        model.calibration = dict(payload.get("calibration") or {})
         return model
 
     def save(self, path: str, **extra) -> None:
+        """Weights, config and calibration (no optimizer state) to ``path``, atomically."""
+        extra.setdefault("calibration", self.calibration)
         save_checkpoint(path, self.cfg, self.state_dict(), **extra)

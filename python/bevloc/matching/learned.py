@@ -1,0 +1,320 @@
+"""Learned mode: the paper's coarse-to-fine matching with the BEVLoc networks (§III-E).
+
+1. **Coarse** (AeroBEV): the map-aligned crop of ``cells_per_axis`` x ``cells_per_axis`` cells
+   around the *current estimate* (never the ground truth) is encoded cell by cell into ``E_AC``;
+   the ``top_k`` cells by ``E_AC . E_G`` are the coarse matches, weighted with the paper's rule
+   (the best three carry 70 %).
+2. **Fine** (AeroBEVFine): around each coarse match, robot-aligned chips at offsets ``x, y`` in
+   ``[-G/2, G/2]`` every ``fine_step_m`` (1 m) and at yaws ``theta`` in ``[-20, 20]`` degrees around
+   the yaw estimate are scored by ``E_AF . E_G``. ``theta = 0`` gives the position volume; the rotated
+   volumes are the paper's outlier test (the unrotated peak must beat them by ``min_yaw_contrast``).
+3. The volumes become one distribution over world positions: ``p ∝ w_k exp(score / T)`` over every
+   cell's window, with ``T`` the temperature calibrated on the validation split
+   (``bevloc.matching.calibrate``); its mean is the registration and
+   ``Sigma = sum_i p_i (x_i - mu)(x_i - mu)^T`` (plus a floor) its covariance, in the world frame.
+
+Two ways to compute the fine scores:
+
+* ``fine_mode="chips"`` — the paper's: every chip is cut by the Rust map kernels and encoded by the
+  fine network (exact, but ~1000 chips per yaw and window: seconds per registration on a CPU).
+* ``fine_mode="dense"`` (default, beyond the paper) — the fine backbone runs once per (window, yaw)
+  on one rotated crop that holds every chip of the window; the embedding head (``grid x grid``
+  average pooling + linear) is then a box filter followed by a dilated convolution over the
+  feature map, which gives the un-normalised embedding of the chip at every feature-lattice offset
+  at once; it is interpolated (linearly, like the head itself) to the ``fine_step_m`` lattice and
+  L2-normalised. Only the backbone's zero padding differs from the chips mode (a chip's border
+  sees its neighbours' pixels instead of zeros); ``tests/test_learned.py`` compares the two.
+
+Tracking (beyond the paper, on by default): when the estimate is confident (largest position
+std-dev at most ``track_sigma_m``) the coarse step is skipped and one window is scanned around the
+estimate, with a radius of 3 sigma plus a margin (as the classical mode); a lost or fresh track uses
+the full coarse-to-fine search. ``coarse="always"`` runs the paper's search at every registration.
+
+Frames: chips and crops use the BEV layout of ``rust/src/lib.rs`` (axis 1 = the chip's forward
++x, axis 2 = its left +y); a lattice offset ``(du, dv)`` of a window at yaw ``psi`` is the world
+offset ``R(psi) (du, dv)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..errors import ConfigError
+from ..maps import AerialMap
+from ..maps.tiling import extract_cells, extract_chips
+from ..types import Registration, wrap_angle
+from .volume import paper_weights
+
+__all__ = ["LearnedConfig", "LearnedGround", "LearnedMatcher", "FineWindow"]
+
+#: temperature used when neither the config nor the checkpoint carries a calibrated one
+DEFAULT_TEMPERATURE = 0.05
+
+
+@dataclass(frozen=True)
+class LearnedConfig:
+    """Settings of the learned coarse-to-fine registration (paper values where it gives them)."""
+
+    cells_per_axis: int = 5  #: coarse crop side in cells (a cell = the ground BEV's footprint)
+    top_k: int = 3  #: coarse matches refined by the fine scan
+    top3_mass: float = 0.7  #: weight share of the best three coarse matches (paper: 70 %)
+    coarse: Literal["tracking", "always"] = "tracking"  #: skip the coarse step while confident
+    track_sigma_m: float = 5.0  #: "confident": largest position std-dev at most this, m
+    track_margin_m: float = 2.0  #: tracking window radius = 3 sigma + this, m
+    min_track_radius_m: float = 4.0  #: smallest tracking window radius, m
+    fine_half_width_m: float | None = None  #: fine scan half-width around a coarse match; None = G/2
+    fine_step_m: float = 1.0  #: fine lattice step (paper: 1 m)
+    yaw_range_deg: float = 20.0  #: rotated volumes at +-this (paper: [-20, 20])
+    yaw_step_deg: float = 10.0  #: step between the scanned yaws
+    fine_mode: Literal["dense", "chips"] = "dense"  #: how fine scores are computed (module doc)
+    chip_batch: int = 256  #: chips per forward pass in chips mode
+    temperature: float | None = None  #: softmax temperature; None = the checkpoint's calibration
+    min_coverage: float = 0.10  #: share of BEV pillars with data needed to try a registration
+    min_yaw_contrast: float = 0.0  #: unrotated peak minus the best rotated score near it
+    min_peak_margin: float = 0.01  #: best score minus the best score more than 2 m away
+    max_sigma_m: float = 6.0  #: reject when the covariance's largest std-dev exceeds this, m
+    covariance_floor_m: float = 0.75  #: std-dev added in quadrature (lattice step, residual bias)
+
+    def __post_init__(self) -> None:
+        if self.cells_per_axis < 1 or self.top_k < 1 or self.top_k > self.cells_per_axis**2:
+            raise ConfigError(f"LearnedConfig: need cells_per_axis >= 1 and 1 <= top_k <= cells_per_axis^2, got {self.cells_per_axis}, {self.top_k}")
+        if not (self.fine_step_m > 0 and self.yaw_step_deg > 0 and self.yaw_range_deg >= 0):
+            raise ConfigError("LearnedConfig: fine_step_m and yaw_step_deg must be > 0, yaw_range_deg >= 0")
+        if self.temperature is not None and not self.temperature > 0:
+            raise ConfigError(f"LearnedConfig.temperature: must be > 0, got {self.temperature}")
+        if self.coarse not in ("tracking", "always") or self.fine_mode not in ("dense", "chips"):
+            raise ConfigError(f"LearnedConfig: coarse in {{tracking, always}}, fine_mode in {{dense, chips}}, got {self.coarse}, {self.fine_mode}")
+
+    def yaw_offsets(self) -> np.ndarray:
+        """Scanned yaw offsets (rad), 0 first."""
+        n = int(math.floor(self.yaw_range_deg / self.yaw_step_deg + 1e-9))
+        deg = [0.0] + [s * k * self.yaw_step_deg for k in range(1, n + 1) for s in (-1.0, 1.0)]
+        return np.deg2rad(np.asarray(deg))
+
+
+class LearnedGround:
+    """The ground side online: one lifted BEV per frame (computed when the frame arrives), the
+    last ``GroundConfig.frames`` of them stacked into ``E_G`` on demand."""
+
+    def __init__(self, model, device: str = "cpu") -> None:
+        self.model = model
+        self.device = device
+        self._frames: deque[tuple[torch.Tensor, np.ndarray, float]] = deque(maxlen=model.cfg.ground.frames)
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def ready(self) -> bool:
+        return len(self._frames) == self._frames.maxlen
+
+    @torch.no_grad()
+    def add(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray, odom: np.ndarray) -> None:
+        """rgb (H, W, 3) uint8, depth (H, W) float32 m, K (3, 3), T_base_cam (4, 4), odom (3,)."""
+        img = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].to(self.device, torch.float32) / 255.0
+        d = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None]
+        bev, occ = self.model.ground.frame_bevs(img, d, torch.as_tensor(K)[None], torch.as_tensor(T_base_cam)[None])
+        self._frames.append((bev[0], np.asarray(odom, dtype=np.float64), float(occ[0].float().mean())))
+
+    def coverage(self) -> float:
+        """Share of pillars with data in the newest frame."""
+        return self._frames[-1][2] if self._frames else 0.0
+
+    @torch.no_grad()
+    def embedding(self) -> torch.Tensor:
+        """E_G [D] of the current window (needs ``ready()``)."""
+        bevs = torch.stack([b for b, _, _ in self._frames])[None]
+        poses = torch.from_numpy(np.stack([p for _, p, _ in self._frames]))[None]
+        return self.model.ground.encode(bevs, poses)[0]
+
+
+@dataclass
+class FineWindow:
+    """One fine scan: world lattice points and scores per scanned yaw."""
+
+    center: np.ndarray  #: (2,) robot position at the window centre, world m
+    weight: float  #: coarse weight of this window
+    yaws: np.ndarray  #: (R,) absolute yaws, rad (index 0: the yaw estimate itself)
+    points: np.ndarray  #: (R, U, V, 2) robot positions of the lattice, world m
+    scores: np.ndarray  #: (R, U, V) E_AF . E_G
+
+
+class LearnedMatcher:
+    """Registers ``E_G`` against the aerial map around a prior with the coarse and fine networks."""
+
+    def __init__(self, aerial_map: AerialMap, model, cfg: LearnedConfig | None = None, temperature: float | None = None,
+                 device: str = "cpu") -> None:
+        from ..train.samples import chip_geometry
+
+        self.map = aerial_map
+        self.model = model.eval()
+        self.cfg = cfg or LearnedConfig()
+        self.device = device
+        self.temperature = float(self.cfg.temperature or temperature or DEFAULT_TEMPERATURE)
+        self.geometry = chip_geometry(model.cfg)
+        g = model.cfg.ground.grid
+        self.cell_m = max(g.shape[0] * g.voxel_size[0], g.shape[1] * g.voxel_size[1])
+        self.cell_px = max(1, round(self.cell_m / aerial_map.resolution))
+        self.scale = 1.0 / 255.0 if aerial_map.image.dtype == np.uint8 else 1.0
+        self.last_volume: np.ndarray | None = None  #: theta = 0 scores of the best window, for pictures
+        fine = model.fine
+        self._stride = int(fine.backbone.stride)
+        grid = int(fine.head.grid)
+        s = self.geometry.size_px
+        self._dense_ok = s % (self._stride * grid) == 0
+        self._block = s // self._stride // grid if self._dense_ok else 0
+        if self.cfg.fine_mode == "dense" and not self._dense_ok:
+            raise ConfigError(f"LearnedConfig.fine_mode: 'dense' needs the chip size {s} to be a multiple of the fine backbone "
+                              f"stride x head grid ({self._stride} x {grid}); use fine_mode='chips'")
+
+    # -- pieces ---------------------------------------------------------------------------------
+    def _chips(self, centers_xy: np.ndarray, yaws: np.ndarray, size_px: int) -> torch.Tensor:
+        """Robot-aligned chips [N x 3 x S x S] in [0, 1] for robot positions (N, 2) and yaws (N,)."""
+        c, s = np.cos(yaws), np.sin(yaws)
+        bx, by = self.geometry.center_body
+        centers = centers_xy + np.stack([c * bx - s * by, s * bx + c * by], axis=1)
+        im = extract_chips(self.map, centers, yaws, size_px, chip_resolution=self.geometry.resolution).images
+        return torch.from_numpy(np.ascontiguousarray(im[..., :3].transpose(0, 3, 1, 2) * self.scale, dtype=np.float32)).to(self.device)
+
+    @torch.no_grad()
+    def coarse(self, e_g: torch.Tensor, prior_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cell centres (M, 2) m and scores (M,) ``E_AC . E_G`` of the crop around ``prior_xy``;
+        cells mostly off the map score -inf."""
+        n = self.cfg.cells_per_axis
+        cells = extract_cells(self.map, prior_xy, n * self.cell_px, self.cell_px)
+        x = torch.from_numpy(np.ascontiguousarray(cells.images[..., :3].transpose(0, 3, 1, 2) * self.scale, dtype=np.float32))
+        scores = (self.model.coarse(x.to(self.device)) @ e_g).cpu().numpy().astype(np.float64)
+        scores[cells.valid.reshape(len(scores), -1).mean(axis=1) < 0.5] = -np.inf
+        return cells.centers, scores
+
+    def _lattice(self, radius: float) -> np.ndarray:
+        k = int(math.floor(radius / self.cfg.fine_step_m + 1e-9))
+        return np.arange(-k, k + 1) * self.cfg.fine_step_m
+
+    @torch.no_grad()
+    def fine_window(self, e_g: torch.Tensor, center: np.ndarray, yaw: float, radius: float, weight: float = 1.0) -> FineWindow:
+        """Fine scores on the ``fine_step_m`` lattice within ``radius`` of ``center`` (world m), at
+        every scanned yaw around ``yaw`` (rad)."""
+        yaws = wrap_angle(yaw + self.cfg.yaw_offsets())
+        a = self._lattice(radius)
+        du, dv = np.meshgrid(a, a, indexing="ij")
+        c, s = np.cos(yaws)[:, None, None], np.sin(yaws)[:, None, None]
+        pts = np.stack([center[0] + c * du - s * dv, center[1] + s * du + c * dv], axis=-1)  # (R, U, V, 2)
+        if self.cfg.fine_mode == "chips":
+            scores = self._fine_chips(e_g, pts, yaws)
+        else:
+            scores = self._fine_dense(e_g, center, yaws, a)
+        return FineWindow(np.asarray(center, dtype=np.float64), float(weight), np.asarray(yaws), pts, scores)
+
+    def _fine_chips(self, e_g: torch.Tensor, pts: np.ndarray, yaws: np.ndarray) -> np.ndarray:
+        r, u, v, _ = pts.shape
+        flat = pts.reshape(-1, 2)
+        fy = np.repeat(yaws, u * v)
+        out = []
+        for i in range(0, len(flat), self.cfg.chip_batch):
+            chips = self._chips(flat[i : i + self.cfg.chip_batch], fy[i : i + self.cfg.chip_batch], self.geometry.size_px)
+            out.append((self.model.fine(chips) @ e_g).cpu().numpy())
+        return np.concatenate(out).reshape(r, u, v).astype(np.float64)
+
+    def _fine_dense(self, e_g: torch.Tensor, center: np.ndarray, yaws: np.ndarray, a: np.ndarray) -> np.ndarray:
+        fine, st, blk = self.model.fine, self._stride, self._block
+        grid = fine.head.grid
+        step_m = st * self.geometry.resolution  # metres between feature-lattice offsets
+        m = int(math.ceil(abs(a).max() / step_m - 1e-9)) if len(a) else 0
+        size = self.geometry.size_px + 2 * m * st
+        crops = self._chips(np.repeat(np.asarray(center, dtype=np.float64)[None], len(yaws), axis=0), yaws, size)
+        fmap = fine.backbone(crops)  # (R, C, size/st, size/st)
+        if fine.cfg.chip_px != self.geometry.size_px:
+            raise ConfigError(f"fine encoder chip_px {fine.cfg.chip_px} != chip size {self.geometry.size_px}")
+        pooled = F.avg_pool2d(fmap, blk, stride=1)
+        lin = fine.head.linear
+        kernel = lin.weight.reshape(lin.out_features, fmap.shape[1], grid, grid)
+        raw = F.conv2d(pooled, kernel, lin.bias, dilation=blk)  # (R, D, 2m+1, 2m+1): un-normalised embeddings
+        # interpolate to the metric lattice: offset o metres is feature-lattice index m + o / step_m
+        idx = torch.from_numpy(a / step_m / max(m, 1e-9)).to(raw.dtype) if m > 0 else torch.zeros(len(a), dtype=raw.dtype)
+        gu, gv = torch.meshgrid(idx, idx, indexing="ij")
+        sample = torch.stack([gv, gu], dim=-1)[None].expand(len(yaws), -1, -1, -1)  # grid_sample: x = last axis
+        emb = F.grid_sample(raw, sample.to(raw.device), mode="bilinear", align_corners=True)
+        emb = F.normalize(emb, dim=1)
+        return torch.einsum("rduv,d->ruv", emb, e_g).cpu().numpy().astype(np.float64)
+
+    # -- registration ---------------------------------------------------------------------------
+    def windows(self, e_g: torch.Tensor, prior_xy: np.ndarray, prior_yaw: float, prior_sigma: float | None) -> tuple[list[FineWindow], str]:
+        """The fine windows to scan for this prior, and "tracking" or "coarse"."""
+        cfg = self.cfg
+        if cfg.coarse == "tracking" and prior_sigma is not None and prior_sigma <= cfg.track_sigma_m:
+            radius = min(self.cell_m / 2, max(cfg.min_track_radius_m, 3.0 * prior_sigma + cfg.track_margin_m))
+            return [self.fine_window(e_g, prior_xy, prior_yaw, radius)], "tracking"
+        centers, scores = self.coarse(e_g, prior_xy)
+        order = np.argsort(-scores)[: cfg.top_k]
+        order = order[np.isfinite(scores[order])]
+        w = paper_weights(len(order), cfg.top3_mass) if len(order) else np.zeros(0)
+        half = cfg.fine_half_width_m if cfg.fine_half_width_m is not None else self.cell_m / 2
+        wins = [self.fine_window(e_g, centers[i], prior_yaw, half, float(wk)) for i, wk in zip(order, w)
+                if self.map.contains(centers[i][None])[0]]
+        return wins, "coarse"
+
+    def fuse(self, wins: list[FineWindow], temperature: float) -> tuple[np.ndarray, np.ndarray]:
+        """The windows' unrotated volumes as one distribution ``p ∝ w_k exp(score / T)`` over their
+        world lattice points -> (mean (2,), covariance (2, 2) + the floor), world frame, m."""
+        pts = np.concatenate([w.points[0].reshape(-1, 2) for w in wins])
+        sc = np.concatenate([w.scores[0].ravel() for w in wins])
+        logw = np.concatenate([np.full(w.scores[0].size, math.log(max(w.weight, 1e-12))) for w in wins])
+        logits = sc / temperature + logw
+        p = np.exp(logits - logits.max())
+        p /= p.sum()
+        mu = p @ pts
+        d = pts - mu
+        return mu, (d * p[:, None]).T @ d + np.eye(2) * self.cfg.covariance_floor_m**2
+
+    def register(self, stamp: float, e_g: torch.Tensor, coverage: float, prior_xy: np.ndarray, prior_yaw: float,
+                 prior_cov: np.ndarray | None = None) -> Registration:
+        """Match ``E_G`` [D] around the prior (world m, rad; covariance (2, 2) m^2 or None = lost)."""
+        cfg = self.cfg
+        prior_xy = np.asarray(prior_xy, dtype=np.float64).reshape(2)
+        if coverage < cfg.min_coverage:
+            return self.rejected(stamp, prior_xy, prior_yaw, f"coverage {coverage:.2f} < {cfg.min_coverage}")
+        sigma = None
+        if prior_cov is not None and np.all(np.isfinite(prior_cov)):
+            sigma = math.sqrt(max(float(np.linalg.eigvalsh(np.asarray(prior_cov)[:2, :2]).max()), 0.0))
+        wins, how = self.windows(e_g, prior_xy, prior_yaw, sigma)
+        if not wins:
+            return self.rejected(stamp, prior_xy, prior_yaw, "no coarse cell on the map")
+        mu, cov = self.fuse(wins, self.temperature)
+        pts = np.concatenate([w.points[0].reshape(-1, 2) for w in wins])
+        sc = np.concatenate([w.scores[0].ravel() for w in wins])
+        ib = int(np.argmax(sc))
+        best = float(sc[ib])
+        far = np.hypot(*(pts - pts[ib]).T) > 2.0
+        second = float(sc[far].max()) if far.any() else -1.0
+        near_rot = [float(w.scores[1:][np.hypot(*(w.points[1:] - pts[ib]).transpose(3, 0, 1, 2)) <= 2.0].max(initial=-np.inf))
+                    for w in wins if len(w.yaws) > 1]
+        rot_best = max(near_rot) if near_rot else -np.inf
+        contrast = best - rot_best
+        sigma_max = float(np.sqrt(np.linalg.eigvalsh(cov).max()))
+        best_win = max(range(len(wins)), key=lambda k: float(wins[k].scores[0].max()))
+        self.last_volume = wins[best_win].scores.astype(np.float32)
+        reason = "ok"
+        if best - second < cfg.min_peak_margin:
+            reason = f"ambiguous: peak margin {best - second:.3f} < {cfg.min_peak_margin}"
+        elif contrast < cfg.min_yaw_contrast:
+            reason = f"rotated match: yaw contrast {contrast:.3f} < {cfg.min_yaw_contrast}"
+        elif sigma_max > cfg.max_sigma_m:
+            reason = f"spread {sigma_max:.1f} m > {cfg.max_sigma_m} m"
+        return Registration(
+            stamp=float(stamp), x=float(mu[0]), y=float(mu[1]), yaw=float(prior_yaw), covariance=cov, yaw_variance=None,
+            score=best, accepted=reason == "ok", reason=reason,
+            extras={"search": how, "windows": len(wins), "second_peak": second, "yaw_contrast": contrast,
+                    "peak_xy": pts[ib].tolist(), "sigma_max": sigma_max, "coverage": coverage,
+                    "temperature": self.temperature},
+        )
+
+    def rejected(self, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
+        xy = np.asarray(xy, dtype=np.float64).reshape(2)
+        return Registration(float(stamp), float(xy[0]), float(xy[1]), float(yaw), np.eye(2) * 1e6, None, float("-inf"), False, reason)

@@ -1,0 +1,184 @@
+"""The learned coarse-to-fine matcher: dense fine scores against the paper's chip scores, the
+fusion of the windows into a registration, and the learned mode of ``bevloc localize``."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from bevloc import _core
+from bevloc.cli import main
+from bevloc.errors import CheckpointError
+from bevloc.maps import AerialMap
+from bevloc.matching.learned import FineWindow, LearnedConfig, LearnedMatcher
+from bevloc.models import BEVLocModel, ModelConfig
+
+
+def _map(seed: int = 0, size: int = 600) -> AerialMap:
+    rng = np.random.default_rng(seed)
+    import cv2
+
+    img = cv2.GaussianBlur(rng.integers(0, 256, (size, size, 3), dtype=np.uint8), (0, 0), 2.0)
+    return AerialMap(image=img, resolution=0.3, top_left=(0.0, size * 0.3))
+
+
+class _Pointwise(nn.Module):
+    """A stride-8 backbone without padding: exactly translation-equivariant on multiples of 8 px."""
+
+    stride = 8
+
+    def __init__(self, c: int) -> None:
+        super().__init__()
+        self.proj = nn.Conv2d(3, c, 8, stride=8)
+
+    def forward(self, x):
+        return torch.tanh(self.proj(x))
+
+
+@pytest.fixture(scope="module")
+def model() -> BEVLocModel:
+    torch.manual_seed(0)
+    return BEVLocModel(ModelConfig.small()).eval()
+
+
+def test_dense_equals_chips_for_an_equivariant_backbone():
+    """With a padding-free backbone the dense head (box filter + dilated conv) is the chip head."""
+    m = _map()
+    torch.manual_seed(2)
+    model = BEVLocModel(ModelConfig.small()).eval()
+    model.fine.backbone = _Pointwise(model.cfg.fine.backbone.out_channels)
+    step = 8 * LearnedMatcher(m, model).geometry.resolution  # one feature cell, m
+    e_g = nn.functional.normalize(torch.randn(model.cfg.fine.embedding_dim), dim=0)
+    centre = np.array([90.0, 90.0])
+    vols = {}
+    for mode in ("dense", "chips"):
+        cfg = LearnedConfig(fine_mode=mode, fine_step_m=step, yaw_range_deg=10.0)
+        vols[mode] = LearnedMatcher(m, model, cfg).fine_window(e_g, centre, 0.4, radius=2 * step)
+    d, c = vols["dense"], vols["chips"]
+    assert d.scores.shape == c.scores.shape == (3, 5, 5)
+    np.testing.assert_allclose(d.points, c.points)
+    np.testing.assert_allclose(d.scores, c.scores, atol=2e-5)
+
+
+def test_dense_tracks_chips_with_the_shipped_model():
+    """The real backbone pads (a chip's border sees zeros, a crop's sees the neighbours), so dense
+    and chip scores differ; with the shipped model they must still agree on the volume's shape."""
+    from bevloc.models import default_checkpoint
+
+    net = BEVLocModel.from_checkpoint(str(default_checkpoint())).eval()
+    m = _map(1)
+    centre = np.array([90.0, 90.0])
+    with torch.no_grad():
+        chip = LearnedMatcher(m, net)._chips(centre[None], np.array([0.3]), net.cfg.fine.chip_px)
+        e_g = net.fine(chip)[0]  # the embedding of the chip at the centre: the peak must be there
+    vols = [LearnedMatcher(m, net, LearnedConfig(fine_mode=mode, yaw_range_deg=0.0)).fine_window(e_g, centre, 0.3, 6.0)
+            for mode in ("dense", "chips")]
+    d, c = vols[0].scores[0], vols[1].scores[0]
+    assert np.unravel_index(np.argmax(c), c.shape) == (6, 6)
+    assert np.corrcoef(d.ravel(), c.ravel())[0, 1] > 0.5
+    peak = np.unravel_index(np.argmax(d), d.shape)
+    assert abs(peak[0] - 6) <= 2 and abs(peak[1] - 6) <= 2
+
+
+def _window(center, peak_xy, peak=0.9, base=0.1, rot=0.2, yaws=(0.0, 0.35)) -> FineWindow:
+    a = np.arange(-5, 6, 1.0)
+    du, dv = np.meshgrid(a, a, indexing="ij")
+    pts0 = np.stack([center[0] + du, center[1] + dv], axis=-1)
+    pts = np.stack([pts0] * len(yaws))
+    scores = np.full(pts.shape[:3], base)
+    d = np.hypot(*(pts0 - np.asarray(peak_xy)).transpose(2, 0, 1))
+    scores[0] = base + (peak - base) * np.exp(-0.5 * d**2)
+    scores[1:] = rot
+    return FineWindow(np.asarray(center, float), 1.0, np.asarray(yaws), pts, scores)
+
+
+def _matcher_with(windows, model, **cfg):
+    m = LearnedMatcher(_map(), model, LearnedConfig(temperature=0.05, covariance_floor_m=0.0, **cfg))
+    m.windows = lambda *a, **k: (windows, "test")
+    return m
+
+
+def test_registration_is_the_softmax_mean_and_covariance(model):
+    w = _window((100.0, 100.0), (102.0, 99.0))
+    reg = _matcher_with([w], model).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.0, np.eye(2))
+    pts, sc = w.points[0].reshape(-1, 2), w.scores[0].ravel()
+    p = np.exp((sc - sc.max()) / 0.05)
+    p /= p.sum()
+    mu = p @ pts
+    cov = ((pts - mu) * p[:, None]).T @ (pts - mu)
+    assert reg.accepted, reg.reason
+    np.testing.assert_allclose([reg.x, reg.y], mu)
+    np.testing.assert_allclose(reg.covariance, cov, atol=1e-12)
+    assert abs(reg.x - 102.0) < 0.05 and abs(reg.y - 99.0) < 0.05
+
+
+def test_registration_rejects_rotated_and_ambiguous_matches(model):
+    rotated = _window((100.0, 100.0), (102.0, 99.0), rot=0.95)
+    reg = _matcher_with([rotated], model, min_yaw_contrast=0.0).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    assert not reg.accepted and reg.reason.startswith("rotated match")
+    twin = _window((100.0, 100.0), (97.0, 100.0))
+    twin.scores[0] = np.maximum(twin.scores[0], _window((100.0, 100.0), (103.0, 100.0)).scores[0])
+    reg = _matcher_with([twin], model).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    assert not reg.accepted and reg.reason.startswith("ambiguous")
+    reg = _matcher_with([twin], model).register(1.0, torch.zeros(1), 0.01, np.zeros(2) + 100, 0.0, np.eye(2))
+    assert not reg.accepted and reg.reason.startswith("coverage")
+
+
+def test_coarse_windows_follow_the_paper_weights(model):
+    m = LearnedMatcher(_map(size=900), model, LearnedConfig(coarse="always", top_k=5, yaw_range_deg=0.0, fine_step_m=4.0))
+    e_g = nn.functional.normalize(torch.randn(model.cfg.fine.embedding_dim), dim=0)
+    wins, how = m.windows(e_g, np.array([135.0, 135.0]), 0.0, None)
+    assert how == "coarse" and len(wins) == 5
+    np.testing.assert_allclose([w.weight for w in wins], [0.7 / 3] * 3 + [0.15, 0.15])
+    centers, scores = m.coarse(e_g, np.array([135.0, 135.0]))
+    np.testing.assert_allclose(wins[0].center, centers[np.argmax(scores)])
+    # a confident prior scans one window around the estimate instead
+    assert m.windows(e_g, np.array([135.0, 135.0]), 0.0, 1.0)[1] == "coarse"  # coarse="always"
+    m = LearnedMatcher(m.map, model, LearnedConfig(yaw_range_deg=0.0, fine_step_m=4.0))
+    wins, how = m.windows(e_g, np.array([135.0, 135.0]), 0.0, 1.0)
+    assert how == "tracking" and len(wins) == 1 and np.allclose(wins[0].center, [135.0, 135.0])
+
+
+needs_renderer = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="the synthetic-world renderer is not built")
+
+
+@needs_renderer
+def test_localize_learned_mode_end_to_end(tiny_world, tmp_path, model):
+    world = tiny_world(25)
+    bag = sorted(world.glob("*.bag"))[0]
+    ckpt = tmp_path / "m.pt"
+    model_fresh = BEVLocModel(ModelConfig.small())
+    model_fresh.calibration = {"temperature": 0.03}
+    model_fresh.save(str(ckpt))
+    out = tmp_path / "out"
+    rc = main(["localize", str(bag), "--map", str(world / "map.tif"), "--out", str(out), "--checkpoint", str(ckpt),
+               "--gt", str(bag)[:-4] + ".gt.tum", "--gps", "first", "--volumes", "1"])
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mode"] == "learned" and summary["frames"] == 25
+    assert summary["fusion"]["registrations"] >= 1
+    assert "register" in summary["timings_ms"] and "ground_frame" in summary["timings_ms"]
+    assert math.isfinite(summary["metrics_vs_ground_truth"]["bevloc"]["ape_rmse"])
+
+
+@needs_renderer
+def test_localize_rejects_a_bad_checkpoint(tiny_world, tmp_path, capsys):
+    world = tiny_world(25)
+    bag = sorted(world.glob("*.bag"))[0]
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    rc = main(["localize", str(bag), "--map", str(world / "map.tif"), "--out", str(tmp_path / "o"), "--checkpoint", str(bad)])
+    assert rc != 0
+    assert "bad.pt" in capsys.readouterr().err
+
+
+def test_checkpoint_keeps_the_calibration(tmp_path, model):
+    model.calibration = {"temperature": 0.042}
+    model.save(str(tmp_path / "c.pt"))
+    assert BEVLocModel.from_checkpoint(str(tmp_path / "c.pt")).calibration == {"temperature": 0.042}
+    with pytest.raises(CheckpointError):
+        BEVLocModel.from_checkpoint(str(Path(tmp_path) / "missing.pt"))
