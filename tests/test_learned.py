@@ -56,32 +56,34 @@ def test_dense_equals_chips_for_an_equivariant_backbone():
     centre = np.array([90.0, 90.0])
     vols = {}
     for mode in ("dense", "chips"):
-        cfg = LearnedConfig(fine_mode=mode, fine_step_m=step, yaw_range_deg=10.0)
+        cfg = LearnedConfig(fine_mode=mode, fine_step_m=step, yaw_range_deg=10.0, rotated_scope="full")
         vols[mode] = LearnedMatcher(m, model, cfg).fine_window(e_g, centre, 0.4, radius=2 * step)
     d, c = vols["dense"], vols["chips"]
     assert d.scores.shape == c.scores.shape == (3, 5, 5)
     np.testing.assert_allclose(d.points, c.points)
     np.testing.assert_allclose(d.scores, c.scores, atol=2e-5)
+    # "peak" scope: the rotated yaws are scored only on the 3 x 3 points around the unrotated peak
+    p = LearnedMatcher(m, model, LearnedConfig(fine_step_m=step, yaw_range_deg=10.0)).fine_window(e_g, centre, 0.4, radius=2 * step)
+    np.testing.assert_allclose(p.scores[0], c.scores[0], atol=1e-6)
+    iu, iv = np.unravel_index(np.argmax(c.scores[0]), (5, 5))
+    near = np.zeros((5, 5), bool)
+    near[max(iu - 1, 0) : iu + 2, max(iv - 1, 0) : iv + 2] = True
+    np.testing.assert_allclose(p.scores[1:][:, near], c.scores[1:][:, near], atol=1e-6)
+    assert np.all(np.isneginf(p.scores[1:][:, ~near]))
 
 
-def test_dense_tracks_chips_with_the_shipped_model():
-    """The real backbone pads (a chip's border sees zeros, a crop's sees the neighbours), so dense
-    and chip scores differ; with the shipped model they must still agree on the volume's shape."""
+def test_shipped_model_peaks_at_the_true_chip():
+    """The shipped fine network, given the embedding of a chip, scores that chip's position best
+    among the 1 m lattice around it (chips mode: the default)."""
     from bevloc.models import default_checkpoint
 
     net = BEVLocModel.from_checkpoint(str(default_checkpoint())).eval()
     m = _map(1)
     centre = np.array([90.0, 90.0])
     with torch.no_grad():
-        chip = LearnedMatcher(m, net)._chips(centre[None], np.array([0.3]), net.cfg.fine.chip_px)
-        e_g = net.fine(chip)[0]  # the embedding of the chip at the centre: the peak must be there
-    vols = [LearnedMatcher(m, net, LearnedConfig(fine_mode=mode, yaw_range_deg=0.0)).fine_window(e_g, centre, 0.3, 6.0)
-            for mode in ("dense", "chips")]
-    d, c = vols[0].scores[0], vols[1].scores[0]
-    assert np.unravel_index(np.argmax(c), c.shape) == (6, 6)
-    assert np.corrcoef(d.ravel(), c.ravel())[0, 1] > 0.5
-    peak = np.unravel_index(np.argmax(d), d.shape)
-    assert abs(peak[0] - 6) <= 2 and abs(peak[1] - 6) <= 2
+        e_g = net.fine(LearnedMatcher(m, net)._chips(centre[None], np.array([0.3]), net.cfg.fine.chip_px))[0]
+    w = LearnedMatcher(m, net, LearnedConfig(yaw_range_deg=0.0)).fine_window(e_g, centre, 0.3, 5.0)
+    assert np.unravel_index(np.argmax(w.scores[0]), w.scores[0].shape) == (5, 5)
 
 
 def _window(center, peak_xy, peak=0.9, base=0.1, rot=0.2, yaws=(0.0, 0.35)) -> FineWindow:

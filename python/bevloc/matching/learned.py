@@ -15,20 +15,24 @@
 
 Two ways to compute the fine scores:
 
-* ``fine_mode="chips"`` — the paper's: every chip is cut by the Rust map kernels and encoded by the
-  fine network (exact, but ~1000 chips per yaw and window: seconds per registration on a CPU).
-* ``fine_mode="dense"`` (default, beyond the paper) — the fine backbone runs once per (window, yaw)
+* ``fine_mode="chips"`` (default) — the paper's: every chip is cut by the Rust map kernels and
+  encoded by the fine network in batches. The rotated yaws are only scored around the unrotated
+  peak (``rotated_scope="peak"``: all the outlier test reads), which keeps a tracking registration
+  to about 100-300 chips.
+* ``fine_mode="dense"`` (beyond the paper) — the fine backbone runs once per (window, yaw)
   on one rotated crop that holds every chip of the window; the embedding head (``grid x grid``
   average pooling + linear) is then a box filter followed by a dilated convolution over the
   feature map, which gives the un-normalised embedding of the chip at every feature-lattice offset
   at once; it is interpolated (linearly, like the head itself) to the ``fine_step_m`` lattice and
-  L2-normalised. Only the backbone's zero padding differs from the chips mode (a chip's border
-  sees its neighbours' pixels instead of zeros); ``tests/test_learned.py`` compares the two.
+  L2-normalised. It equals the chips mode for a translation-equivariant backbone (tested), but a
+  CNN with zero padding encodes where the chip's border is, and a network trained on isolated chips
+  uses that: with the shipped model the dense volumes localise far worse than the chips (a chip's
+  border sees zeros, a crop's sees the neighbours). It is only for a fine network trained for it.
 
 Tracking (beyond the paper, on by default): when the estimate is confident (largest position
 std-dev at most ``track_sigma_m``) the coarse step is skipped and one window is scanned around the
-estimate, with a radius of 3 sigma plus a margin (as the classical mode); a lost or fresh track uses
-the full coarse-to-fine search. ``coarse="always"`` runs the paper's search at every registration.
+estimate, with a radius of 3 sigma plus a margin, clipped to [``min_track_radius_m``,
+``max_track_radius_m``] (as the classical mode); a lost track uses the full coarse-to-fine search. ``coarse="always"`` runs the paper's search at every registration.
 
 Frames: chips and crops use the BEV layout of ``rust/src/lib.rs`` (axis 1 = the chip's forward
 +x, axis 2 = its left +y); a lattice offset ``(du, dv)`` of a window at yaw ``psi`` is the world
@@ -69,11 +73,15 @@ class LearnedConfig:
     track_sigma_m: float = 5.0  #: "confident": largest position std-dev at most this, m
     track_margin_m: float = 2.0  #: tracking window radius = 3 sigma + this, m
     min_track_radius_m: float = 4.0  #: smallest tracking window radius, m
+    max_track_radius_m: float = 8.0  #: largest tracking window radius, m (a wider need means "lost")
     fine_half_width_m: float | None = None  #: fine scan half-width around a coarse match; None = G/2
     fine_step_m: float = 1.0  #: fine lattice step (paper: 1 m)
     yaw_range_deg: float = 20.0  #: rotated volumes at +-this (paper: [-20, 20])
     yaw_step_deg: float = 10.0  #: step between the scanned yaws
-    fine_mode: Literal["dense", "chips"] = "dense"  #: how fine scores are computed (module doc)
+    fine_mode: Literal["dense", "chips"] = "chips"  #: how fine scores are computed (module doc)
+    #: where the rotated yaws are scored: "peak" = the 3 x 3 lattice points around the unrotated
+    #: peak (all the outlier test reads; chips mode only), "full" = whole volumes (the paper)
+    rotated_scope: Literal["peak", "full"] = "peak"
     chip_batch: int = 256  #: chips per forward pass in chips mode
     temperature: float | None = None  #: softmax temperature; None = the checkpoint's calibration
     min_coverage: float = 0.10  #: share of BEV pillars with data needed to try a registration
@@ -89,7 +97,7 @@ class LearnedConfig:
             raise ConfigError("LearnedConfig: fine_step_m and yaw_step_deg must be > 0, yaw_range_deg >= 0")
         if self.temperature is not None and not self.temperature > 0:
             raise ConfigError(f"LearnedConfig.temperature: must be > 0, got {self.temperature}")
-        if self.coarse not in ("tracking", "always") or self.fine_mode not in ("dense", "chips"):
+        if self.coarse not in ("tracking", "always") or self.fine_mode not in ("dense", "chips") or self.rotated_scope not in ("peak", "full"):
             raise ConfigError(f"LearnedConfig: coarse in {{tracking, always}}, fine_mode in {{dense, chips}}, got {self.coarse}, {self.fine_mode}")
 
     def yaw_offsets(self) -> np.ndarray:
@@ -206,7 +214,15 @@ class LearnedMatcher:
         du, dv = np.meshgrid(a, a, indexing="ij")
         c, s = np.cos(yaws)[:, None, None], np.sin(yaws)[:, None, None]
         pts = np.stack([center[0] + c * du - s * dv, center[1] + s * du + c * dv], axis=-1)  # (R, U, V, 2)
-        if self.cfg.fine_mode == "chips":
+        if self.cfg.fine_mode == "chips" and self.cfg.rotated_scope == "peak" and len(yaws) > 1:
+            scores = np.full(pts.shape[:3], -np.inf)
+            scores[0] = self._fine_chips(e_g, pts[:1], yaws[:1])[0]
+            iu, iv = np.unravel_index(int(np.argmax(scores[0])), scores[0].shape)
+            us = slice(max(iu - 1, 0), iu + 2)
+            vs = slice(max(iv - 1, 0), iv + 2)
+            near = pts[1:, us, vs]
+            scores[1:, us, vs] = self._fine_chips(e_g, near, yaws[1:])
+        elif self.cfg.fine_mode == "chips":
             scores = self._fine_chips(e_g, pts, yaws)
         else:
             scores = self._fine_dense(e_g, center, yaws, a)
@@ -249,7 +265,7 @@ class LearnedMatcher:
         """The fine windows to scan for this prior, and "tracking" or "coarse"."""
         cfg = self.cfg
         if cfg.coarse == "tracking" and prior_sigma is not None and prior_sigma <= cfg.track_sigma_m:
-            radius = min(self.cell_m / 2, max(cfg.min_track_radius_m, 3.0 * prior_sigma + cfg.track_margin_m))
+            radius = min(cfg.max_track_radius_m, max(cfg.min_track_radius_m, 3.0 * prior_sigma + cfg.track_margin_m))
             return [self.fine_window(e_g, prior_xy, prior_yaw, radius)], "tracking"
         centers, scores = self.coarse(e_g, prior_xy)
         order = np.argsort(-scores)[: cfg.top_k]
