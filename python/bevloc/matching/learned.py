@@ -84,7 +84,9 @@ class LearnedConfig:
     rotated_scope: Literal["peak", "full"] = "peak"
     chip_batch: int = 256  #: chips per forward pass in chips mode
     temperature: float | None = None  #: softmax temperature; None = the checkpoint's calibration
-    min_coverage: float = 0.10  #: share of BEV pillars with data needed to try a registration
+    #: share of BEV pillars with data (any window frame; the lifting samples one depth per feature
+    #: cell, so a frame fills only a few per cent of the 107 x 107 grid) needed to register
+    min_coverage: float = 0.01
     min_yaw_contrast: float = 0.0  #: unrotated peak minus the best rotated score near it
     min_peak_margin: float = 0.01  #: best score minus the best score more than 2 m away
     max_sigma_m: float = 6.0  #: reject when the covariance's largest std-dev exceeds this, m
@@ -114,7 +116,7 @@ class LearnedGround:
     def __init__(self, model, device: str = "cpu") -> None:
         self.model = model
         self.device = device
-        self._frames: deque[tuple[torch.Tensor, np.ndarray, float]] = deque(maxlen=model.cfg.ground.frames)
+        self._frames: deque[tuple[torch.Tensor, np.ndarray, torch.Tensor]] = deque(maxlen=model.cfg.ground.frames)
 
     def __len__(self) -> int:
         return len(self._frames)
@@ -128,11 +130,14 @@ class LearnedGround:
         img = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].to(self.device, torch.float32) / 255.0
         d = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None]
         bev, occ = self.model.ground.frame_bevs(img, d, torch.as_tensor(K)[None], torch.as_tensor(T_base_cam)[None])
-        self._frames.append((bev[0], np.asarray(odom, dtype=np.float64), float(occ[0].float().mean())))
+        self._frames.append((bev[0], np.asarray(odom, dtype=np.float64), occ[0]))
 
     def coverage(self) -> float:
-        """Share of pillars with data in the newest frame."""
-        return self._frames[-1][2] if self._frames else 0.0
+        """Share of pillars with data in any frame of the window (each in its own frame)."""
+        if not self._frames:
+            return 0.0
+        occ = torch.stack([o for _, _, o in self._frames]).any(dim=0)
+        return float(occ.float().mean())
 
     @torch.no_grad()
     def embedding(self) -> torch.Tensor:
