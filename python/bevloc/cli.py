@@ -14,6 +14,7 @@ import sys
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("bevloc.demo", "lift a generated RGB-D frame to a BEV and write pictures of it"),
+    "eval": ("bevloc.eval.cli", "evaluate methods side by side on a `bevloc synth` folder: recall@k, fine RMSE, APE/RPE, NEES (results.json/.md, plots)"),
     "inspect": ("bevloc.io.cli", "list a bag's topics and the camera, extrinsics and topics bevloc reads from it"),
     "localize": ("bevloc.localize.cli", "localize a bag in an aerial map (writes trajectory.tum/.csv/.png, summary.json)"),
     "synth": ("bevloc.synth.cli", "generate a synthetic off-road world: bags, ground truth, aerial map and splits"),

@@ -5,7 +5,8 @@
   flushed line per frame; at the end it is replaced atomically by the smoothed (LM) trajectory and
   the online one is kept as ``trajectory_online.tum``.
 * ``trajectory.csv``: per keyframe the online estimate, its covariance (xx, xy, yy, yaw std) and
-  the registration diagnostics of that frame (if one was tried).
+  the registration diagnostics of that frame (if one was tried), including the matcher's 2-D
+  position covariance ``reg_cov_xx/xy/yy`` (m^2, world frame; before the fusion's sigma floor).
 * ``summary.json`` (atomic): counts, timings, metrics when ground truth or GPS is available.
 """
 
@@ -27,6 +28,7 @@ __all__ = ["TrajectoryWriter", "write_tum", "write_json_atomic", "read_tum"]
 CSV_FIELDS = [
     "stamp", "x", "y", "yaw", "cov_xx", "cov_xy", "cov_yy", "yaw_std", "odom_x", "odom_y", "odom_yaw",
     "reg_tried", "reg_accepted", "reg_status", "reg_x", "reg_y", "reg_yaw", "reg_score", "reg_sigma_max",
+    "reg_cov_xx", "reg_cov_xy", "reg_cov_yy",
 ]
 
 
@@ -81,7 +83,9 @@ class TrajectoryWriter:
         }
         if reg is not None:
             row.update({"reg_x": f"{reg.x:.4f}", "reg_y": f"{reg.y:.4f}", "reg_yaw": f"{reg.yaw:.6f}",
-                        "reg_score": f"{reg.score:.4f}", "reg_sigma_max": f"{reg.extras.get('sigma_max', float('nan')):.3f}"})
+                        "reg_score": f"{reg.score:.4f}", "reg_sigma_max": f"{reg.extras.get('sigma_max', float('nan')):.3f}",
+                        "reg_cov_xx": f"{reg.covariance[0, 0]:.6g}", "reg_cov_xy": f"{reg.covariance[0, 1]:.6g}",
+                        "reg_cov_yy": f"{reg.covariance[1, 1]:.6g}"})
         self._csv.writerow(row)
         self._tum.flush()
         self._csv_file.flush()

@@ -1,4 +1,4 @@
-"""Validation: coarse recall@1/5/10 and the fine position error over a split, model in eval mode.
+"""Validation: coarse recall@1..10 and the fine position error over a split, model in eval mode.
 
 Coarse: each query window's E_G is scored against E_AC of every cell of the map-aligned crop around
 the ground truth (score = E_AC . E_G, the correlation the miner uses); cells mostly off the map
@@ -23,7 +23,7 @@ from ..eval.metrics import coarse_hits, fine_rmse, recall_at_k
 from ..models import BEVLocModel
 from .samples import TrainSamples, batch_to, collate
 
-__all__ = ["ValidationConfig", "validate", "query_indices"]
+__all__ = ["ValidationConfig", "validate", "evaluate_queries", "query_indices"]
 
 
 @dataclass(frozen=True)
@@ -58,8 +58,25 @@ def _offset_grid(cfg: ValidationConfig) -> np.ndarray:
 
 @torch.no_grad()
 def validate(model: BEVLocModel, samples: TrainSamples, cfg: ValidationConfig = ValidationConfig(), device: str = "cpu") -> dict[str, float]:
-    """``{"recall@1", "recall@5", "recall@10", "fine_rmse_m", "queries", "uncovered"}`` over
-    ``samples`` (a validation split). Restores the model's train/eval mode afterwards."""
+    """``{"recall@1", ..., "recall@10", "fine_rmse_m", "queries", "uncovered"}`` over ``samples``
+    (a split): the whole recall@k curve for k = 1..10 as flat float entries. Restores the
+    model's train/eval mode afterwards."""
+    hits, est, gts = evaluate_queries(model, samples, cfg, device)
+    rec = recall_at_k(hits, 10)
+    return {
+        **{f"recall@{k}": rec.recall[k] for k in range(1, 11)},
+        "fine_rmse_m": fine_rmse(est, gts),
+        "queries": float(rec.queries), "uncovered": float(rec.uncovered),
+    }
+
+
+@torch.no_grad()
+def evaluate_queries(
+    model: BEVLocModel, samples: TrainSamples, cfg: ValidationConfig = ValidationConfig(), device: str = "cpu"
+) -> tuple[list[np.ndarray | None], np.ndarray, np.ndarray]:
+    """Per query window (``query_indices`` of ``samples``): the ``coarse_hits`` result (k = 1..10,
+    None when no candidate cell contains the ground truth), and the fine estimate and ground
+    truth (each [Q x 2], m, map CRS). Restores the model's train/eval mode afterwards."""
     was_training = model.training
     model.eval()
     grid = _offset_grid(cfg)
@@ -87,9 +104,4 @@ def validate(model: BEVLocModel, samples: TrainSamples, cfg: ValidationConfig = 
                 gts.append(gt[:2])
     finally:
         model.train(was_training)
-    rec = recall_at_k(hits, 10)
-    return {
-        "recall@1": rec.recall[1], "recall@5": rec.recall[5], "recall@10": rec.recall[10],
-        "fine_rmse_m": fine_rmse(np.asarray(est).reshape(-1, 2), np.asarray(gts).reshape(-1, 2)),
-        "queries": float(rec.queries), "uncovered": float(rec.uncovered),
-    }
+    return hits, np.asarray(est, dtype=np.float64).reshape(-1, 2), np.asarray(gts, dtype=np.float64).reshape(-1, 2)

@@ -1,0 +1,120 @@
+"""Coarse recall@k on a world's test trajectories, for learned checkpoints and the classical baseline.
+
+Queries: at most ``EvalConfig.max_queries`` windows of the model's length, spread evenly over the
+world's test trajectories (``train.validate.query_indices``). For each, the map-aligned crop of
+``cells_per_axis`` x ``cells_per_axis`` cells of side ``S_cell`` (the ground BEV's footprint, as in
+training) is cut *around the ground truth*, as the paper defines the metric; cells mostly off the
+map (valid share < 1/2) are no candidates. Containment rule (``metrics.coarse_hits``): a cell
+contains the ground truth when ``|dx| < S_cell/2`` and ``|dy| < S_cell/2`` from its centre; a
+query with no containing candidate is counted as ``uncovered``, never as a hit.
+
+* Learned: a cell's score is ``E_AC . E_G`` (``train.validate.evaluate_queries``).
+* Classical (the RGB local-map registration baseline): the window's coloured BEV (``LocalBev``, the
+  same frames) is scanned by masked NCC (``dense_scan``) at the ground-truth heading over every
+  offset of the crop at the BEV's cell size; a cell's score is the best NCC over the offsets whose
+  robot position lies inside the cell (the same containment rule). A window whose BEV overlaps
+  nothing scores -inf everywhere and counts as a miss at every k.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..data import BagMapDataset, SampleConfig
+from .config import EvalConfig
+from .data import World
+from .metrics import RecallResult, coarse_hits, recall_at_k
+
+__all__ = ["sample_config", "learned_recall", "classical_recall", "classical_cell_scores"]
+
+
+def sample_config(model_cfg, resolution: float, cells_per_axis: int) -> SampleConfig:
+    """The windows and cells of ``model_cfg`` on a map of ``resolution`` m/px (training's geometry)."""
+    from ..train.run import RunConfig
+
+    return RunConfig(model=model_cfg, cells_per_axis=cells_per_axis).sample_config(resolution)
+
+
+def _dataset(world: World, cache_dir: Path, scfg: SampleConfig) -> BagMapDataset:
+    return BagMapDataset([(t.bag, t.gt) for t in world.trajectories], world.map_tif, cache_dir / world.name, scfg)
+
+
+def learned_recall(model, world: World, cfg: EvalConfig, cache_dir: Path) -> tuple[RecallResult, float]:
+    """(recall@1..k_max, the fine chip error at the true heading in m: ``validate``'s fine RMSE)."""
+    from ..train.samples import TrainSamples
+    from ..train.validate import ValidationConfig, evaluate_queries
+    from .metrics import fine_rmse
+
+    ds = _dataset(world, cache_dir, sample_config(model.cfg, world.resolution, cfg.cells_per_axis))
+    hits, est, gts = evaluate_queries(model, TrainSamples(ds, model.cfg), ValidationConfig(max_queries=cfg.max_queries))
+    hits = [None if h is None else _extend(h, cfg.k_max) for h in hits]
+    return recall_at_k(hits, cfg.k_max), fine_rmse(est, gts)
+
+
+def _extend(h: np.ndarray, k_max: int) -> np.ndarray:
+    """Hits of k = 1..10 extended/truncated to 1..k_max (a hit at k stays a hit at larger k)."""
+    if len(h) >= k_max:
+        return h[:k_max]
+    return np.concatenate([h, np.full(k_max - len(h), bool(h[-1]) if len(h) else False)])
+
+
+def classical_cell_scores(matcher, colour: np.ndarray, weight: np.ndarray, gt_xy: np.ndarray, gt_yaw: float,
+                          centers: np.ndarray, cell_size_m: float) -> np.ndarray:
+    """Per cell [M] the best masked NCC of the BEV (colour (3, n, n), weight (n, n)) at heading
+    ``gt_yaw`` over the offsets inside the cell (centres [M x 2] m, side ``cell_size_m``)."""
+    from ..maps.tiling import extract_chips
+    from ..matching.volume import dense_scan, offset_centres
+
+    res = matcher.cell
+    reach = np.abs(np.asarray(centers) - np.asarray(gt_xy)[None]).max() + cell_size_m / 2 if len(centers) else 0.0
+    target_px = colour.shape[1] + 2 * int(math.ceil(reach / res)) + 1
+    chips = extract_chips(matcher.map, np.asarray(gt_xy, dtype=np.float64)[None], [0.0], target_px, chip_resolution=res)
+    target = np.ascontiguousarray(chips.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
+    mask = chips.valid[0].astype(np.float32)
+    vol = dense_scan(colour, weight, target, mask, np.array([gt_yaw], dtype=np.float64), matcher.scan_cfg)[0]
+    cu, cv = offset_centres(target.shape, colour.shape)
+    xs = gt_xy[0] + (cu + 0.5 - target_px / 2) * res
+    ys = gt_xy[1] + (cv + 0.5 - target_px / 2) * res
+    out = np.full(len(centers), -np.inf)
+    for m, (cx, cy) in enumerate(np.asarray(centers)):
+        iu = np.abs(xs - cx) < cell_size_m / 2
+        iv = np.abs(ys - cy) < cell_size_m / 2
+        block = vol[np.ix_(iu, iv)]
+        if block.size and np.isfinite(block).any():
+            out[m] = float(block[np.isfinite(block)].max())
+    return out
+
+
+def classical_recall(world: World, cfg: EvalConfig, cache_dir: Path, model_cfg) -> RecallResult:
+    """Recall@1..k_max of the classical baseline on the windows and cells of ``model_cfg``."""
+    from dataclasses import replace
+
+    from ..maps import load_map
+    from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
+    from ..train.validate import query_indices
+
+    ds = _dataset(world, cache_dir, sample_config(model_cfg, world.resolution, cfg.cells_per_axis))
+    ccfg = replace(ClassicalConfig(), window_frames=ds.config.window)
+    matcher = ClassicalMatcher(load_map(world.map_tif), ccfg)
+    cell_m = ds.config.cell_size * world.resolution
+    hits: list[np.ndarray | None] = []
+    for k in query_indices(len(ds), cfg.max_queries):
+        s = ds[int(k)]
+        bev = LocalBev(ccfg)
+        T = s["T_base_cam"].numpy()
+        for i in range(len(s["rgb"])):
+            bev.add(s["rgb"][i].numpy(), s["depth"][i].numpy(), s["K"][i].numpy(), T, s["odom"][i].numpy())
+        colour, weight = bev.render()
+        gt = s["gt"][-1].numpy()
+        centers = s["cell_centers"].numpy()
+        scores = classical_cell_scores(matcher, colour, weight, gt[:2], float(gt[2]), centers, cell_m)
+        on_map = s["cells_valid"].numpy().reshape(len(centers), -1).mean(axis=1) >= 0.5
+        scores[~on_map] = -np.inf
+        h = coarse_hits(scores, centers, cell_m, gt[:2], cfg.k_max)
+        if h is not None and not np.isfinite(scores).any():
+            h = np.zeros(cfg.k_max, dtype=bool)  # nothing scored: a miss, not a lucky tie order
+        hits.append(h)
+    return recall_at_k(hits, cfg.k_max)

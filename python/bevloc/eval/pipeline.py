@@ -1,0 +1,145 @@
+"""``evaluate``: every method on every test trajectory in every setting, then the tables and plots.
+
+Layout of ``out``: ``runs/<world>/<trajectory>/<method>/<setting>/`` (``bevloc localize`` outputs,
+reused when complete), ``cache/`` (decoded frames for the recall queries), ``plots/``,
+``results.json`` and ``results.md`` (both atomic). Odometry only is no separate run: it is the
+``odometry`` entry of the runs' metrics (the odometry anchored at the run's first estimate).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .aggregate import check_targets, heldout_loss, registration_stats, trajectory_stats
+from .config import EvalConfig, Method
+from .data import World, read_worlds
+from .runs import ensure_run, read_registrations, run_dir
+
+__all__ = ["evaluate"]
+
+
+def _recall_entry(rec) -> dict:
+    return {"recall": {str(k): v for k, v in rec.recall.items()}, "queries": rec.queries, "uncovered": rec.uncovered}
+
+
+def _world(world: World, methods: list[Method], models: dict, cfg: EvalConfig, out: Path, progress: bool, log) -> dict:
+    from tqdm import tqdm
+
+    from ..fusion import FusionConfig
+    from ..localize.outputs import read_tum
+    from ..models import ModelConfig
+    from .coarse import classical_recall, learned_recall
+
+    floor = FusionConfig().registration_sigma_floor_m
+    runs: dict = {}
+    computed = reused = 0
+    bar = tqdm(world.trajectories, desc=f"eval {world.name}", unit="traj", file=sys.stderr, disable=not progress)
+    for traj in bar:
+        gt = read_tum(traj.gt)
+        per = runs.setdefault(traj.name, {})
+        for method in methods:
+            for setting, mode in cfg.settings.items():
+                bar.set_postfix(method=method.name, setting=setting)
+                d = run_dir(out, world.name, traj.name, method.name, setting)
+                summary, new = ensure_run(d, traj, world.map_tif, method, models.get(method.name), mode, cfg)
+                computed, reused = computed + new, reused + (not new)
+                regs = read_registrations(d / "trajectory.csv", gt)
+                m = summary.get("metrics_vs_ground_truth", {})
+                per.setdefault(method.name, {})[setting] = {
+                    "dir": str(d.relative_to(out)), "mode": summary.get("mode"), "frames": summary.get("frames"),
+                    "metrics": m, "registrations": registration_stats([regs], floor),
+                    "_regs": regs,
+                }
+    bar.close()
+    log(f"{world.name}: {computed} runs computed, {reused} reused")
+    semi = next(iter(cfg.settings))
+    res: dict = {"map": str(world.map_tif), "trajectories": [t.name for t in world.trajectories], "recall": {},
+                 "registration": {}, "registration_by_setting": {}, "trajectory": {}}
+    learned = [m for m in methods if m.learned]
+    for m in learned:
+        rec, chip_rmse = learned_recall(models[m.name], world, cfg, out / "cache")
+        res["recall"][m.name] = {**_recall_entry(rec), "fine_chip_rmse_m": chip_rmse}
+    if any(not m.learned for m in methods):
+        model_cfg = models[learned[0].name].cfg if learned else ModelConfig.small()
+        res["recall"]["classical"] = _recall_entry(classical_recall(world, cfg, out / "cache", model_cfg))
+    for m in methods:
+        by_setting = {s: registration_stats([runs[t][m.name][s]["_regs"] for t in runs], floor) for s in cfg.settings}
+        res["registration_by_setting"][m.name] = by_setting
+        res["registration"][m.name] = by_setting[semi]
+        res["trajectory"][m.name] = {s: trajectory_stats([runs[t][m.name][s]["metrics"]["bevloc"] for t in runs]) for s in cfg.settings}
+        res["trajectory"][m.name + " (online)"] = {
+            s: trajectory_stats([runs[t][m.name][s]["metrics"]["bevloc_online"] for t in runs]) for s in cfg.settings}
+    if methods:
+        ref = methods[0].name
+        res["trajectory"]["odometry"] = {s: trajectory_stats([runs[t][ref][s]["metrics"]["odometry"] for t in runs]) for s in cfg.settings}
+    for per in runs.values():
+        for by_s in per.values():
+            for v in by_s.values():
+                v.pop("_regs")
+    res["runs"] = runs
+    res["modes"] = {m.name: sorted({str(v["mode"]) for per in runs.values() for v in per[m.name].values()}) for m in methods}
+    return res
+
+
+def _mode_notes(results: dict) -> list[str]:
+    """A learned method whose runs did not run the learned localizer is said so, not hidden."""
+    notes = []
+    for wname, w in results["worlds"].items():
+        for m in results["methods"]:
+            modes = w["modes"].get(m["name"], [])
+            if m["checkpoint"] and modes and modes != ["learned"]:
+                notes.append(f"{m['name']} ({wname} world): `localize_bag` ran in mode {', '.join(modes)} with this checkpoint, so its "
+                             "registration and trajectory rows are that mode's numbers; its recall rows are the model's")
+    return notes
+
+
+def evaluate(data_dir: str | Path, out: str | Path, methods: list[Method], cfg: EvalConfig = EvalConfig(),
+             worlds: tuple[str, ...] = ("test", "heldout"), progress: bool = True, log=print, skipped: list[str] = ()) -> dict:
+    """Run the evaluation (module docstring); returns what ``results.json`` holds. ``skipped``:
+    notes on methods left out (e.g. the shipped model is not installed), reported as such."""
+    from ..localize.outputs import write_json_atomic
+    from ..models import BEVLocModel
+    from .plots import plot_all
+    from .report import render_markdown
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    found = read_worlds(data_dir, worlds, cfg.max_trajectories)
+    models = {m.name: BEVLocModel.from_checkpoint(str(m.checkpoint)).eval() for m in methods if m.learned}
+    results: dict = {
+        "data": str(data_dir), "settings": dict(cfg.settings),
+        "methods": [{"name": m.name, "checkpoint": str(m.checkpoint) if m.checkpoint else None} for m in methods],
+        "config": {"k_max": cfg.k_max, "cells_per_axis": cfg.cells_per_axis, "max_queries": cfg.max_queries,
+                   "max_frames": cfg.max_frames, "max_trajectories": cfg.max_trajectories},
+        "worlds": {}, "skipped": list(skipped),
+    }
+    for w in found:
+        results["worlds"][w.name] = _world(w, methods, models, cfg, out, progress, log)
+    results["skipped"] += _mode_notes(results)
+    semi, first = list(cfg.settings)[0], list(cfg.settings)[-1]
+    results["targets"] = {name: check_targets(wr, semi, first) for name, wr in results["worlds"].items()}
+    if "test" in results["worlds"] and "heldout" in results["worlds"]:
+        results["heldout_vs_test"] = heldout_loss(results["worlds"]["test"], results["worlds"]["heldout"], semi, first)
+    results["plots"] = [str(p.relative_to(out)) for p in plot_all(results, found, out)]
+    write_json_atomic(out / "results.json", _finite(results))
+    from .._atomic import write_bytes_atomic
+
+    write_bytes_atomic(out / "results.md", render_markdown(results).encode())
+    return results
+
+
+def _finite(obj):
+    """NaN/inf -> None, so results.json is strict JSON."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
