@@ -11,8 +11,9 @@ query with no containing candidate is counted as ``uncovered``, never as a hit.
 * Learned: a cell's score is ``E_AC . E_G`` (``train.validate.evaluate_queries``).
 * Classical (the RGB local-map registration baseline): the window's coloured BEV (``LocalBev``, the
   same frames) is scanned by masked NCC (``dense_scan``) at the ground-truth heading over every
-  offset of the crop at the BEV's cell size; a cell's score is the best NCC over the offsets whose
-  robot position lies inside the cell (the same containment rule). A window whose BEV overlaps
+  offset of the crop at the BEV's cell size (0.3 m); a cell's score is the best NCC over the
+  offsets whose robot position lies inside the cell (the same half-open containment rule). This
+  search inside the cell is what a registration does; it gives the baseline every chance. A window whose BEV overlaps
   nothing scores -inf everywhere and counts as a miss at every k.
 """
 
@@ -26,7 +27,7 @@ import numpy as np
 from ..data import BagMapDataset, SampleConfig
 from .config import EvalConfig
 from .data import World
-from .metrics import RecallResult, coarse_hits, recall_at_k
+from .metrics import RecallResult, coarse_hits, in_cell, recall_at_k
 
 __all__ = ["sample_config", "learned_recall", "classical_recall", "classical_cell_scores"]
 
@@ -79,10 +80,11 @@ def classical_cell_scores(matcher, colour: np.ndarray, weight: np.ndarray, gt_xy
     xs = gt_xy[0] + (cu + 0.5 - target_px / 2) * res
     ys = gt_xy[1] + (cv + 0.5 - target_px / 2) * res
     out = np.full(len(centers), -np.inf)
-    for m, (cx, cy) in enumerate(np.asarray(centers)):
-        iu = np.abs(xs - cx) < cell_size_m / 2
-        iv = np.abs(ys - cy) < cell_size_m / 2
-        block = vol[np.ix_(iu, iv)]
+    c = np.asarray(centers, dtype=np.float64)
+    in_u = in_cell(np.column_stack([xs, np.zeros_like(xs)]), np.column_stack([c[:, 0], np.zeros(len(c))]), cell_size_m)
+    in_v = in_cell(np.column_stack([np.zeros_like(ys), ys]), np.column_stack([np.zeros(len(c)), c[:, 1]]), cell_size_m)
+    for m in range(len(c)):
+        block = vol[np.ix_(in_u[:, m], in_v[:, m])]
         if block.size and np.isfinite(block).any():
             out[m] = float(block[np.isfinite(block)].max())
     return out

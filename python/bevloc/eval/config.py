@@ -39,21 +39,17 @@ class EvalConfig:
     #: local crop side in coarse cells for recall@k; the paper: S_crop / S_cell = 378 / 32 -> 11
     cells_per_axis: int = 11
     max_queries: int = 200  #: coarse-recall query windows per world, spread evenly over its test trajectories
-    classical_offsets_per_cell: int = 5  #: classical recall: offset grid per cell axis (odd: includes the centre)
     rpe_deltas_m: tuple[float, ...] = (10.0, 100.0)  #: RPE travelled distances, m
     max_frames: int | None = None  #: localize only the first frames of each bag (smoke runs)
     max_trajectories: int | None = None  #: only the first trajectories of each world's test split
-    gt_max_dt_s: float = 0.05  #: a registration needs a ground-truth pose this close to be scored, s
 
     def __post_init__(self) -> None:
         if not self.settings:
             raise ConfigError("EvalConfig.settings: expected at least one setting")
-        for name, mode in self.settings.items():
+        for mode in self.settings.values():
             parse_gps_mode(mode)
         if self.k_max < 1 or self.cells_per_axis < 1 or self.max_queries < 1:
             raise ConfigError(f"EvalConfig: k_max, cells_per_axis and max_queries must be >= 1, got {self.k_max}, {self.cells_per_axis}, {self.max_queries}")
-        if self.classical_offsets_per_cell < 1 or self.classical_offsets_per_cell % 2 == 0:
-            raise ConfigError(f"EvalConfig.classical_offsets_per_cell: expected an odd number >= 1, got {self.classical_offsets_per_cell}")
         for name in ("max_frames", "max_trajectories"):
             v = getattr(self, name)
             if v is not None and v < 1:

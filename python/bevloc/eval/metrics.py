@@ -3,9 +3,10 @@
 * Coarse recall@k: the local crop around the ground truth is cut into cells; a query is a hit at k
   when one of its k best-scored cells *contains* the ground truth, where "contains" means the
   ground-truth position lies inside the cell's square footprint of side ``cell_size`` centred at
-  the cell centre (half-open: ``|dx| < s/2 and |dy| < s/2``; a position on a shared edge belongs
-  to no more than one cell when cells tile without gaps). Queries whose ground truth lies in no
-  cell at all (outside the crop) are counted separately as ``uncovered``, never as hits.
+  the cell centre, half-open: ``-s/2 <= gt - centre < s/2`` on each axis (``in_cell``), so a
+  position on a shared edge belongs to exactly one cell when cells tile without gaps. Queries
+  whose ground truth lies in no candidate cell (outside the crop) are counted separately as
+  ``uncovered``, never as hits.
 * Fine match error: a real root-mean-square of the 2-D position error, in metres.
 * Trajectory error: APE RMSE and RPE over fixed travelled distances with the ``evo`` library.
 * NEES: ``e^T Sigma^-1 e`` for 2-D registrations — mean 2 and 95 % inside chi2(2).ppf(0.95)
@@ -22,6 +23,7 @@ from ..errors import ShapeError
 
 __all__ = [
     "RecallResult",
+    "in_cell",
     "coarse_hits",
     "recall_at_k",
     "fine_rmse",
@@ -41,6 +43,14 @@ class RecallResult:
     uncovered: int  #: queries whose ground truth was in no cell (not counted as hits)
 
 
+def in_cell(points: np.ndarray, centers: np.ndarray, cell_size: float) -> np.ndarray:
+    """[P x N] bool: point p lies in the square cell n (side ``cell_size`` m, centre ``centers[n]``),
+    half-open on each axis: ``-s/2 <= p - c < s/2``. points [P x 2], centers [N x 2], metres."""
+    d = np.asarray(points, dtype=np.float64)[:, None, :] - np.asarray(centers, dtype=np.float64)[None, :, :]
+    h = cell_size / 2
+    return np.all((d >= -h) & (d < h), axis=2)
+
+
 def coarse_hits(scores: np.ndarray, cell_centers: np.ndarray, cell_size: float, gt_xy: np.ndarray, k_max: int = 10) -> np.ndarray | None:
     """For one query: hit[k-1] for k = 1..k_max, or None when no cell contains the ground truth.
 
@@ -50,8 +60,7 @@ def coarse_hits(scores: np.ndarray, cell_centers: np.ndarray, cell_size: float, 
     c = np.asarray(cell_centers, dtype=np.float64)
     if c.ndim != 2 or c.shape != (len(scores), 2):
         raise ShapeError(f"cell_centers: expected shape ({len(scores)}, 2), got {c.shape}")
-    d = np.abs(c - np.asarray(gt_xy, dtype=np.float64)[None])
-    inside = (d[:, 0] < cell_size / 2) & (d[:, 1] < cell_size / 2)
+    inside = in_cell(np.asarray(gt_xy, dtype=np.float64)[None], c, cell_size)[0]
     if not inside.any():
         return None
     order = np.argsort(-scores, kind="stable")

@@ -1,7 +1,8 @@
 """``evaluate``: every method on every test trajectory in every setting, then the tables and plots.
 
 Layout of ``out``: ``runs/<world>/<trajectory>/<method>/<setting>/`` (``bevloc localize`` outputs,
-reused when complete), ``cache/`` (decoded frames for the recall queries), ``plots/``,
+reused when complete), ``recall/<world>/<method>.json`` (reused while the checkpoint, trajectories
+and recall parameters match), ``cache/`` (decoded frames for the recall queries), ``plots/``,
 ``results.json`` and ``results.md`` (both atomic). Odometry only is no separate run: it is the
 ``odometry`` entry of the runs' metrics (the odometry anchored at the run's first estimate).
 """
@@ -24,6 +25,30 @@ __all__ = ["evaluate"]
 
 def _recall_entry(rec) -> dict:
     return {"recall": {str(k): v for k, v in rec.recall.items()}, "queries": rec.queries, "uncovered": rec.uncovered}
+
+
+def _recall_key(m: Method, world: World, cfg: EvalConfig) -> dict:
+    """What a recall result depends on: reused only when all of it matches."""
+    ck = Path(m.checkpoint) if m.checkpoint else None
+    return {"method": m.name, "checkpoint": str(ck) if ck else None, "checkpoint_mtime": ck.stat().st_mtime if ck else None,
+            "trajectories": [t.name for t in world.trajectories], "k_max": cfg.k_max, "cells_per_axis": cfg.cells_per_axis,
+            "max_queries": cfg.max_queries}
+
+
+def _cached(path: Path, key: dict, compute) -> dict:
+    """``compute()``'s result, stored atomically at ``path`` with ``key`` and reused while the key matches."""
+    import json
+
+    from ..localize.outputs import write_json_atomic
+
+    if path.is_file():
+        doc = json.loads(path.read_text())
+        if doc.get("key") == key:
+            return doc["result"]
+    result = compute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, {"key": key, "result": result})
+    return result
 
 
 def _world(world: World, methods: list[Method], models: dict, cfg: EvalConfig, out: Path, progress: bool, log) -> dict:
@@ -61,11 +86,16 @@ def _world(world: World, methods: list[Method], models: dict, cfg: EvalConfig, o
                  "registration": {}, "registration_by_setting": {}, "trajectory": {}}
     learned = [m for m in methods if m.learned]
     for m in learned:
-        rec, chip_rmse = learned_recall(models[m.name], world, cfg, out / "cache")
-        res["recall"][m.name] = {**_recall_entry(rec), "fine_chip_rmse_m": chip_rmse}
+        def compute(m=m) -> dict:
+            rec, chip_rmse = learned_recall(models[m.name], world, cfg, out / "cache")
+            return {**_recall_entry(rec), "fine_chip_rmse_m": chip_rmse}
+
+        res["recall"][m.name] = _cached(out / "recall" / world.name / f"{m.name}.json", _recall_key(m, world, cfg), compute)
     if any(not m.learned for m in methods):
         model_cfg = models[learned[0].name].cfg if learned else ModelConfig.small()
-        res["recall"]["classical"] = _recall_entry(classical_recall(world, cfg, out / "cache", model_cfg))
+        key = {**_recall_key(Method("classical"), world, cfg), "cells_of": str(learned[0].checkpoint) if learned else "ModelConfig.small()"}
+        res["recall"]["classical"] = _cached(out / "recall" / world.name / "classical.json", key,
+                                             lambda: _recall_entry(classical_recall(world, cfg, out / "cache", model_cfg)))
     for m in methods:
         by_setting = {s: registration_stats([runs[t][m.name][s]["_regs"] for t in runs], floor) for s in cfg.settings}
         res["registration_by_setting"][m.name] = by_setting

@@ -1,0 +1,271 @@
+"""``bevloc eval`` and ``benchmarks/run_all.py``: the metric pieces on hand-made inputs, an end-to-end
+evaluation on a tiny world with a random-init small checkpoint, resumability, and the report."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bevloc import _core
+from bevloc.errors import ConfigError
+from bevloc.eval.aggregate import check_targets, registration_stats, trajectory_stats
+from bevloc.eval.config import EvalConfig
+from bevloc.eval.metrics import coarse_hits, in_cell, recall_at_k
+from bevloc.eval.runs import RegistrationSet, gt_at, read_registrations
+
+ROOT = Path(__file__).resolve().parent.parent
+needs_renderer = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="the synthetic-world renderer is not built")
+
+
+# ---- metric pieces -------------------------------------------------------------------------------
+
+def test_containment_is_half_open_so_an_edge_belongs_to_one_cell():
+    centers = np.array([[0.0, 0.0], [10.0, 0.0]])
+    assert in_cell(np.array([[5.0, 0.0]]), centers, 10.0).tolist() == [[False, True]]
+    assert in_cell(np.array([[-5.0, -5.0]]), centers, 10.0).tolist() == [[True, False]]
+    assert in_cell(np.array([[15.0, 0.0]]), centers, 10.0).tolist() == [[False, False]]
+    # the ground truth on the shared edge: a hit only through the cell that owns the edge
+    assert coarse_hits(np.array([1.0, 0.0]), centers, 10.0, np.array([5.0, 0.0]), k_max=2).tolist() == [False, True]
+
+
+def test_recall_curve_counts_uncovered_queries_apart():
+    hits = [np.array([True, True, True]), np.array([False, True, True]), np.array([False, False, False]), None]
+    r = recall_at_k(hits, 3)
+    assert r.recall == {1: pytest.approx(1 / 3), 2: pytest.approx(2 / 3), 3: pytest.approx(2 / 3)}
+    assert (r.queries, r.uncovered) == (4, 1)
+
+
+def test_gt_interpolated_at_stamps_and_outside_the_span_masked():
+    gt = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 10.0, -2.0, 0.0]])
+    xy, inside = gt_at(np.array([0.25, 1.0, 1.5]), gt)
+    assert inside.tolist() == [True, True, False]
+    np.testing.assert_allclose(xy[:2], [[2.5, -0.5], [10.0, -2.0]])
+    assert np.isnan(xy[2]).all()
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    from bevloc.localize.outputs import CSV_FIELDS
+
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+
+
+def test_registrations_read_back_from_a_run_csv(tmp_path):
+    rows = [
+        {"stamp": 0.0, "reg_tried": 0, "reg_accepted": 0},
+        {"stamp": 0.5, "reg_tried": 1, "reg_accepted": 1, "reg_status": "ok", "reg_x": 3.0, "reg_y": 4.0,
+         "reg_cov_xx": 4.0, "reg_cov_xy": 0.0, "reg_cov_yy": 1.0},
+        {"stamp": 0.6, "reg_tried": 1, "reg_accepted": 0, "reg_status": "gated", "reg_x": 99.0, "reg_y": 99.0},
+        {"stamp": 9.0, "reg_tried": 1, "reg_accepted": 1, "reg_status": "ok", "reg_x": 0.0, "reg_y": 0.0},  # after the GT ends
+    ]
+    _write_csv(tmp_path / "trajectory.csv", rows)
+    gt = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]])
+    regs = read_registrations(tmp_path / "trajectory.csv", gt)
+    assert (regs.tried, regs.accepted, len(regs.xy)) == (3, 2, 1)
+    np.testing.assert_allclose(regs.errors, [5.0])
+    stats = registration_stats([regs], floor_m=0.0)
+    assert stats["fine_rmse_m"] == pytest.approx(5.0) and stats["acceptance_rate"] == pytest.approx(2 / 3)
+    assert stats["nees_mean"] == pytest.approx(3.0**2 / 4.0 + 4.0**2 / 1.0)
+
+
+def test_nees_of_registrations_drawn_from_their_covariance_is_consistent():
+    rng = np.random.default_rng(3)
+    n = 4000
+    cov = np.array([[4.0, 1.2], [1.2, 1.0]])
+    gt = rng.uniform(0, 100, (n, 2))
+    est = gt + rng.multivariate_normal([0, 0], cov, n)
+    regs = RegistrationSet(n, n, np.arange(n, dtype=float), est, np.repeat(cov[None], n, axis=0), gt)
+    s = registration_stats([regs], floor_m=1.0)
+    assert s["nees_mean"] == pytest.approx(2.0, abs=0.1) and s["nees_inside_95"] == pytest.approx(0.95, abs=0.01)
+    assert s["nees_fused_mean"] < s["nees_mean"]  # the fusion's floor makes it less confident
+    assert s["fine_rmse_m"] == pytest.approx(math.sqrt(np.mean(np.sum((est - gt) ** 2, axis=1))))
+
+
+def test_ape_pooled_over_trajectories_is_the_rmse_of_all_poses():
+    a = {"ape_rmse": 1.0, "matched_poses": 100, "rpe_10m_rmse": 0.5, "rpe_100m_rmse": math.nan}
+    b = {"ape_rmse": 3.0, "matched_poses": 300, "rpe_10m_rmse": 1.5, "rpe_100m_rmse": 2.0}
+    t = trajectory_stats([a, b])
+    assert t["ape_rmse_m"] == pytest.approx(math.sqrt((100 * 1 + 300 * 9) / 400))
+    assert t["rpe_10m_rmse_m"] == pytest.approx(1.0) and t["rpe_100m_rmse_m"] == pytest.approx(2.0)
+
+
+def test_targets_are_checked_with_their_bounds():
+    world = {
+        "recall": {"classical": {"recall": {"1": 0.1, "10": 0.3}}, "m": {"recall": {"1": 0.35, "10": 0.95}}},
+        "registration": {"m": {"fine_rmse_m": 3.5, "nees_fused_mean": 2.2, "nees_fused_inside_95": 0.8}},
+        "trajectory": {"odometry": {"first": {"ape_rmse_m": 50.0}}, "m": {"first": {"ape_rmse_m": 9.0}}},
+    }
+    t = check_targets(world, "semi", "first")["m"]
+    met = {k: v["met"] for k, v in t.items()}
+    assert met == {"recall@1 / classical recall@1 >= 3": True, "recall@10 >= 0.9": True,
+                   "APE (GPS first only) / odometry APE <= 0.2": True, "fine RMSE <= 3 m": False,
+                   "NEES mean in [1, 4]": True, "NEES share inside the 95 % bound >= 0.9": False}
+    assert t["recall@1 / classical recall@1 >= 3"]["value"] == pytest.approx(3.5)
+
+
+def test_bad_configuration_is_refused(tmp_path):
+    from bevloc.eval.cli import build_methods
+    from bevloc.eval.data import read_worlds
+
+    with pytest.raises(ConfigError, match="gps_mode"):
+        EvalConfig(settings={"x": "sometimes"})
+    with pytest.raises(ConfigError, match="max_frames"):
+        EvalConfig(max_frames=0)
+    with pytest.raises(ConfigError, match="--checkpoint"):
+        build_methods([str(tmp_path / "none.pt")], default_model=False)
+    with pytest.raises(ConfigError, match="nothing to evaluate"):
+        build_methods([], default_model=False, classical=False)
+    with pytest.raises(ConfigError, match="splits.json"):
+        read_worlds(tmp_path)
+
+
+# ---- end to end ----------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory) -> Path:
+    """A tiny world with one test trajectory and a held-out world (12 frames each)."""
+    from bevloc.synth import preset
+    from bevloc.synth.config import SplitConfig
+    from bevloc.synth.pipeline import generate
+
+    cfg = preset("small")
+    cfg = replace(cfg, camera=replace(cfg.camera, width=160, height=120),
+                  splits=SplitConfig(train=1, val=0, test=1, heldout_test=1, frames=12, test_frames=12))
+    out = tmp_path_factory.mktemp("evalworld") / "w"
+    generate(cfg, out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    import torch
+
+    from bevloc.models import BEVLocModel, ModelConfig
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "random.pt"
+    BEVLocModel(ModelConfig.small()).save(str(path))
+    return path
+
+
+@pytest.fixture(scope="module")
+def evaluated(world, checkpoint, tmp_path_factory) -> Path:
+    from bevloc.cli import main
+
+    out = tmp_path_factory.mktemp("eval") / "out"
+    rc = main(["eval", str(world), "--out", str(out), "--checkpoint", str(checkpoint), "--max-frames", "12",
+               "--max-queries", "2", "--quiet"])
+    assert rc == 0
+    return out
+
+
+@needs_renderer
+def test_classical_cell_score_peaks_in_the_cell_of_the_pose(world):
+    from bevloc.maps import load_map
+    from bevloc.maps.tiling import extract_cells, extract_chips
+    from bevloc.matching.classical import ClassicalMatcher
+    from bevloc.eval.coarse import classical_cell_scores
+
+    m = load_map(world / "map.tif")
+    matcher = ClassicalMatcher(m)
+    n = matcher.cfg.grid.shape[0]
+    centre = m.pixel_to_world(np.array([[m.width / 2, m.height / 2]]))[0]
+    pose = centre + np.array([3.1, -2.2])
+    yaw = 0.6
+    chip = extract_chips(m, pose[None], [yaw], n, chip_resolution=matcher.cell)  # the BEV the robot would see
+    colour = np.ascontiguousarray(chip.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
+    weight = np.ones((n, n), np.float32)
+    cell_px = 107
+    cells = extract_cells(m, centre, 3 * cell_px, cell_px)
+    scores = classical_cell_scores(matcher, colour, weight, centre, yaw, cells.centers, cell_px * m.resolution)
+    own = int(np.nonzero(in_cell(pose[None], cells.centers, cell_px * m.resolution)[0])[0][0])
+    assert int(np.argmax(scores)) == own and scores[own] > 0.95
+
+
+@needs_renderer
+def test_eval_end_to_end_writes_every_table(evaluated):
+    res = json.loads((evaluated / "results.json").read_text())
+    assert set(res["worlds"]) == {"test", "heldout"}
+    assert [m["name"] for m in res["methods"]] == ["classical", "ckpt-random"]
+    for w in res["worlds"].values():
+        assert set(w["recall"]) == {"ckpt-random", "classical"}
+        for r in w["recall"].values():
+            assert sorted(int(k) for k in r["recall"]) == list(range(1, 11)) and r["queries"] == 2
+            v = [r["recall"][str(k)] for k in range(1, 11)]
+            assert all(0.0 <= a <= b <= 1.0 for a, b in zip(v, v[1:]))
+        for name in ("classical", "ckpt-random", "odometry"):
+            for s in ("semi_open_loop", "gps_first_only"):
+                assert w["trajectory"][name][s]["ape_rmse_m"] >= 0.0
+        reg = w["registration"]["classical"]
+        assert reg["registrations_tried"] >= reg["registrations_accepted"] >= 0
+        run = w["runs"]["test_00"]["classical"]["semi_open_loop"]
+        assert (evaluated / run["dir"] / "summary.json").is_file() and run["frames"] == 12
+    assert "ckpt-random" in res["targets"]["test"] and "ckpt-random" in res["heldout_vs_test"]
+    assert any("shipped model" in s for s in res["skipped"])  # no default model in a source tree: said so
+    md = (evaluated / "results.md").read_text()
+    for text in ("## test world", "## heldout world", "### Coarse recall", "R@1 (%)", "R@10 (%)", "fine RMSE (m)",
+                 "APE gps_first_only (m)", "RPE/10 m semi_open_loop (m)", "NEES mean", "### Targets"):
+        assert text in md, text
+    for p in res["plots"]:
+        assert (evaluated / p).stat().st_size > 1000, p
+    assert {"plots/recall_test.png", "plots/nees_heldout.png", "plots/trajectory_test_test_00_gps_first_only.png",
+            "plots/error_test_test_00_semi_open_loop.png"} <= set(res["plots"])
+
+
+@needs_renderer
+def test_second_run_reuses_every_run(evaluated, world, checkpoint, capsys):
+    from bevloc.cli import main
+
+    summaries = sorted(evaluated.glob("runs/**/summary.json"))
+    assert len(summaries) == 8  # 2 worlds x 2 methods x 2 settings
+    before = {p: p.stat().st_mtime_ns for p in summaries}
+    rc = main(["eval", str(world), "--out", str(evaluated), "--checkpoint", str(checkpoint), "--max-frames", "12",
+               "--max-queries", "2", "--quiet"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "test: 0 runs computed, 4 reused" in out and "| ckpt-random |" in out
+    assert {p: p.stat().st_mtime_ns for p in summaries} == before
+
+
+# ---- benchmark report ----------------------------------------------------------------------------
+
+def _run_all():
+    spec = importlib.util.spec_from_file_location("run_all", ROOT / "benchmarks" / "run_all.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@needs_renderer
+def test_run_all_quick_renders_benchmarks_and_readme(evaluated, world, checkpoint, tmp_path):
+    mod = _run_all()
+    canned = tmp_path / "bench.jsonl"
+    canned.write_text(json.dumps({"bench": "bench_localize", "command": "python benchmarks/bench_localize.py",
+                                  "result": {"fps_classical": 12.5, "realtime_factor": 1.25}}) + "\n"
+                      + json.dumps({"bench": "bench_scan", "command": "python benchmarks/bench_scan.py", "error": "boom"}) + "\n")
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\n## Results\n\n{mod.START}\nold\n{mod.END}\n\nrest\n")
+    bm = tmp_path / "BENCHMARKS.md"
+    rc = mod.main([str(world), "--quick", "--out", str(evaluated), "--checkpoint", str(checkpoint), "--bench-json", str(canned),
+                   "--readme", str(readme), "--benchmarks-md", str(bm)])
+    assert rc == 0
+    text = bm.read_text()
+    for s in ("## Speed", "### bench_localize", "| fps_classical | 12.5 |", "failed: boom", "cores", "numpy", "torch",
+              "python benchmarks/run_all.py", "### test world", "R@10 (%)", "APE gps_first_only (m)"):
+        assert s in text, s
+    r = readme.read_text()
+    assert "old" not in r and "rest" in r and "12.5 frames/s" in r and "coarse recall@1" in r and "[BENCHMARKS.md]" in r
+    readme.write_text("no markers\n")
+    with pytest.raises(SystemExit, match="markers"):
+        mod.main([str(world), "--quick", "--out", str(evaluated), "--bench-json", str(canned), "--eval-results",
+                  str(evaluated / "results.json"), "--readme", str(readme), "--benchmarks-md", str(bm)])
