@@ -129,9 +129,14 @@ def render_benchmarks(benches: list[dict], results: dict | None, info: dict, com
     if results is None:
         parts.append("not run")
     else:
-        md = render_markdown(results)
+        md = render_markdown(results, plots=False)
         parts.append("\n".join(("#" + ln) if ln.startswith("#") else ln for ln in md.splitlines()[1:]))  # demote headings
-    return "\n".join(parts) + "\n"
+    return _strip_root("\n".join(parts) + "\n")
+
+
+def _strip_root(text: str) -> str:
+    """Paths inside the repository relative to its root: no machine paths in tracked files."""
+    return text.replace(str(ROOT) + os.sep, "").replace(str(ROOT), ".")
 
 
 def headline(benches: list[dict], results: dict | None) -> str:
@@ -142,6 +147,8 @@ def headline(benches: list[dict], results: dict | None) -> str:
         settings = list(results["settings"])
         if w:
             rec, reg, traj = w["recall"], w["registration"], w["trajectory"]
+            lines.append(f"`bevloc eval {results['data']}`, {len(w['trajectories'])} test trajectories"
+                         + (" (the held-out world's tables are in BENCHMARKS.md)" if "heldout" in results["worlds"] else "") + ":")
             for name, r in rec.items():
                 rr = r["recall"]
                 lines.append(f"- {name}: coarse recall@1 {_pct(rr.get('1'))} %, recall@10 {_pct(rr.get('10'))} % "
@@ -157,7 +164,7 @@ def headline(benches: list[dict], results: dict | None) -> str:
         if b["bench"] == "bench_localize" and "result" in b and "fps_classical" in b["result"]:
             lines.append(f"- `bevloc localize` (classical mode): {_fmt(b['result']['fps_classical'])} frames/s")
     lines.append("- all tables, the machine and the command: [BENCHMARKS.md](BENCHMARKS.md)")
-    return "\n".join(lines)
+    return _strip_root("\n".join(lines))
 
 
 def _pct(v) -> str:

@@ -187,9 +187,11 @@ def test_classical_cell_score_peaks_in_the_cell_of_the_pose(world):
     weight = np.ones((n, n), np.float32)
     cell_px = 107
     cells = extract_cells(m, centre, 3 * cell_px, cell_px)
-    scores = classical_cell_scores(matcher, colour, weight, centre, yaw, cells.centers, cell_px * m.resolution)
+    best, at_centre = classical_cell_scores(matcher, colour, weight, centre, yaw, cells.centers, cell_px * m.resolution)
     own = int(np.nonzero(in_cell(pose[None], cells.centers, cell_px * m.resolution)[0])[0][0])
-    assert int(np.argmax(scores)) == own and scores[own] > 0.95
+    assert int(np.argmax(best)) == own and best[own] > 0.95
+    assert best.shape == at_centre.shape == (9,) and np.all(at_centre <= best + 1e-6)
+    assert at_centre[own] < best[own]  # the pose is 3.1 m, -2.2 m off the cell centre
 
 
 @needs_renderer
@@ -198,7 +200,7 @@ def test_eval_end_to_end_writes_every_table(evaluated):
     assert set(res["worlds"]) == {"test", "heldout"}
     assert [m["name"] for m in res["methods"]] == ["classical", "ckpt-random"]
     for w in res["worlds"].values():
-        assert set(w["recall"]) == {"ckpt-random", "classical"}
+        assert set(w["recall"]) == {"ckpt-random", "classical", "classical (cell centre)"}
         for r in w["recall"].values():
             assert sorted(int(k) for k in r["recall"]) == list(range(1, 11)) and r["queries"] == 2
             v = [r["recall"][str(k)] for k in range(1, 11)]
@@ -269,3 +271,20 @@ def test_run_all_quick_renders_benchmarks_and_readme(evaluated, world, checkpoin
     with pytest.raises(SystemExit, match="markers"):
         mod.main([str(world), "--quick", "--out", str(evaluated), "--bench-json", str(canned), "--eval-results",
                   str(evaluated / "results.json"), "--readme", str(readme), "--benchmarks-md", str(bm)])
+
+
+@needs_renderer
+def test_validate_reports_the_whole_recall_curve(world, checkpoint):
+    from bevloc.eval.coarse import _dataset, sample_config
+    from bevloc.eval.data import read_worlds
+    from bevloc.models import BEVLocModel
+    from bevloc.train.samples import TrainSamples
+    from bevloc.train.validate import ValidationConfig, validate
+
+    model = BEVLocModel.from_checkpoint(str(checkpoint))
+    w = read_worlds(world, ("test",))[0]
+    ds = _dataset(w, world / ".cache-eval", sample_config(model.cfg, w.resolution, 3))
+    m = validate(model, TrainSamples(ds, model.cfg), ValidationConfig(max_queries=2, fine_step_m=1.5))
+    curve = [m[f"recall@{k}"] for k in range(1, 11)]
+    assert all(isinstance(v, float) for v in m.values())  # the training log formats every value as a float
+    assert all(0.0 <= a <= b <= 1.0 for a, b in zip(curve, curve[1:])) and curve[-1] == 1.0  # 9 cells: top 10 holds all

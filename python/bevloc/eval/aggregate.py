@@ -77,7 +77,7 @@ def check_targets(world: dict, semi: str, first: str) -> dict:
     classical_r1 = rec.get("classical", {}).get("recall", {}).get("1", math.nan)
     odo = world.get("trajectory", {}).get("odometry", {}).get(first, {}).get("ape_rmse_m", math.nan)
     for name, r in rec.items():
-        if name == "classical":
+        if name.startswith("classical"):
             continue
         fine = world.get("registration", {}).get(name, {})
         ape_first = world.get("trajectory", {}).get(name, {}).get(first, {}).get("ape_rmse_m", math.nan)

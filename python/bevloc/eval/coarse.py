@@ -13,7 +13,9 @@ query with no containing candidate is counted as ``uncovered``, never as a hit.
   same frames) is scanned by masked NCC (``dense_scan``) at the ground-truth heading over every
   offset of the crop at the BEV's cell size (0.3 m); a cell's score is the best NCC over the
   offsets whose robot position lies inside the cell (the same half-open containment rule). This
-  search inside the cell is what a registration does; it gives the baseline every chance. A window whose BEV overlaps
+  search inside the cell is what a registration does. As the crop is centred on the ground
+  truth, the true cell's centre *is* the ground truth, so the search mostly gives the wrong cells
+  more chances; the score at the cell centre alone is reported too (``classical (cell centre)``). A window whose BEV overlaps
   nothing scores -inf everywhere and counts as a miss at every k.
 """
 
@@ -63,9 +65,10 @@ def _extend(h: np.ndarray, k_max: int) -> np.ndarray:
 
 
 def classical_cell_scores(matcher, colour: np.ndarray, weight: np.ndarray, gt_xy: np.ndarray, gt_yaw: float,
-                          centers: np.ndarray, cell_size_m: float) -> np.ndarray:
-    """Per cell [M] the best masked NCC of the BEV (colour (3, n, n), weight (n, n)) at heading
-    ``gt_yaw`` over the offsets inside the cell (centres [M x 2] m, side ``cell_size_m``)."""
+                          centers: np.ndarray, cell_size_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell [M] the masked NCC of the BEV (colour (3, n, n), weight (n, n)) at heading
+    ``gt_yaw``: (the best over the offsets inside the cell, the one at the offset nearest the cell
+    centre); cells: centres [M x 2] m, side ``cell_size_m``; -inf where nothing overlaps enough."""
     from ..maps.tiling import extract_chips
     from ..matching.volume import dense_scan, offset_centres
 
@@ -87,11 +90,13 @@ def classical_cell_scores(matcher, colour: np.ndarray, weight: np.ndarray, gt_xy
         block = vol[np.ix_(in_u[:, m], in_v[:, m])]
         if block.size and np.isfinite(block).any():
             out[m] = float(block[np.isfinite(block)].max())
-    return out
+    centre = vol[np.abs(xs[:, None] - c[None, :, 0]).argmin(axis=0), np.abs(ys[:, None] - c[None, :, 1]).argmin(axis=0)]
+    return out, centre.astype(np.float64)
 
 
-def classical_recall(world: World, cfg: EvalConfig, cache_dir: Path, model_cfg) -> RecallResult:
-    """Recall@1..k_max of the classical baseline on the windows and cells of ``model_cfg``."""
+def classical_recall(world: World, cfg: EvalConfig, cache_dir: Path, model_cfg) -> dict[str, RecallResult]:
+    """Recall@1..k_max of the classical baseline on the windows and cells of ``model_cfg``:
+    ``{"classical": best offset inside each cell, "classical (cell centre)": the NCC at the centre}``."""
     from dataclasses import replace
 
     from ..maps import load_map
@@ -102,7 +107,7 @@ def classical_recall(world: World, cfg: EvalConfig, cache_dir: Path, model_cfg) 
     ccfg = replace(ClassicalConfig(), window_frames=ds.config.window)
     matcher = ClassicalMatcher(load_map(world.map_tif), ccfg)
     cell_m = ds.config.cell_size * world.resolution
-    hits: list[np.ndarray | None] = []
+    hits: dict[str, list[np.ndarray | None]] = {"classical": [], "classical (cell centre)": []}
     for k in query_indices(len(ds), cfg.max_queries):
         s = ds[int(k)]
         bev = LocalBev(ccfg)
@@ -112,11 +117,11 @@ def classical_recall(world: World, cfg: EvalConfig, cache_dir: Path, model_cfg) 
         colour, weight = bev.render()
         gt = s["gt"][-1].numpy()
         centers = s["cell_centers"].numpy()
-        scores = classical_cell_scores(matcher, colour, weight, gt[:2], float(gt[2]), centers, cell_m)
         on_map = s["cells_valid"].numpy().reshape(len(centers), -1).mean(axis=1) >= 0.5
-        scores[~on_map] = -np.inf
-        h = coarse_hits(scores, centers, cell_m, gt[:2], cfg.k_max)
-        if h is not None and not np.isfinite(scores).any():
-            h = np.zeros(cfg.k_max, dtype=bool)  # nothing scored: a miss, not a lucky tie order
-        hits.append(h)
-    return recall_at_k(hits, cfg.k_max)
+        for name, scores in zip(hits, classical_cell_scores(matcher, colour, weight, gt[:2], float(gt[2]), centers, cell_m)):
+            scores[~on_map] = -np.inf
+            h = coarse_hits(scores, centers, cell_m, gt[:2], cfg.k_max)
+            if h is not None and not np.isfinite(scores).any():
+                h = np.zeros(cfg.k_max, dtype=bool)  # nothing scored: a miss, not a lucky tie order
+            hits[name].append(h)
+    return {name: recall_at_k(h, cfg.k_max) for name, h in hits.items()}

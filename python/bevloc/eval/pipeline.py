@@ -94,8 +94,8 @@ def _world(world: World, methods: list[Method], models: dict, cfg: EvalConfig, o
     if any(not m.learned for m in methods):
         model_cfg = models[learned[0].name].cfg if learned else ModelConfig.small()
         key = {**_recall_key(Method("classical"), world, cfg), "cells_of": str(learned[0].checkpoint) if learned else "ModelConfig.small()"}
-        res["recall"]["classical"] = _cached(out / "recall" / world.name / "classical.json", key,
-                                             lambda: _recall_entry(classical_recall(world, cfg, out / "cache", model_cfg)))
+        res["recall"].update(_cached(out / "recall" / world.name / "classical.json", key, lambda: {
+            name: _recall_entry(r) for name, r in classical_recall(world, cfg, out / "cache", model_cfg).items()}))
     for m in methods:
         by_setting = {s: registration_stats([runs[t][m.name][s]["_regs"] for t in runs], floor) for s in cfg.settings}
         res["registration_by_setting"][m.name] = by_setting

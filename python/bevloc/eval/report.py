@@ -29,7 +29,7 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
 def recall_table(world: dict, ks: tuple[str, ...] = ("1", "3", "5", "10")) -> str:
     rows = []
     for name, r in world.get("recall", {}).items():
-        label = "classical (RGB local-map registration)" if name == "classical" else name
+        label = name.replace("classical", "classical RGB registration", 1) if name.startswith("classical") else name
         rows.append([label, *(_pct(r["recall"].get(k)) for k in ks), str(r["queries"]), str(r["uncovered"])])
     return _table(["method", *(f"R@{k} (%)" for k in ks), "queries", "uncovered"], rows)
 
@@ -63,14 +63,18 @@ def _targets(targets: dict) -> str:
     return _table(["method", "target", "value", "bound", "met"], rows) if rows else "(no learned method)"
 
 
-def render_markdown(results: dict) -> str:
+def render_markdown(results: dict, plots: bool = True) -> str:
+    """The whole report; ``plots=False`` leaves out the links to the plot files."""
     settings = list(results["settings"])
     parts = ["# bevloc evaluation", "",
              f"Data: `{results['data']}`; settings: " + ", ".join(f"{k} (`--gps {v}`)" for k, v in results["settings"].items()) + ".",
-             "Recall: the crop of {c} x {c} cells around the ground truth; a cell contains the ground truth when "
-             "|dx| and |dy| from its centre are < S_cell / 2; queries whose ground truth is in no candidate cell are "
-             "`uncovered` (not hits). Fine RMSE: accepted registrations vs the ground truth at their stamp "
-             "({s}). NEES with the covariance the fusion uses (matcher's + sigma floor).".format(
+             "Recall: the map-aligned crop of {c} x {c} cells (side S_cell) around the ground truth; a cell contains "
+             "the ground truth when -S_cell/2 <= gt - centre < S_cell/2 on both axes; queries whose ground truth is in no "
+             "candidate cell are `uncovered` (not hits). Classical recall: best masked NCC of the window's coloured BEV "
+             "over the offsets inside each cell at the true heading. Fine RMSE: accepted registrations vs the ground "
+             "truth interpolated at their stamp ({s}). NEES: with the covariance the fusion uses (matcher's + its sigma "
+             "floor); 2 and 95 % inside 5.991 when consistent. Trajectory error: evo APE RMSE and RPE RMSE per 10 m / "
+             "100 m of the smoothed trajectory; `(online)` rows are the causal iSAM2 estimates.".format(
                  c=results["config"]["cells_per_axis"], s=settings[0]), ""]
     for name, w in results["worlds"].items():
         parts += [f"## {name} world ({len(w['trajectories'])} trajectories)", "", "### Coarse recall", "",
@@ -85,6 +89,6 @@ def render_markdown(results: dict) -> str:
         parts.append("")
     if results.get("skipped"):
         parts += ["## Not evaluated", ""] + [f"- {s}" for s in results["skipped"]] + [""]
-    if results.get("plots"):
+    if plots and results.get("plots"):
         parts += ["## Plots", ""] + [f"- [{p}]({p})" for p in results["plots"]] + [""]
     return "\n".join(parts)
