@@ -288,3 +288,30 @@ def test_validate_reports_the_whole_recall_curve(world, checkpoint):
     curve = [m[f"recall@{k}"] for k in range(1, 11)]
     assert all(isinstance(v, float) for v in m.values())  # the training log formats every value as a float
     assert all(0.0 <= a <= b <= 1.0 for a, b in zip(curve, curve[1:])) and curve[-1] == 1.0  # 9 cells: top 10 holds all
+
+
+@needs_renderer
+def test_a_failed_run_is_reported_and_left_out(evaluated, world, checkpoint, tmp_path, monkeypatch):
+    import shutil
+
+    from bevloc.errors import BevlocError
+    from bevloc.eval import pipeline
+    from bevloc.eval.cli import build_methods
+
+    out = tmp_path / "out"
+    shutil.copytree(evaluated, out)
+    real = pipeline.ensure_run
+
+    def flaky(out_dir, traj, map_tif, method, model, gps_mode, cfg):
+        if method.name == "classical" and gps_mode == "first":
+            raise BevlocError("no pose could be estimated")
+        return real(out_dir, traj, map_tif, method, model, gps_mode, cfg)
+
+    monkeypatch.setattr(pipeline, "ensure_run", flaky)
+    methods, _ = build_methods([str(checkpoint)], default_model=False)
+    res = pipeline.evaluate(world, out, methods, EvalConfig(max_frames=12, max_queries=2), ("test",), progress=False, log=lambda s: None)
+    w = res["worlds"]["test"]
+    assert w["failed_runs"] == ["test_00/classical/gps_first_only: no pose could be estimated"]
+    assert w["trajectory"]["classical"]["gps_first_only"] == {}  # nothing to pool
+    assert w["trajectory"]["odometry"]["gps_first_only"]["ape_rmse_m"] >= 0  # taken from the checkpoint's run
+    assert "## Failed runs" in (out / "results.md").read_text()

@@ -15,7 +15,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="an extra BEVLoc checkpoint to compare (repeatable); the shipped model is always included when installed")
     p.add_argument("--no-default-model", action="store_true", help="leave out the shipped model")
     p.add_argument("--no-classical", action="store_true", help="leave out the classical RGB registration baseline")
-    p.add_argument("--splits", default="test,heldout", help="worlds to evaluate: test (the main world's test split), heldout (default: both)")
+    p.add_argument("--splits", default=None,
+                   help="worlds to evaluate, comma-separated: test (the main world's test split), heldout (default: those the folder has)")
     p.add_argument("--max-frames", type=int, help="localize only the first N frames of each bag (smoke runs)")
     p.add_argument("--max-trajectories", type=int, help="only the first N test trajectories of each world")
     p.add_argument("--max-queries", type=int, help="coarse-recall query windows per world (default 200)")
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     over = {k: v for k, v in {"max_frames": args.max_frames, "max_trajectories": args.max_trajectories,
                               "max_queries": args.max_queries, "cells_per_axis": args.cells_per_axis}.items() if v is not None}
     cfg = dataclasses.replace(EvalConfig(), **over)
-    worlds = tuple(s.strip() for s in args.splits.split(",") if s.strip())
+    worlds = tuple(s.strip() for s in args.splits.split(",") if s.strip()) if args.splits else None
     for n in notes:
         print(f"note: left out {n}")
     res = evaluate(args.data, args.out, methods, cfg, worlds, progress=not args.quiet, skipped=notes)

@@ -32,14 +32,17 @@ class World:
     trajectories: tuple[Trajectory, ...]  #: the test split, in ``splits.json`` order
 
 
-def read_worlds(root: str | Path, names: tuple[str, ...] = ("test", "heldout"), max_trajectories: int | None = None) -> list[World]:
+def read_worlds(root: str | Path, names: tuple[str, ...] | None = None, max_trajectories: int | None = None) -> list[World]:
     """The worlds named (``test``: the main world's test split, ``heldout``: the held-out world)
-    of the ``bevloc synth`` folder ``root``; a named world the folder lacks raises ConfigError."""
+    of the ``bevloc synth`` folder ``root``, default every one it has; a named world the folder
+    lacks raises ConfigError."""
     root = Path(root)
     if not (root / "splits.json").is_file():
         raise ConfigError(f"DATA_DIR: {root} has no splits.json (make one with `bevloc synth`)")
     doc = json.loads((root / "splits.json").read_text())
     by_name = {v: k for k, v in WORLDS.items()}
+    if names is None:
+        names = tuple(n for n, k in by_name.items() if k in doc)
     out = []
     for name in names:
         if name not in by_name:

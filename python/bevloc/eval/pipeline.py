@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import BevlocError
 from .aggregate import check_targets, heldout_loss, registration_stats, trajectory_stats
 from .config import EvalConfig, Method
 from .data import World, read_worlds
@@ -70,7 +71,12 @@ def _world(world: World, methods: list[Method], models: dict, cfg: EvalConfig, o
             for setting, mode in cfg.settings.items():
                 bar.set_postfix(method=method.name, setting=setting)
                 d = run_dir(out, world.name, traj.name, method.name, setting)
-                summary, new = ensure_run(d, traj, world.map_tif, method, models.get(method.name), mode, cfg)
+                try:
+                    summary, new = ensure_run(d, traj, world.map_tif, method, models.get(method.name), mode, cfg)
+                except BevlocError as e:  # one failed run is reported, the others still count
+                    log(f"{world.name}/{traj.name}/{method.name}/{setting}: failed: {e}")
+                    per.setdefault(method.name, {})[setting] = {"dir": str(d.relative_to(out)), "error": str(e)}
+                    continue
                 computed, reused = computed + new, reused + (not new)
                 regs = read_registrations(d / "trajectory.csv", gt)
                 m = summary.get("metrics_vs_ground_truth", {})
@@ -96,22 +102,29 @@ def _world(world: World, methods: list[Method], models: dict, cfg: EvalConfig, o
         key = {**_recall_key(Method("classical"), world, cfg), "cells_of": str(learned[0].checkpoint) if learned else "ModelConfig.small()"}
         res["recall"].update(_cached(out / "recall" / world.name / "classical.json", key, lambda: {
             name: _recall_entry(r) for name, r in classical_recall(world, cfg, out / "cache", model_cfg).items()}))
+    def done(name: str, s: str) -> list[dict]:
+        return [runs[t][name][s] for t in runs if "error" not in runs[t][name][s]]
+
     for m in methods:
-        by_setting = {s: registration_stats([runs[t][m.name][s]["_regs"] for t in runs], floor) for s in cfg.settings}
+        by_setting = {s: registration_stats([r["_regs"] for r in done(m.name, s)], floor) for s in cfg.settings}
         res["registration_by_setting"][m.name] = by_setting
         res["registration"][m.name] = by_setting[semi]
-        res["trajectory"][m.name] = {s: trajectory_stats([runs[t][m.name][s]["metrics"]["bevloc"] for t in runs]) for s in cfg.settings}
+        res["trajectory"][m.name] = {s: trajectory_stats([r["metrics"]["bevloc"] for r in done(m.name, s)]) for s in cfg.settings}
         res["trajectory"][m.name + " (online)"] = {
-            s: trajectory_stats([runs[t][m.name][s]["metrics"]["bevloc_online"] for t in runs]) for s in cfg.settings}
-    if methods:
-        ref = methods[0].name
-        res["trajectory"]["odometry"] = {s: trajectory_stats([runs[t][ref][s]["metrics"]["odometry"] for t in runs]) for s in cfg.settings}
+            s: trajectory_stats([r["metrics"]["bevloc_online"] for r in done(m.name, s)]) for s in cfg.settings}
+    # odometry only: each trajectory's odometry entry from the first method whose run finished
+    res["trajectory"]["odometry"] = {s: trajectory_stats([
+        next(per[m.name][s]["metrics"]["odometry"] for m in methods if "error" not in per[m.name][s])
+        for per in runs.values() if any("error" not in per[m.name][s] for m in methods)]) for s in cfg.settings}
+    res["failed_runs"] = [f"{t}/{name}/{s}: {v['error']}" for t, per in runs.items() for name, by_s in per.items()
+                          for s, v in by_s.items() if "error" in v]
     for per in runs.values():
         for by_s in per.values():
             for v in by_s.values():
-                v.pop("_regs")
+                v.pop("_regs", None)
     res["runs"] = runs
-    res["modes"] = {m.name: sorted({str(v["mode"]) for per in runs.values() for v in per[m.name].values()}) for m in methods}
+    res["modes"] = {m.name: sorted({str(v["mode"]) for per in runs.values() for v in per[m.name].values() if "mode" in v})
+                    for m in methods}
     return res
 
 
@@ -128,8 +141,9 @@ def _mode_notes(results: dict) -> list[str]:
 
 
 def evaluate(data_dir: str | Path, out: str | Path, methods: list[Method], cfg: EvalConfig = EvalConfig(),
-             worlds: tuple[str, ...] = ("test", "heldout"), progress: bool = True, log=print, skipped: list[str] = ()) -> dict:
-    """Run the evaluation (module docstring); returns what ``results.json`` holds. ``skipped``:
+             worlds: tuple[str, ...] | None = None, progress: bool = True, log=print, skipped: list[str] = ()) -> dict:
+    """Run the evaluation (module docstring); returns what ``results.json`` holds. ``worlds``:
+    ``test`` and/or ``heldout`` (default: those the folder has). ``skipped``:
     notes on methods left out (e.g. the shipped model is not installed), reported as such."""
     from ..localize.outputs import write_json_atomic
     from ..models import BEVLocModel

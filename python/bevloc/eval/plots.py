@@ -40,7 +40,7 @@ def plot_recall(path: Path, recall: dict, title: str) -> Path:
     for name, r in recall.items():
         ks = sorted(int(k) for k in r["recall"])
         ax.plot(ks, [100 * (r["recall"][str(k)] or 0.0) for k in ks], marker="o", label=name)
-    ax.set(xlabel="k", ylabel="recall@k (%)", ylim=(0, 100), title=title)
+    ax.set(xlabel="k", ylabel="recall@k (%)", ylim=(-3, 103), title=title)
     ax.grid(alpha=0.3)
     ax.legend()
     return _save(fig, path)
@@ -110,7 +110,8 @@ def plot_all(results: dict, worlds: list[World], out: Path) -> list[Path]:
             paths.append(plot_recall(pdir / f"recall_{w.name}.png", wr["recall"], f"coarse recall@k, {w.name} world"))
         nees = {}
         for m in methods:
-            sets = [read_registrations(run_dir(out, w.name, t.name, m, settings[0]) / "trajectory.csv", read_tum(t.gt)) for t in w.trajectories]
+            sets = [read_registrations(run_dir(out, w.name, t.name, m, settings[0]) / "trajectory.csv", read_tum(t.gt))
+                    for t in w.trajectories if "error" not in wr["runs"][t.name][m][settings[0]]]
             nees[m] = nees_values(sets, FusionConfig().registration_sigma_floor_m)
         if methods:
             paths.append(plot_nees_calibration(pdir / f"nees_{w.name}.png", nees, f"registration NEES, {w.name} world ({settings[0]})"))
@@ -120,10 +121,12 @@ def plot_all(results: dict, worlds: list[World], out: Path) -> list[Path]:
             for s in settings:
                 tracks = {"ground truth": gt[:, 1:3]}
                 errs = {}
-                for i, m in enumerate(methods):
+                for m in methods:
+                    if "error" in wr["runs"][t.name][m][s]:
+                        continue
                     d = run_dir(out, w.name, t.name, m, s)
                     est = read_tum(d / "trajectory.tum")
-                    if i == 0:
+                    if "odometry" not in tracks:
                         to, xo = _odometry_track(d / "trajectory.csv")
                         tracks["odometry"] = xo
                         g, ok = gt_at(to, gt)
@@ -131,6 +134,8 @@ def plot_all(results: dict, worlds: list[World], out: Path) -> list[Path]:
                     tracks[m] = est[:, 1:3]
                     g, ok = gt_at(est[:, 0], gt)
                     errs[m] = (est[ok, 0], np.hypot(*(est[ok, 1:3] - g[ok]).T))
+                if len(tracks) == 1:
+                    continue  # every run of this trajectory and setting failed
                 paths.append(plot_trajectory(pdir / f"trajectory_{w.name}_{t.name}_{s}.png", amap, tracks))
                 paths.append(plot_errors(pdir / f"error_{w.name}_{t.name}_{s}.png", errs, f"{w.name}/{t.name}, {s}"))
     return paths

@@ -87,6 +87,9 @@ def render_markdown(results: dict, plots: bool = True) -> str:
         for method, d in results["heldout_vs_test"].items():
             parts.append(f"- {method}: " + "; ".join(f"{k} {_num(v, '.3f')}" for k, v in d.items()))
         parts.append("")
+    failed = [f"{name}/{f}" for name, w in results["worlds"].items() for f in w.get("failed_runs", [])]
+    if failed:
+        parts += ["## Failed runs (left out of the tables; rerun to retry)", ""] + [f"- {f}" for f in failed] + [""]
     if results.get("skipped"):
         parts += ["## Not evaluated", ""] + [f"- {s}" for s in results["skipped"]] + [""]
     if plots and results.get("plots"):
