@@ -66,12 +66,16 @@ def run(args: argparse.Namespace) -> int:
                               "max_queries": args.max_queries, "cells_per_axis": args.cells_per_axis}.items() if v is not None}
     cfg = dataclasses.replace(EvalConfig(), **over)
     worlds = tuple(s.strip() for s in args.splits.split(",") if s.strip()) if args.splits else None
-    for n in notes:
-        print(f"note: left out {n}")
     res = evaluate(args.data, args.out, methods, cfg, worlds, progress=not args.quiet, skipped=notes)
     settings = list(res["settings"])
     for name, w in res["worlds"].items():
         print(f"\n== {name} world: coarse recall (%) ==\n{recall_table(w)}")
         print(f"\n== {name} world: fine match and trajectory error ==\n{error_table(w, settings)}")
+    for name, by_method in res.get("targets", {}).items():
+        for method, t in by_method.items():
+            missed = [k for k, v in t.items() if not v["met"]]
+            print(f"targets ({name} world, {method}): {len(t) - len(missed)} of {len(t)} met" + (f"; missed: {', '.join(missed)}" if missed else ""))
+    for note in res.get("skipped", []):
+        print(f"note: {note}")
     print(f"\nwrote {Path(args.out) / 'results.json'}, {Path(args.out) / 'results.md'} and {len(res['plots'])} plots")
     return 0
