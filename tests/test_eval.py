@@ -239,6 +239,23 @@ def test_second_run_reuses_every_run(evaluated, world, checkpoint, capsys):
     assert {p: p.stat().st_mtime_ns for p in summaries} == before
 
 
+@needs_renderer
+def test_a_run_made_with_other_settings_is_not_reused(evaluated, world, checkpoint, tmp_path):
+    import shutil
+
+    from bevloc.eval.config import Method
+    from bevloc.eval.data import read_worlds
+    from bevloc.eval.runs import ensure_run, run_dir
+
+    w = read_worlds(world, ("test",))[0]
+    d = tmp_path / "run"
+    shutil.copytree(run_dir(evaluated, "test", "test_00", "classical", "gps_first_only"), d)
+    summary, new = ensure_run(d, w.trajectories[0], w.map_tif, Method("classical"), None, "first", EvalConfig(max_frames=12))
+    assert not new and summary["frames"] == 12
+    summary, new = ensure_run(d, w.trajectories[0], w.map_tif, Method("classical"), None, "first", EvalConfig(max_frames=6))
+    assert new and summary["frames"] == 6
+
+
 # ---- benchmark report ----------------------------------------------------------------------------
 
 def _run_all():

@@ -2,7 +2,8 @@
 
 A run is ``localize_bag`` into ``<out>/runs/<world>/<trajectory>/<method>/<setting>/``; a folder
 whose ``summary.json`` exists is complete (``localize_bag`` writes it last, atomically) and is
-reused, so an interrupted evaluation loses nothing it finished.
+reused while its ``eval_key.json`` (bag, checkpoint and its mtime, GPS mode, ``max_frames``)
+matches, so an interrupted evaluation loses nothing it finished and a changed one reruns.
 
 Registrations are read back from the run's ``trajectory.csv`` (one row per keyframe; see
 ``localize.outputs``): every tried registration counts for the acceptance rate; the accepted ones
@@ -24,25 +25,39 @@ import numpy as np
 from .config import EvalConfig, Method
 from .data import Trajectory
 
-__all__ = ["RegistrationSet", "run_dir", "ensure_run", "read_registrations", "gt_at"]
+__all__ = ["RegistrationSet", "run_dir", "run_key", "ensure_run", "read_registrations", "gt_at"]
 
 
 def run_dir(out: Path, world: str, traj: str, method: str, setting: str) -> Path:
     return Path(out) / "runs" / world / traj / method / setting
 
 
+def run_key(traj: Trajectory, method: Method, gps_mode: str, cfg: EvalConfig) -> dict:
+    """What a run depends on beyond the code: a complete run is reused only while this matches."""
+    ck = Path(method.checkpoint) if method.checkpoint else None
+    return {"bag": str(traj.bag), "gt": str(traj.gt), "method": method.name, "checkpoint": str(ck) if ck else None,
+            "checkpoint_mtime": ck.stat().st_mtime if ck else None, "gps_mode": gps_mode, "max_frames": cfg.max_frames}
+
+
 def ensure_run(out_dir: Path, traj: Trajectory, map_tif: Path, method: Method, model, gps_mode: str, cfg: EvalConfig) -> tuple[dict, bool]:
-    """(the run's summary, whether it was computed now): reuses a complete run folder."""
-    done = out_dir / "summary.json"
-    if done.is_file():
+    """(the run's summary, whether it was computed now): reuses a complete run folder
+    (``summary.json`` written) whose ``eval_key.json`` matches ``run_key``; else runs it again."""
+    from ..localize.outputs import write_json_atomic
+
+    done, key_file = out_dir / "summary.json", out_dir / "eval_key.json"
+    key = run_key(traj, method, gps_mode, cfg)
+    if done.is_file() and key_file.is_file() and json.loads(key_file.read_text()) == key:
         return json.loads(done.read_text()), False
     from ..fusion import FusionConfig
     from ..localize.localizer import LocalizerConfig
     from ..localize.run import localize_bag
 
+    key_file.unlink(missing_ok=True)
+    done.unlink(missing_ok=True)
     lcfg = LocalizerConfig(fusion=dataclasses.replace(FusionConfig(), gps_mode=gps_mode))
     summary = localize_bag(traj.bag, map_tif, out_dir, lcfg, model=model if method.learned else None, gt=traj.gt,
                            max_frames=cfg.max_frames, volumes=1, progress=False)
+    write_json_atomic(key_file, key)
     return summary, True
 
 
