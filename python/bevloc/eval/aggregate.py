@@ -111,7 +111,10 @@ def heldout_loss(test: dict, held: dict, semi: str, first: str) -> dict:
         if rt is None:
             continue
         d = {f"recall@{k} held-out - test": r["recall"].get(k, math.nan) - rt["recall"].get(k, math.nan) for k in ("1", "10")}
-        ft, fh = test.get("registration", {}).get(name, {}), held.get("registration", {}).get(name, {})
+        if name not in test.get("registration", {}) or name not in held.get("registration", {}):
+            out[name] = d  # a recall-only row (no localization runs)
+            continue
+        ft, fh = test["registration"][name], held["registration"][name]
         d["fine RMSE held-out / test"] = _ratio(fh.get("fine_rmse_m", math.nan), ft.get("fine_rmse_m", math.nan))
         for s in (semi, first):
             a_t = test.get("trajectory", {}).get(name, {}).get(s, {}).get("ape_rmse_m", math.nan)
