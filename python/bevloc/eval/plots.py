@@ -24,6 +24,17 @@ def _plt():
     return plt
 
 
+#: method colours (odometry keeps the localize plots' orange, the ground truth white)
+METHOD_COLOURS = ["tab:red", "tab:blue", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:cyan", "tab:olive"]
+
+
+def _method_cycle():
+    import matplotlib
+    from cycler import cycler
+
+    return matplotlib.rc_context({"axes.prop_cycle": cycler(color=METHOD_COLOURS)})
+
+
 def _save(fig, path: Path) -> Path:
     from .._atomic import atomic_path
 
@@ -72,9 +83,11 @@ def plot_nees_calibration(path: Path, nees_by_method: dict[str, np.ndarray], tit
 def plot_errors(path: Path, errors: dict[str, tuple[np.ndarray, np.ndarray]], title: str) -> Path:
     """errors: {label: (t [N] s, position error [N] m)} -> error over time."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    with _method_cycle():
+        fig, ax = plt.subplots(figsize=(7, 3.5))
     for name, (t, e) in errors.items():
-        ax.plot(t - t[0] if len(t) else t, e, label=name, lw=1.2)
+        kw = {"color": "orange"} if name == "odometry" else {}
+        ax.plot(t - t[0] if len(t) else t, e, label=name, lw=1.2, **kw)
     ax.set(xlabel="time since start (s)", ylabel="position error (m)", title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -136,6 +149,7 @@ def plot_all(results: dict, worlds: list[World], out: Path) -> list[Path]:
                     errs[m] = (est[ok, 0], np.hypot(*(est[ok, 1:3] - g[ok]).T))
                 if len(tracks) == 1:
                     continue  # every run of this trajectory and setting failed
-                paths.append(plot_trajectory(pdir / f"trajectory_{w.name}_{t.name}_{s}.png", amap, tracks))
+                with _method_cycle():
+                    paths.append(plot_trajectory(pdir / f"trajectory_{w.name}_{t.name}_{s}.png", amap, tracks))
                 paths.append(plot_errors(pdir / f"error_{w.name}_{t.name}_{s}.png", errs, f"{w.name}/{t.name}, {s}"))
     return paths
