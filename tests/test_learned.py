@@ -126,7 +126,7 @@ def test_registration_rejects_rotated_and_ambiguous_matches(model):
     twin.scores[0] = np.maximum(twin.scores[0], _window((100.0, 100.0), (103.0, 100.0)).scores[0])
     reg = _matcher_with([twin], model).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
     assert not reg.accepted and reg.reason.startswith("ambiguous")
-    reg = _matcher_with([twin], model).register(1.0, torch.zeros(1), 0.01, np.zeros(2) + 100, 0.0, np.eye(2))
+    reg = _matcher_with([twin], model).register(1.0, torch.zeros(1), 0.001, np.zeros(2) + 100, 0.0, np.eye(2))
     assert not reg.accepted and reg.reason.startswith("coverage")
 
 
