@@ -101,8 +101,9 @@ class Localizer:
         odom, odom_cov, inc_cov, fallback = self._timed("odometry", self._odometry, frame)
         key = self._timed("graph", self.graph.add_frame, frame.stamp, odom, odom_covariance=odom_cov, gps=frame.gps,
                           increment_covariance=inc_cov)
-        self._timed("colour_bev", self.bev.add, frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
-        if self.ground is not None:
+        if self.ground is None:
+            self._timed("colour_bev", self.bev.add, frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
+        else:
             self._timed("ground_frame", self.ground.add, frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
         if key is None:
             return StepResult(None, None, None, odom, fallback)
@@ -131,6 +132,21 @@ class Localizer:
                 reg = self._timed("register", self.matcher.register, frame.stamp, colour, weight, xy, prior.yaw, radius, yaw_range)
             status = self.graph.add_registration(reg).reason
         return StepResult(self.graph.estimate(), reg, status, odom, fallback)
+
+    def save_volume_picture(self, path, title: str) -> None:
+        """A picture of the latest registration's correlation volume (and what was matched)."""
+        from .plots import plot_fine_volume, plot_volume
+
+        if isinstance(self.matcher, LearnedMatcher):
+            w = self.matcher.last_window
+            if w is None:
+                return
+            chip = self.matcher._chips(w.center[None], w.yaws[:1], self.matcher.geometry.size_px)[0].cpu().numpy()
+            half = (w.scores.shape[1] - 1) / 2 * self.matcher.cfg.fine_step_m
+            plot_fine_volume(path, chip, w.scores[0], half, title)
+        elif self.matcher.last_volume is not None and len(self.bev):
+            colour, weight = self.bev.render()
+            plot_volume(path, colour, weight, self.matcher.last_volume, title)
 
     def _rejected(self, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
         return Registration(float(stamp), float(xy[0]), float(xy[1]), float(yaw), np.eye(2) * 1e6, None, float("-inf"), False, reason)

@@ -78,3 +78,29 @@ def plot_volume(path: Path, colour: np.ndarray, weight: np.ndarray, scores: np.n
     out = _save(fig, Path(path))
     plt.close(fig)
     return out
+
+
+def plot_fine_volume(path: Path, chip: np.ndarray, scores: np.ndarray, half_width_m: float, title: str) -> Path:
+    """Learned mode: the robot-aligned aerial chip at the registration (forward up; (3, S, S) in
+    [0, 1], BEV layout) and the unrotated fine volume ``scores`` (U forward, V left) around it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.5))
+    # BEV layout (axis 1 forward, axis 2 left) -> image rows = reversed forward, cols = reversed left
+    axes[0].imshow(np.clip(chip.transpose(1, 2, 0), 0, 1)[::-1, ::-1], interpolation="nearest")
+    axes[0].set_title("aerial chip at the estimate (forward up)")
+    vol = np.where(np.isfinite(scores), scores, np.nan)
+    h = half_width_m
+    im = axes[1].imshow(vol[::-1, ::-1], cmap="viridis", interpolation="nearest", extent=(h, -h, -h, h))
+    axes[1].set_xlabel("left (m)")
+    axes[1].set_ylabel("forward (m)")
+    axes[1].set_title("E_AF . E_G at yaw 0 (forward up)")
+    fig.colorbar(im, ax=axes[1], fraction=0.046)
+    fig.suptitle(title)
+    fig.tight_layout()
+    out = _save(fig, Path(path))
+    plt.close(fig)
+    return out

@@ -75,7 +75,7 @@ def localize_bag(
     from ..maps import load_map
     from .localizer import Localizer, LocalizerConfig
     from .outputs import TrajectoryWriter, read_tum, write_json_atomic, write_tum
-    from .plots import plot_trajectory, plot_volume
+    from .plots import plot_trajectory
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -116,9 +116,7 @@ def localize_bag(
             if r.registration is not None and volumes > 0 and loc.last_volume is not None:
                 k = len(loc.graph.registrations)
                 if k % 25 == 1 and len(list((out / "volumes").glob("*.png"))) < volumes:
-                    colour, weight = loc.bev.render()
-                    plot_volume(out / "volumes" / f"reg_{k:05d}.png", colour, weight, loc.last_volume,
-                                f"t = {e.stamp:.1f} s: {r.registration_status}")
+                    loc.save_volume_picture(out / "volumes" / f"reg_{k:05d}.png", f"t = {e.stamp:.1f} s: {r.registration_status}")
             bar.set_postfix(fps=f"{n / max(1e-9, time.time() - t0):.1f}", reg=len(reg_xy))
     finally:
         bar.close()

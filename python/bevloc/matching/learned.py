@@ -175,7 +175,8 @@ class LearnedMatcher:
         self.cell_m = max(g.shape[0] * g.voxel_size[0], g.shape[1] * g.voxel_size[1])
         self.cell_px = max(1, round(self.cell_m / aerial_map.resolution))
         self.scale = 1.0 / 255.0 if aerial_map.image.dtype == np.uint8 else 1.0
-        self.last_volume: np.ndarray | None = None  #: theta = 0 scores of the best window, for pictures
+        self.last_volume: np.ndarray | None = None  #: (R, U, V) scores of the best window, for pictures
+        self.last_window: FineWindow | None = None  #: the best window of the latest registration
         fine = model.fine
         self._stride = int(fine.backbone.stride)
         grid = int(fine.head.grid)
@@ -321,6 +322,7 @@ class LearnedMatcher:
         sigma_max = float(np.sqrt(np.linalg.eigvalsh(cov).max()))
         best_win = max(range(len(wins)), key=lambda k: float(wins[k].scores[0].max()))
         self.last_volume = wins[best_win].scores.astype(np.float32)
+        self.last_window = wins[best_win]
         reason = "ok"
         if best - second < cfg.min_peak_margin:
             reason = f"ambiguous: peak margin {best - second:.3f} < {cfg.min_peak_margin}"
