@@ -34,7 +34,7 @@ START, END = "<!-- results:start -->", "<!-- results:end -->"
 QUICK_ARGS = {
     "bench_fusion": ["--duration", "20"], "bench_geometry": ["--repeats", "2"], "bench_io": ["--frames", "5"],
     "bench_localize": ["--frames", "20"], "bench_maps": ["--repeats", "2", "--batch", "16"], "bench_render": ["--objects", "2000", "--frames", "2", "--ortho", "200"],
-    "bench_scan": ["--quick"],
+    "bench_scan": ["--quick"], "bench_vo": ["--max-frames", "10"],
 }
 
 
@@ -48,11 +48,19 @@ def _env() -> dict[str, str]:
     return env
 
 
-def run_benchmarks(quick: bool) -> list[dict]:
+#: benchmarks that read the evaluation's data folder (given as their first argument)
+DATA_BENCHES = ("bench_vo",)
+
+
+def run_benchmarks(quick: bool, data: Path | None = None) -> list[dict]:
     """Run each bench_*.py; [{"bench", "command", "result"}] from its last stdout line."""
     out = []
     for path in sorted((ROOT / "benchmarks").glob("bench_*.py")):
         cmd = [sys.executable, str(path), *(QUICK_ARGS.get(path.stem, []) if quick else [])]
+        if path.stem in DATA_BENCHES:
+            if data is None or not (data / "splits.json").is_file():
+                continue
+            cmd.insert(2, str(data))
         print(f"running {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
         p = subprocess.run(cmd, capture_output=True, text=True, env=_env(), cwd=ROOT)
         lines = [ln for ln in p.stdout.strip().splitlines() if ln.strip()]
@@ -191,13 +199,16 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     command = "python benchmarks/run_all.py" + ("".join(f" {shlex.quote(x)}" for x in (argv if argv is not None else sys.argv[1:])))
     out = Path(a.out or (ROOT / "out" / ("eval-quick" if a.quick else "eval")))
-    benches = read_bench_json(Path(a.bench_json)) if a.bench_json else run_benchmarks(a.quick)
+    needs_data = not (a.eval_results and a.bench_json)
+    data = Path(a.data) if a.data else None
+    if data is None and needs_data:
+        data = quick_world(out / "world") if a.quick else ROOT / "data" / "standard"
+    if data is not None and not a.eval_results and not (data / "splits.json").is_file():
+        subprocess.run(_bevloc("synth", str(data), "--preset", "standard"), check=True, env=_env(), cwd=ROOT)
+    benches = read_bench_json(Path(a.bench_json)) if a.bench_json else run_benchmarks(a.quick, data)
     if a.eval_results:
         results = json.loads(Path(a.eval_results).read_text())
     else:
-        data = Path(a.data) if a.data else (quick_world(out / "world") if a.quick else ROOT / "data" / "standard")
-        if not (data / "splits.json").is_file():
-            subprocess.run(_bevloc("synth", str(data), "--preset", "standard"), check=True, env=_env(), cwd=ROOT)
         cmd = _bevloc("eval", str(data), "--out", str(out), *sum((["--checkpoint", c] for c in a.checkpoint), []))
         if a.quick:
             cmd += ["--max-frames", "12", "--max-queries", "2", "--quiet"]
