@@ -170,9 +170,37 @@ def headline(benches: list[dict], results: dict | None) -> str:
             lines.append("- odometry only: APE " + ", ".join(f"{s} {_fmt(odo.get(s, {}).get('ape_rmse_m'))} m" for s in settings))
     for b in benches:
         if b["bench"] == "bench_localize" and "result" in b and "fps_classical" in b["result"]:
-            lines.append(f"- `bevloc localize` (classical mode): {_fmt(b['result']['fps_classical'])} frames/s")
+            r = b["result"]
+            lines.append(f"- `bevloc localize`: {_fmt(r['fps_classical'])} frames/s classical, "
+                         f"{_fmt(r.get('fps_learned'))} frames/s learned (the shipped model)")
+        if b["bench"] == "bench_vo" and "result" in b:
+            r = b["result"]
+            lines.append(f"- built-in RGB-D visual odometry: APE {_fmt(r.get('vo_ape_rmse_mean'))} m, end error "
+                         f"{_fmt(r.get('vo_end_error_pct_mean'))} % of the distance (bag odometry: {_fmt(r.get('odom_ape_rmse_mean'))} m)")
+    model = shipped_model_line()
+    if model:
+        lines.append(model)
     lines.append("- all tables, the machine and the command: [BENCHMARKS.md](BENCHMARKS.md)")
     return _strip_root("\n".join(lines))
+
+
+def shipped_model_line() -> str | None:
+    """The shipped model's training record (steps, validation recall before/after, temperature)."""
+    path = ROOT / "python" / "bevloc" / "models" / "default-small.pt"
+    if not path.is_file():
+        return None
+    import torch
+
+    payload = torch.load(path, map_location="cpu", weights_only=False)
+    rows = (payload.get("training") or {}).get("validation") or []
+    cal = payload.get("calibration") or {}
+    if len(rows) < 2:
+        return None
+    a, b = rows[0], rows[-1]
+    rec = lambda r: "/".join(_pct(r.get(f"recall@{k}")) for k in (1, 5, 10))  # noqa: E731
+    return (f"- the shipped model (`configs/small.yaml`, {b.get('step')} steps): validation recall@1/5/10 {rec(b)} % over the 5 x 5 cells of the training crop "
+            f"(untrained {rec(a)} %), fine error {_fmt(b.get('fine_rmse_m'))} m; temperature {_fmt(cal.get('temperature'))} "
+            "calibrated on the validation split")
 
 
 def _pct(v) -> str:
