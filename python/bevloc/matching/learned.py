@@ -88,7 +88,13 @@ class LearnedConfig:
     #: cell, so a frame fills only a few per cent of the 107 x 107 grid) needed to register
     min_coverage: float = 0.01
     min_yaw_contrast: float = 0.0  #: unrotated peak minus the best rotated score near it
-    min_peak_margin: float = 0.01  #: best score minus the best score more than 2 m away
+    #: best score minus the second *mode*: the best local maximum (3 x 3 lattice neighbourhood) of
+    #: any window more than ``mode_separation_m`` from the best point. A smooth single hill is
+    #: unambiguous however flat (its flatness is in the covariance); two hills are not.
+    min_peak_margin: float = 0.01
+    #: a second local maximum this far from the best is another mode, m: twice the fine loss's
+    #: positive radius tau_d (3 m), since training makes every chip within tau_d score alike
+    mode_separation_m: float = 6.0
     max_sigma_m: float = 6.0  #: reject when the covariance's largest std-dev exceeds this, m
     covariance_floor_m: float = 0.75  #: std-dev added in quadrature (lattice step, residual bias)
 
@@ -313,8 +319,7 @@ class LearnedMatcher:
         sc = np.concatenate([w.scores[0].ravel() for w in wins])
         ib = int(np.argmax(sc))
         best = float(sc[ib])
-        far = np.hypot(*(pts - pts[ib]).T) > 2.0
-        second = float(sc[far].max()) if far.any() else -1.0
+        second = self._second_mode(wins, pts[ib])
         near_rot = [float(w.scores[1:][np.hypot(*(w.points[1:] - pts[ib]).transpose(3, 0, 1, 2)) <= 2.0].max(initial=-np.inf))
                     for w in wins if len(w.yaws) > 1]
         rot_best = max(near_rot) if near_rot else -np.inf
@@ -337,6 +342,21 @@ class LearnedMatcher:
                     "peak_xy": pts[ib].tolist(), "sigma_max": sigma_max, "coverage": coverage,
                     "temperature": self.temperature},
         )
+
+    def _second_mode(self, wins: list[FineWindow], best_xy: np.ndarray) -> float:
+        """The best local maximum of the unrotated volumes farther than ``mode_separation_m`` from
+        ``best_xy`` (-1 when there is none)."""
+        from scipy.ndimage import maximum_filter
+
+        second = -1.0
+        for w in wins:
+            v = w.scores[0]
+            peaks = (v >= maximum_filter(v, size=3, mode="constant", cval=-np.inf)) & np.isfinite(v)
+            far = np.hypot(*(w.points[0] - best_xy).transpose(2, 0, 1)) > self.cfg.mode_separation_m
+            sel = peaks & far
+            if sel.any():
+                second = max(second, float(v[sel].max()))
+        return second
 
     def rejected(self, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
         xy = np.asarray(xy, dtype=np.float64).reshape(2)
