@@ -4,12 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
-import sys
-import time
-from pathlib import Path
-
-import numpy as np
 
 __all__ = ["add_arguments", "run"]
 

@@ -18,6 +18,18 @@ def _save(fig, path: Path) -> Path:
     return Path(path)
 
 
+def _finish(fig, ax, im, title: str, path: Path) -> Path:
+    """Colour bar on ``ax``, the title, save (atomically) and close."""
+    import matplotlib.pyplot as plt
+
+    fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.suptitle(title)
+    fig.tight_layout()
+    out = _save(fig, Path(path))
+    plt.close(fig)
+    return out
+
+
 def plot_trajectory(path: Path, m: AerialMap, tracks: dict[str, np.ndarray], registrations: np.ndarray | None = None, margin_m: float = 40.0) -> Path:
     """Tracks ({label: (N, 2) world xy}) over the map crop that holds them, north up."""
     import matplotlib
@@ -72,12 +84,7 @@ def plot_volume(path: Path, colour: np.ndarray, weight: np.ndarray, scores: np.n
     # volume (U east, V north) -> image rows = reversed V, cols = U
     im = axes[1].imshow(best.T[::-1], cmap="viridis", interpolation="nearest")
     axes[1].set_title("max NCC over yaw (north up)")
-    fig.colorbar(im, ax=axes[1], fraction=0.046)
-    fig.suptitle(title)
-    fig.tight_layout()
-    out = _save(fig, Path(path))
-    plt.close(fig)
-    return out
+    return _finish(fig, axes[1], im, title, path)
 
 
 def plot_fine_volume(path: Path, chip: np.ndarray, scores: np.ndarray, half_width_m: float, title: str) -> Path:
@@ -98,9 +105,4 @@ def plot_fine_volume(path: Path, chip: np.ndarray, scores: np.ndarray, half_widt
     axes[1].set_xlabel("left (m)")
     axes[1].set_ylabel("forward (m)")
     axes[1].set_title("E_AF . E_G at yaw 0 (forward up)")
-    fig.colorbar(im, ax=axes[1], fraction=0.046)
-    fig.suptitle(title)
-    fig.tight_layout()
-    out = _save(fig, Path(path))
-    plt.close(fig)
-    return out
+    return _finish(fig, axes[1], im, title, path)
