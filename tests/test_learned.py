@@ -157,8 +157,10 @@ def test_localize_learned_mode_end_to_end(tiny_world, tmp_path, model):
     model_fresh.calibration = {"temperature": 0.03}
     model_fresh.save(str(ckpt))
     out = tmp_path / "out"
+    conf = tmp_path / "loc.yaml"
+    conf.write_text("learned:\n  top_k: 2\n")
     rc = main(["localize", str(bag), "--map", str(world / "map.tif"), "--out", str(out), "--checkpoint", str(ckpt),
-               "--gt", str(bag)[:-4] + ".gt.tum", "--gps", "first", "--volumes", "1"])
+               "--gt", str(bag)[:-4] + ".gt.tum", "--gps", "first", "--volumes", "1", "--config", str(conf)])
     assert rc == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["mode"] == "learned" and summary["frames"] == 25
@@ -184,3 +186,17 @@ def test_checkpoint_keeps_the_calibration(tmp_path, model):
     assert BEVLocModel.from_checkpoint(str(tmp_path / "c.pt")).calibration == {"temperature": 0.042}
     with pytest.raises(CheckpointError):
         BEVLocModel.from_checkpoint(str(Path(tmp_path) / "missing.pt"))
+
+
+def test_localizer_config_file(tmp_path):
+    from bevloc.errors import ConfigError
+    from bevloc.localize.localizer import load_localizer_config
+
+    f = tmp_path / "c.yaml"
+    f.write_text("learned:\n  top_k: 5\n  coarse: always\nfusion:\n  registration_rate_hz: 2.0\n")
+    cfg = load_localizer_config(f)
+    assert cfg.learned.top_k == 5 and cfg.learned.coarse == "always" and cfg.fusion.registration_rate_hz == 2.0
+    assert cfg.classical.grid.shape == (107, 107, 5)
+    f.write_text("learned:\n  topk: 5\n")
+    with pytest.raises(ConfigError, match="topk"):
+        load_localizer_config(f)

@@ -17,6 +17,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                       help="a BEVLoc checkpoint (`bevloc train` output) for the learned mode (default: the shipped model)")
     mode.add_argument("--classical", action="store_true",
                       help="RGB local-map registration instead of the learned model (no model needed)")
+    p.add_argument("--config", metavar="FILE", default=None,
+                   help="YAML/JSON overrides of LocalizerConfig ({classical: ..., learned: ..., fusion: ...}); "
+                        "the fusion flags below win over it")
     p.add_argument("--rgb-topic", help="colour image topic (Image or CompressedImage; default TartanDrive's)")
     p.add_argument("--depth-topic", help="depth topic registered to the colour image (32FC1 m, 16UC1 mm, compressedDepth)")
     p.add_argument("--camera-info-topic", help="CameraInfo of the colour image")
@@ -33,14 +36,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..fusion.args import config_from_args
     from ..io import TopicConfig
-    from .localizer import LocalizerConfig
+    from .localizer import LocalizerConfig, load_localizer_config
     from .run import localize_bag, load_model_for
 
     topics = TopicConfig().with_overrides(image=args.rgb_topic, depth=args.depth_topic, camera_info=args.camera_info_topic,
                                           odometry=args.odom_topic, gps=args.gps_topic)
     if args.odom_topic == "none":
         topics = dataclasses.replace(topics, odometry=None)
-    cfg = LocalizerConfig(fusion=config_from_args(args, LocalizerConfig().fusion))
+    base = load_localizer_config(args.config) if args.config else LocalizerConfig()
+    cfg = dataclasses.replace(base, fusion=config_from_args(args, base.fusion))
     model = load_model_for(args)
     explicit = {"image": args.rgb_topic, "depth": args.depth_topic, "camera_info": args.camera_info_topic,
                 "odometry": None if args.odom_topic == "none" else args.odom_topic, "gps": args.gps_topic}

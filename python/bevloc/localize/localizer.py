@@ -21,7 +21,7 @@ from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
 from ..matching.learned import LearnedConfig, LearnedGround, LearnedMatcher
 from ..types import Estimate, Registration
 
-__all__ = ["LocalizerConfig", "Localizer", "StepResult"]
+__all__ = ["LocalizerConfig", "Localizer", "StepResult", "load_localizer_config"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,15 @@ class LocalizerConfig:
     learned: LearnedConfig = field(default_factory=LearnedConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
     min_window_frames: int = 3  #: frames in the local BEV before the first registration
+
+
+def load_localizer_config(path) -> LocalizerConfig:
+    """A LocalizerConfig from a YAML/JSON file of partial overrides, nested like the dataclasses
+    (``{learned: {top_k: 5}, fusion: {registration_rate_hz: 2}}``); unknown keys raise ConfigError."""
+    from ..models.config import from_dict, to_dict
+    from ..train.run import _merge, read_overrides
+
+    return from_dict(LocalizerConfig, _merge(to_dict(LocalizerConfig()), read_overrides(path)), "config")
 
 
 @dataclass(frozen=True)
