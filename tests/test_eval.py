@@ -198,14 +198,14 @@ def test_classical_cell_score_peaks_in_the_cell_of_the_pose(world):
 def test_eval_end_to_end_writes_every_table(evaluated):
     res = json.loads((evaluated / "results.json").read_text())
     assert set(res["worlds"]) == {"test", "heldout"}
-    assert [m["name"] for m in res["methods"]] == ["classical", "ckpt-random"]
+    assert [m["name"] for m in res["methods"]] == ["classical", "bevloc", "ckpt-random"]  # bevloc: the shipped model
     for w in res["worlds"].values():
-        assert set(w["recall"]) == {"ckpt-random", "classical", "classical (cell centre)"}
+        assert set(w["recall"]) == {"bevloc", "ckpt-random", "classical", "classical (cell centre)"}
         for r in w["recall"].values():
             assert sorted(int(k) for k in r["recall"]) == list(range(1, 11)) and r["queries"] == 2
             v = [r["recall"][str(k)] for k in range(1, 11)]
             assert all(0.0 <= a <= b <= 1.0 for a, b in zip(v, v[1:]))
-        for name in ("classical", "ckpt-random", "odometry"):
+        for name in ("classical", "bevloc", "ckpt-random", "odometry"):
             for s in ("semi_open_loop", "gps_first_only"):
                 assert w["trajectory"][name][s]["ape_rmse_m"] >= 0.0
         reg = w["registration"]["classical"]
@@ -213,7 +213,7 @@ def test_eval_end_to_end_writes_every_table(evaluated):
         run = w["runs"]["test_00"]["classical"]["semi_open_loop"]
         assert (evaluated / run["dir"] / "summary.json").is_file() and run["frames"] == 12
     assert "ckpt-random" in res["targets"]["test"] and "ckpt-random" in res["heldout_vs_test"]
-    assert any("shipped model" in s for s in res["skipped"])  # no default model in a source tree: said so
+    assert not res["skipped"]
     md = (evaluated / "results.md").read_text()
     for text in ("## test world", "## heldout world", "### Coarse recall", "R@1 (%)", "R@10 (%)", "fine RMSE (m)",
                  "APE gps_first_only (m)", "RPE/10 m semi_open_loop (m)", "NEES mean", "### Targets"):
@@ -229,13 +229,13 @@ def test_second_run_reuses_every_run(evaluated, world, checkpoint, capsys):
     from bevloc.cli import main
 
     summaries = sorted(evaluated.glob("runs/**/summary.json"))
-    assert len(summaries) == 8  # 2 worlds x 2 methods x 2 settings
+    assert len(summaries) == 12  # 2 worlds x 3 methods x 2 settings
     before = {p: p.stat().st_mtime_ns for p in summaries}
     rc = main(["eval", str(world), "--out", str(evaluated), "--checkpoint", str(checkpoint), "--max-frames", "12",
                "--max-queries", "2", "--quiet"])
     assert rc == 0
     out = capsys.readouterr().out
-    assert "test: 0 runs computed, 4 reused" in out and "| ckpt-random |" in out
+    assert "test: 0 runs computed, 6 reused" in out and "| ckpt-random |" in out
     assert {p: p.stat().st_mtime_ns for p in summaries} == before
 
 
