@@ -35,6 +35,13 @@ class Registration:
     reason: str = ""  #: why it was rejected (or "ok")
     extras: dict = field(default_factory=dict)  #: method diagnostics (peak contrast, k, ...)
 
+    @classmethod
+    def rejected(cls, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
+        """A refused registration at the prior ``xy`` (2,) m / ``yaw`` rad: no information
+        (covariance 1e6 m^2, score -inf), with the reason."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(2)
+        return cls(float(stamp), float(xy[0]), float(xy[1]), float(yaw), np.eye(2) * 1e6, None, float("-inf"), False, reason)
+
 
 @dataclass(frozen=True)
 class Estimate:

@@ -130,7 +130,7 @@ class Localizer:
             prior = self.graph.estimate()
             xy = np.array([prior.x, prior.y])
             if not self.map.contains(xy[None])[0]:
-                reg = self._rejected(frame.stamp, xy, prior.yaw, "estimate outside the map")
+                reg = Registration.rejected(frame.stamp, xy, prior.yaw, "estimate outside the map")
             elif isinstance(self.matcher, LearnedMatcher):
                 e_g = self._timed("ground_window", self.ground.embedding)
                 reg = self._timed("register", self.matcher.register, frame.stamp, e_g, self.ground.coverage(), xy, prior.yaw,
@@ -156,9 +156,6 @@ class Localizer:
         elif self.matcher.last_volume is not None and len(self.bev):
             colour, weight = self.bev.render()
             plot_volume(path, colour, weight, self.matcher.last_volume, title)
-
-    def _rejected(self, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
-        return Registration(float(stamp), float(xy[0]), float(xy[1]), float(yaw), np.eye(2) * 1e6, None, float("-inf"), False, reason)
 
     def smooth(self) -> list[Estimate]:
         """The batch (Levenberg-Marquardt) result over every keyframe so far."""

@@ -55,9 +55,9 @@ def calibrate_temperature(
         e_g = model.ground(b["images"], b["depth"], b["K"], T, b["odom"])[0]
         gt = b["gt"][0, -1].numpy()
         prior = gt[:2] + rng.normal(0.0, prior_sigma_m, 2)
-        reg = matcher.register(0.0, e_g, 1.0, prior, float(gt[2]), np.eye(2) * prior_sigma_m**2)
+        wins, how = matcher.windows(e_g, prior, float(gt[2]), prior_sigma_m)
+        reg = matcher.assess(0.0, wins, how, 1.0, prior, float(gt[2]))
         if reg.accepted or reg.reason.startswith("spread"):
-            wins, _ = matcher.windows(e_g, prior, float(gt[2]), prior_sigma_m)
             wins_all.append(wins)
             gts.append(gt[:2])
     inside, mean_nees, errs = [], [], []

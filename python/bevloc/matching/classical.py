@@ -140,7 +140,7 @@ class ClassicalMatcher:
         yaw_offsets = np.deg2rad(np.linspace(-yaw_range, yaw_range, n_yaw))
         coverage = float((weight > 0.5).mean())
         if coverage < cfg.min_coverage:
-            return self._rejected(stamp, prior_xy, prior_yaw, f"coverage {coverage:.2f} < {cfg.min_coverage}")
+            return Registration.rejected(stamp, prior_xy, prior_yaw, f"coverage {coverage:.2f} < {cfg.min_coverage}")
         prior_xy = np.asarray(prior_xy, dtype=np.float64).reshape(2)
         chips = extract_chips(self.map, prior_xy[None], [0.0], target_px, chip_resolution=self.cell)
         target = np.ascontiguousarray(chips.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
@@ -149,7 +149,7 @@ class ClassicalMatcher:
         scores = dense_scan(colour, weight, target, target_mask, np.asarray(yaws), self.scan_cfg)
         self.last_volume = scores
         if not np.isfinite(scores).any():
-            return self._rejected(stamp, prior_xy, prior_yaw, "no offset overlaps the map enough")
+            return Registration.rejected(stamp, prior_xy, prior_yaw, "no offset overlaps the map enough")
         cu, cv = offset_centres(target.shape, colour.shape)
         # target index a -> world offset (a + 0.5 - S/2) * cell from the chip centre (yaw-0 layout)
         xs = prior_xy[0] + (cu + 0.5 - target_px / 2) * self.cell
@@ -173,7 +173,3 @@ class ClassicalMatcher:
             extras={"coverage": coverage, "second_peak": second, "peak_xyyaw": st.peak_xyyaw[0].tolist(), "sigma_max": sigma_max,
                     "search_radius_m": radius, "yaw_range_deg": yaw_range},
         )
-
-    def _rejected(self, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
-        xy = np.asarray(xy, dtype=np.float64).reshape(2)
-        return Registration(float(stamp), float(xy[0]), float(xy[1]), float(yaw), np.eye(2) * 1e6, None, float("-inf"), False, reason)

@@ -52,7 +52,8 @@ import torch.nn.functional as F
 
 from ..errors import ConfigError
 from ..maps import AerialMap
-from ..maps.tiling import extract_cells, extract_chips
+from ..maps.tiling import extract_cells
+from ..train.samples import chip_geometry, cut_chips, to_chw
 from ..types import Registration, wrap_angle
 from .volume import paper_weights
 
@@ -169,8 +170,6 @@ class LearnedMatcher:
 
     def __init__(self, aerial_map: AerialMap, model, cfg: LearnedConfig | None = None, temperature: float | None = None,
                  device: str = "cpu") -> None:
-        from ..train.samples import chip_geometry
-
         self.map = aerial_map
         self.model = model.eval()
         self.cfg = cfg or LearnedConfig()
@@ -196,11 +195,7 @@ class LearnedMatcher:
     # -- pieces ---------------------------------------------------------------------------------
     def _chips(self, centers_xy: np.ndarray, yaws: np.ndarray, size_px: int) -> torch.Tensor:
         """Robot-aligned chips [N x 3 x S x S] in [0, 1] for robot positions (N, 2) and yaws (N,)."""
-        c, s = np.cos(yaws), np.sin(yaws)
-        bx, by = self.geometry.center_body
-        centers = centers_xy + np.stack([c * bx - s * by, s * bx + c * by], axis=1)
-        im = extract_chips(self.map, centers, yaws, size_px, chip_resolution=self.geometry.resolution).images
-        return torch.from_numpy(np.ascontiguousarray(im[..., :3].transpose(0, 3, 1, 2) * self.scale, dtype=np.float32)).to(self.device)
+        return cut_chips(self.map, self.geometry, centers_xy, yaws, size_px).to(self.device)
 
     @torch.no_grad()
     def coarse(self, e_g: torch.Tensor, prior_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -208,7 +203,7 @@ class LearnedMatcher:
         cells mostly off the map score -inf."""
         n = self.cfg.cells_per_axis
         cells = extract_cells(self.map, prior_xy, n * self.cell_px, self.cell_px)
-        x = torch.from_numpy(np.ascontiguousarray(cells.images[..., :3].transpose(0, 3, 1, 2) * self.scale, dtype=np.float32))
+        x = to_chw(cells.images, self.scale)
         scores = (self.model.coarse(x.to(self.device)) @ e_g).cpu().numpy().astype(np.float64)
         scores[cells.valid.reshape(len(scores), -1).mean(axis=1) < 0.5] = -np.inf
         return cells.centers, scores
@@ -258,8 +253,6 @@ class LearnedMatcher:
         size = self.geometry.size_px + 2 * m * st
         crops = self._chips(np.repeat(np.asarray(center, dtype=np.float64)[None], len(yaws), axis=0), yaws, size)
         fmap = fine.backbone(crops)  # (R, C, size/st, size/st)
-        if fine.cfg.chip_px != self.geometry.size_px:
-            raise ConfigError(f"fine encoder chip_px {fine.cfg.chip_px} != chip size {self.geometry.size_px}")
         pooled = F.avg_pool2d(fmap, blk, stride=1)
         lin = fine.head.linear
         kernel = lin.weight.reshape(lin.out_features, fmap.shape[1], grid, grid)
@@ -307,13 +300,20 @@ class LearnedMatcher:
         cfg = self.cfg
         prior_xy = np.asarray(prior_xy, dtype=np.float64).reshape(2)
         if coverage < cfg.min_coverage:
-            return self.rejected(stamp, prior_xy, prior_yaw, f"coverage {coverage:.2f} < {cfg.min_coverage}")
+            return Registration.rejected(stamp, prior_xy, prior_yaw, f"coverage {coverage:.2f} < {cfg.min_coverage}")
         sigma = None
         if prior_cov is not None and np.all(np.isfinite(prior_cov)):
             sigma = math.sqrt(max(float(np.linalg.eigvalsh(np.asarray(prior_cov)[:2, :2]).max()), 0.0))
         wins, how = self.windows(e_g, prior_xy, prior_yaw, sigma)
+        return self.assess(stamp, wins, how, coverage, prior_xy, prior_yaw)
+
+    def assess(self, stamp: float, wins: list[FineWindow], how: str, coverage: float, prior_xy: np.ndarray,
+               prior_yaw: float) -> Registration:
+        """The registration the scanned ``wins`` give (``windows``' output): fusion, the outlier
+        tests and the diagnostics."""
+        cfg = self.cfg
         if not wins:
-            return self.rejected(stamp, prior_xy, prior_yaw, "no coarse cell on the map")
+            return Registration.rejected(stamp, prior_xy, prior_yaw, "no coarse cell on the map")
         mu, cov = self.fuse(wins, self.temperature)
         pts = np.concatenate([w.points[0].reshape(-1, 2) for w in wins])
         sc = np.concatenate([w.scores[0].ravel() for w in wins])
@@ -357,7 +357,3 @@ class LearnedMatcher:
             if sel.any():
                 second = max(second, float(v[sel].max()))
         return second
-
-    def rejected(self, stamp: float, xy: np.ndarray, yaw: float, reason: str) -> Registration:
-        xy = np.asarray(xy, dtype=np.float64).reshape(2)
-        return Registration(float(stamp), float(xy[0]), float(xy[1]), float(yaw), np.eye(2) * 1e6, None, float("-inf"), False, reason)

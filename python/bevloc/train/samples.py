@@ -40,7 +40,7 @@ from ..errors import ConfigError, OutOfBoundsError
 from ..mining import MiningConfig, sample_offsets, sample_rotations
 from ..models.config import ModelConfig
 
-__all__ = ["ChipGeometry", "TrainSamples", "batch_to", "chip_geometry", "collate"]
+__all__ = ["ChipGeometry", "TrainSamples", "batch_to", "chip_geometry", "collate", "cut_chips", "to_chw"]
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,23 @@ def chip_geometry(model_cfg: ModelConfig) -> ChipGeometry:
     return ChipGeometry(size_px=px, resolution=extent / px, center_body=(cx, cy))
 
 
-def _to_chw(images: np.ndarray, scale: float) -> torch.Tensor:
+def cut_chips(aerial_map, geometry: ChipGeometry, xy: np.ndarray, yaws: np.ndarray, size_px: int | None = None) -> torch.Tensor:
+    """Robot-aligned chips for robot poses xy [N x 2] m, yaws [N] rad at ``geometry`` (its centre
+    offset and resolution; ``size_px`` pixels across, default ``geometry.size_px``) ->
+    [N x 3 x size x size] float32 in [0, 1]."""
+    from ..maps.tiling import extract_chips
+
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    yaws = np.asarray(yaws, dtype=np.float64).reshape(-1)
+    c, s = np.cos(yaws), np.sin(yaws)
+    bx, by = geometry.center_body
+    centers = xy + np.stack([c * bx - s * by, s * bx + c * by], axis=1)
+    size = geometry.size_px if size_px is None else int(size_px)
+    scale = 1.0 / 255.0 if aerial_map.image.dtype == np.uint8 else 1.0
+    return to_chw(extract_chips(aerial_map, centers, yaws, size, chip_resolution=geometry.resolution).images, scale)
+
+
+def to_chw(images: np.ndarray, scale: float) -> torch.Tensor:
     """(N, S, S, C) map samples -> (N, 3, S, S) float32 in [0, 1] (first three channels)."""
     return torch.from_numpy(np.ascontiguousarray(images[..., :3].transpose(0, 3, 1, 2) * scale, dtype=np.float32))
 
@@ -97,15 +113,7 @@ class TrainSamples(Dataset):
 
     def chips(self, xy: np.ndarray, yaws: np.ndarray) -> torch.Tensor:
         """Fine chips for robot poses xy [N x 2] m, yaws [N] rad -> [N x 3 x S x S] in [0, 1]."""
-        from ..maps.tiling import extract_chips
-
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        yaws = np.asarray(yaws, dtype=np.float64).reshape(-1)
-        c, s = np.cos(yaws), np.sin(yaws)
-        bx, by = self.geometry.center_body
-        centers = xy + np.stack([c * bx - s * by, s * bx + c * by], axis=1)
-        g = self.geometry
-        return _to_chw(extract_chips(self.map, centers, yaws, g.size_px, chip_resolution=g.resolution).images, self.scale)
+        return cut_chips(self.map, self.geometry, xy, yaws)
 
     def _offsets(self, rng: np.random.Generator, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         off, labels = sample_offsets(self.mining.n_offsets, self.mining.tau_d_m, rng)
@@ -124,7 +132,7 @@ class TrainSamples(Dataset):
         xy, yaw = gt[-1, :2], float(gt[-1, 2])
         off, labels = self._offsets(rng, xy)
         delta = sample_rotations(self.mining.n_rot, self.mining.max_rot_deg, rng)
-        sample["cells"] = _to_chw(sample["cells"].numpy(), self.scale)
+        sample["cells"] = to_chw(sample["cells"].numpy(), self.scale)
         sample["offset_chips"] = self.chips(xy[None] + off, np.full(len(off), yaw))
         sample["offset_labels"] = torch.from_numpy(labels.astype(np.float32))
         sample["offset_dist_px"] = torch.from_numpy((np.linalg.norm(off, axis=1) / self.map.resolution).astype(np.float32))

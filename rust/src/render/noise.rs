@@ -105,9 +105,9 @@ pub fn octave_weight(wavelength: f64, footprint: f64) -> f32 {
     ((pixels_per_wave - 2.0) / 2.0).clamp(0.0, 1.0) as f32
 }
 
-/// Zero-mean 2-D fractal noise (roughly in `[-0.5, 0.5]`), base wavelength `wavelength` metres,
-/// `octaves` octaves each half the previous wavelength and amplitude, faded by `footprint`.
-pub fn fbm2(x: f64, y: f64, wavelength: f64, octaves: u32, footprint: f64, seed: u32) -> f32 {
+/// Sum of `octaves` octaves of `value(wavelength_o, seed_o) - 0.5`, each half the previous
+/// wavelength and amplitude, faded by `footprint`, normalised to roughly `[-0.5, 0.5]`.
+fn fractal(wavelength: f64, octaves: u32, footprint: f64, seed: u32, value: impl Fn(f64, u32) -> f32) -> f32 {
     let mut sum = 0.0f32;
     let mut norm = 0.0f32;
     let mut amp = 1.0f32;
@@ -115,7 +115,7 @@ pub fn fbm2(x: f64, y: f64, wavelength: f64, octaves: u32, footprint: f64, seed:
     for o in 0..octaves {
         let w = octave_weight(wl, footprint);
         if w > 0.0 {
-            sum += amp * w * (value2(x / wl, y / wl, seed.wrapping_add(o * 1013)) - 0.5);
+            sum += amp * w * (value(wl, seed.wrapping_add(o * 1013)) - 0.5);
         }
         norm += amp;
         amp *= 0.5;
@@ -128,26 +128,15 @@ pub fn fbm2(x: f64, y: f64, wavelength: f64, octaves: u32, footprint: f64, seed:
     }
 }
 
+/// Zero-mean 2-D fractal noise (roughly in `[-0.5, 0.5]`), base wavelength `wavelength` metres,
+/// `octaves` octaves each half the previous wavelength and amplitude, faded by `footprint`.
+pub fn fbm2(x: f64, y: f64, wavelength: f64, octaves: u32, footprint: f64, seed: u32) -> f32 {
+    fractal(wavelength, octaves, footprint, seed, |wl, s| value2(x / wl, y / wl, s))
+}
+
 /// Zero-mean 3-D fractal noise, like [`fbm2`].
 pub fn fbm3(x: f64, y: f64, z: f64, wavelength: f64, octaves: u32, footprint: f64, seed: u32) -> f32 {
-    let mut sum = 0.0f32;
-    let mut norm = 0.0f32;
-    let mut amp = 1.0f32;
-    let mut wl = wavelength;
-    for o in 0..octaves {
-        let w = octave_weight(wl, footprint);
-        if w > 0.0 {
-            sum += amp * w * (value3(x / wl, y / wl, z / wl, seed.wrapping_add(o * 1013)) - 0.5);
-        }
-        norm += amp;
-        amp *= 0.5;
-        wl *= 0.5;
-    }
-    if norm > 0.0 {
-        sum / norm * 2.0
-    } else {
-        0.0
-    }
+    fractal(wavelength, octaves, footprint, seed, |wl, s| value3(x / wl, y / wl, z / wl, s))
 }
 
 #[cfg(test)]
