@@ -56,20 +56,41 @@ def test_dense_equals_chips_for_an_equivariant_backbone():
     centre = np.array([90.0, 90.0])
     vols = {}
     for mode in ("dense", "chips"):
-        cfg = LearnedConfig(fine_mode=mode, fine_step_m=step, yaw_range_deg=10.0, rotated_scope="full")
+        cfg = LearnedConfig(fine_mode=mode, fine_step_m=step, yaw_range_deg=10.0, rotated_scope="full", chip_cache=0)
         vols[mode] = LearnedMatcher(m, model, cfg).fine_window(e_g, centre, 0.4, radius=2 * step)
     d, c = vols["dense"], vols["chips"]
     assert d.scores.shape == c.scores.shape == (3, 5, 5)
     np.testing.assert_allclose(d.points, c.points)
     np.testing.assert_allclose(d.scores, c.scores, atol=2e-5)
     # "peak" scope: the rotated yaws are scored only on the 3 x 3 points around the unrotated peak
-    p = LearnedMatcher(m, model, LearnedConfig(fine_step_m=step, yaw_range_deg=10.0)).fine_window(e_g, centre, 0.4, radius=2 * step)
+    p = LearnedMatcher(m, model, LearnedConfig(fine_step_m=step, yaw_range_deg=10.0, chip_cache=0)).fine_window(e_g, centre, 0.4, radius=2 * step)
     np.testing.assert_allclose(p.scores[0], c.scores[0], atol=1e-6)
     iu, iv = np.unravel_index(np.argmax(c.scores[0]), (5, 5))
     near = np.zeros((5, 5), bool)
     near[max(iu - 1, 0) : iu + 2, max(iv - 1, 0) : iv + 2] = True
     np.testing.assert_allclose(p.scores[1:][:, near], c.scores[1:][:, near], atol=1e-6)
     assert np.all(np.isneginf(p.scores[1:][:, ~near]))
+
+
+def test_chip_cache_reuses_world_anchored_chips(model):
+    """With the cache the lattice is world-anchored (yaws on 2.5 deg bins, each yaw's centre on
+    its frame's 1 m grid); the cached scores equal freshly encoded ones, a repeated window encodes
+    nothing, and a window 1 m further along only encodes its new row."""
+    m = _map()
+    e_g = nn.functional.normalize(torch.randn(model.cfg.fine.embedding_dim), dim=0)
+    cached = LearnedMatcher(m, model, LearnedConfig(yaw_range_deg=0.0))
+    w = cached.fine_window(e_g, np.array([90.3, 89.6]), 0.41, 3.0)
+    assert w.yaws[0] == pytest.approx(math.radians(22.5))  # 0.41 rad = 23.5 deg -> the 22.5 deg bin
+    c, s = math.cos(w.yaws[0]), math.sin(w.yaws[0])
+    uv = np.einsum("ij,uvj->uvi", np.array([[c, s], [-s, c]]), w.points[0])
+    np.testing.assert_allclose(uv, np.round(uv), atol=1e-9)
+    fresh = LearnedMatcher(m, model, LearnedConfig(yaw_range_deg=0.0, chip_cache=0))
+    np.testing.assert_allclose(w.scores[0], fresh._fine_chips(e_g, w.points[:1], w.yaws[:1])[0], atol=1e-5)
+    assert (cached.cache_hits, cached.cache_misses) == (0, 49)
+    cached.fine_window(e_g, np.array([90.3, 89.6]), 0.41, 3.0)
+    assert (cached.cache_hits, cached.cache_misses) == (49, 49)
+    cached.fine_window(e_g, np.array([90.3, 89.6]) + np.array([c, s]), 0.41, 3.0)  # 1 m forward
+    assert (cached.cache_hits, cached.cache_misses) == (49 + 42, 49 + 7)
 
 
 def test_shipped_model_peaks_at_the_true_chip():
@@ -128,6 +149,56 @@ def test_registration_rejects_rotated_and_ambiguous_matches(model):
     assert not reg.accepted and reg.reason.startswith("ambiguous")
     reg = _matcher_with([twin], model).register(1.0, torch.zeros(1), 0.001, np.zeros(2) + 100, 0.0, np.eye(2))
     assert not reg.accepted and reg.reason.startswith("coverage")
+
+
+def test_yaw_estimate_is_the_softmax_over_the_scanned_yaws(model):
+    """yaw_mode="estimate": the yaw is the softmax mean of the best score near the peak at each
+    scanned yaw, its variance the softmax spread plus the floor; "test" keeps the prior's yaw."""
+    w = _window((100.0, 100.0), (102.0, 99.0), rot=0.85, yaws=(0.1, 0.1 - 0.2, 0.1 + 0.2))
+    w.scores[2] = 0.88  # the +0.2 rad chips nearly match
+    reg = _matcher_with([w], model, yaw_mode="estimate", yaw_sigma_floor_deg=2.0).register(
+        1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
+    s = np.array([0.9, 0.85, 0.88])
+    p = np.exp((s - s.max()) / 0.05)
+    p /= p.sum()
+    d = np.array([0.0, -0.2, 0.2])
+    mean = p @ d
+    assert reg.accepted, reg.reason
+    assert reg.yaw == pytest.approx(0.1 + mean)
+    assert reg.yaw_variance == pytest.approx(p @ (d - mean) ** 2 + math.radians(2.0) ** 2)
+    plain = _matcher_with([w], model).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
+    assert plain.yaw == 0.1 and plain.yaw_variance is None
+
+
+def test_yaw_estimate_rescans_the_winning_rotation(model):
+    """A fine network with the trained one's yaw response (a plateau within 8 deg of the true
+    heading, steep beyond) and a position peak: with the prior heading 15 deg off, "estimate"
+    measures the heading from the rotated chips near the peak, scans the whole volume at the
+    scanned yaw nearest it (index 0 of the window) and reports the heading to within a step;
+    "test" keeps the prior's volume and rejects the registration as a rotated match."""
+    true_xy, true_yaw = np.array([101.0, 99.0]), 0.3
+
+    def scores(e_g, pts, yaws):
+        dyaw = np.abs(np.rad2deg(np.asarray(yaws) - true_yaw))[:, None, None]
+        d = np.hypot(*(pts - true_xy).transpose(3, 0, 1, 2))
+        return 0.9 * np.exp(-0.5 * (d / 2.0) ** 2) - 0.05 * np.clip(dyaw - 8.0, 0.0, None)
+
+    prior_yaw = true_yaw - math.radians(15.0)
+    out = {}
+    for mode in ("estimate", "test"):
+        m = LearnedMatcher(_map(), model, LearnedConfig(yaw_mode=mode, yaw_step_deg=5.0, temperature=0.03, chip_cache=0))
+        m._fine_chips = scores
+        w = m.fine_window(torch.zeros(1), np.array([100.0, 100.0]), prior_yaw, 4.0)
+        out[mode] = (w, m.assess(1.0, [w], "tracking", 1.0, np.array([100.0, 100.0]), prior_yaw))
+    w, reg = out["estimate"]
+    assert abs(math.degrees(w.yaws[0] - true_yaw)) <= 5.0 and np.all(np.isfinite(w.scores[0]))
+    assert reg.accepted, reg.reason
+    assert abs(math.degrees(reg.yaw - true_yaw)) < 5.0
+    assert reg.yaw_variance >= math.radians(5.0) ** 2
+    np.testing.assert_allclose([reg.x, reg.y], true_xy, atol=0.5)
+    w, reg = out["test"]
+    assert w.yaws[0] == pytest.approx(prior_yaw) and not reg.accepted and reg.reason.startswith("rotated match")
+    assert reg.yaw == prior_yaw and reg.yaw_variance is None
 
 
 def test_coarse_windows_follow_the_paper_weights(model):

@@ -68,7 +68,10 @@ class FusionConfig:
     # --- registrations (the matcher's absolute position fixes) ---
     registration_rate_hz: float = 5.0  #: registrations requested per second (paper: 5 Hz)
     registration_sigma_floor_m: float = 0.5  #: sigma added to each axis of a registration covariance (m): a peaked softmax is not a 0 m error
-    use_registration_yaw: bool = False  #: also add the registration's yaw as a factor when it has a variance
+    #: also add the registration's yaw as a factor when it has a variance (classical mode, and the
+    #: learned mode with yaw_mode="estimate"): without it a drifting odometry heading is only
+    #: corrected through the positions, and the matcher then scans at the wrong heading
+    use_registration_yaw: bool = True
     registration_yaw_sigma_floor_rad: float = 0.02  #: sigma added to the registration yaw (rad)
     robust_kernel: str | None = "huber"  #: "huber", "cauchy" or None (Gaussian) on registration factors
     robust_param: float = 1.345  #: the kernel's parameter, in whitened units (sigmas)

@@ -42,7 +42,7 @@ offset ``R(psi) (du, dv)``.
 from __future__ import annotations
 
 import math
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass
 from typing import Literal
 
@@ -84,11 +84,28 @@ class LearnedConfig:
     #: peak (all the outlier test reads; chips mode only), "full" = whole volumes (the paper)
     rotated_scope: Literal["peak", "full"] = "peak"
     chip_batch: int = 256  #: chips per forward pass in chips mode
+    #: chips mode: aerial chip embeddings ``E_AF`` kept between registrations (0 = none). The map is
+    #: static, so with the lattice anchored in the world (below) consecutive tracking windows share
+    #: most chips and only the new ones are encoded (an LRU of this many; ~0.5 kB each)
+    chip_cache: int = 50000
+    #: with the cache, scanned yaws are rounded to multiples of this and each yaw's lattice is
+    #: anchored to the world (its centre snapped to the ``fine_step_m`` grid of that yaw's frame), deg
+    cache_yaw_bin_deg: float = 2.5
     temperature: float | None = None  #: softmax temperature; None = the checkpoint's calibration
     #: share of BEV pillars with data (any window frame; the lifting samples one depth per feature
     #: cell, so a frame fills only a few per cent of the 107 x 107 grid) needed to register
     min_coverage: float = 0.01
     min_yaw_contrast: float = 0.0  #: unrotated peak minus the best rotated score near it
+    #: what the rotated scores near the peak are for: "test" = the paper's outlier test only (a
+    #: rotated chip beating the unrotated peak rejects the registration, whose yaw is the prior's);
+    #: "estimate" (beyond the paper) = they also measure the heading: when a rotated yaw beats the
+    #: unrotated peak, its whole volume is scanned and becomes the position volume, and the
+    #: registration reports yaw = the softmax mean over the scanned yaws near the peak, with its
+    #: variance plus ``yaw_sigma_floor_deg`` (so a drifting odometry heading can be corrected)
+    yaw_mode: Literal["test", "estimate"] = "test"
+    yaw_sigma_floor_deg: float = 5.0  #: std-dev added to the yaw measurement (the rotation loss's +-10 deg plateau)
+    #: rescan the position volume at the measured yaw when it is this far from the prior's, deg
+    yaw_rescan_deg: float = 7.5
     #: best score minus the second *mode*: the best local maximum (3 x 3 lattice neighbourhood) of
     #: any window more than ``mode_separation_m`` from the best point. A smooth single hill is
     #: unambiguous however flat (its flatness is in the covariance); two hills are not.
@@ -108,6 +125,10 @@ class LearnedConfig:
             raise ConfigError(f"LearnedConfig.temperature: must be > 0, got {self.temperature}")
         if self.coarse not in ("tracking", "always") or self.fine_mode not in ("dense", "chips") or self.rotated_scope not in ("peak", "full"):
             raise ConfigError(f"LearnedConfig: coarse in {{tracking, always}}, fine_mode in {{dense, chips}}, got {self.coarse}, {self.fine_mode}")
+        if self.chip_cache < 0 or not self.cache_yaw_bin_deg > 0:
+            raise ConfigError(f"LearnedConfig: chip_cache >= 0 and cache_yaw_bin_deg > 0, got {self.chip_cache}, {self.cache_yaw_bin_deg}")
+        if self.yaw_mode not in ("test", "estimate") or not self.yaw_sigma_floor_deg >= 0:
+            raise ConfigError(f"LearnedConfig: yaw_mode in {{test, estimate}} and yaw_sigma_floor_deg >= 0, got {self.yaw_mode}, {self.yaw_sigma_floor_deg}")
 
     def yaw_offsets(self) -> np.ndarray:
         """Scanned yaw offsets (rad), 0 first."""
@@ -182,6 +203,9 @@ class LearnedMatcher:
         self.scale = 1.0 / 255.0 if aerial_map.image.dtype == np.uint8 else 1.0
         self.last_volume: np.ndarray | None = None  #: (R, U, V) scores of the best window, for pictures
         self.last_window: FineWindow | None = None  #: the best window of the latest registration
+        self._cache: OrderedDict | None = OrderedDict() if self.cfg.chip_cache > 0 and self.cfg.fine_mode == "chips" else None
+        self._yaw_bin = math.radians(self.cfg.cache_yaw_bin_deg)
+        self.cache_hits = self.cache_misses = 0  #: chip embeddings served from / added to the cache
         fine = model.fine
         self._stride = int(fine.backbone.stride)
         grid = int(fine.head.grid)
@@ -219,8 +243,15 @@ class LearnedMatcher:
         yaws = wrap_angle(yaw + self.cfg.yaw_offsets())
         a = self._lattice(radius)
         du, dv = np.meshgrid(a, a, indexing="ij")
+        center = np.asarray(center, dtype=np.float64).reshape(2)
+        if self._cache is not None:
+            yaws = self._yaw_bin * np.round(yaws / self._yaw_bin)
+            centers = self._snap(center, yaws)
+        else:
+            centers = np.repeat(center[None], len(yaws), axis=0)
         c, s = np.cos(yaws)[:, None, None], np.sin(yaws)[:, None, None]
-        pts = np.stack([center[0] + c * du - s * dv, center[1] + s * du + c * dv], axis=-1)  # (R, U, V, 2)
+        cx, cy = centers[:, 0, None, None], centers[:, 1, None, None]
+        pts = np.stack([cx + c * du - s * dv, cy + s * du + c * dv], axis=-1)  # (R, U, V, 2)
         if self.cfg.fine_mode == "chips" and self.cfg.rotated_scope == "peak" and len(yaws) > 1:
             scores = np.full(pts.shape[:3], -np.inf)
             scores[0] = self._fine_chips(e_g, pts[:1], yaws[:1])[0]
@@ -229,21 +260,75 @@ class LearnedMatcher:
             vs = slice(max(iv - 1, 0), iv + 2)
             near = pts[1:, us, vs]
             scores[1:, us, vs] = self._fine_chips(e_g, near, yaws[1:])
+            if self.cfg.yaw_mode == "estimate":
+                off, _ = self._yaw_softmax(yaws, scores[:, us, vs].reshape(len(yaws), -1).max(axis=1))
+                if abs(off) > math.radians(self.cfg.yaw_rescan_deg):
+                    # the heading is off by more than the fine network's yaw plateau: scan the whole
+                    # volume at the scanned yaw nearest the measurement; it becomes the position volume
+                    rb = int(np.argmin(np.abs(wrap_angle(yaws - (yaws[0] + off)))))
+                    scores[rb] = self._fine_chips(e_g, pts[rb : rb + 1], yaws[rb : rb + 1])[0]
+                    order = [rb] + [r for r in range(len(yaws)) if r != rb]
+                    yaws, pts, scores = yaws[order], pts[order], scores[order]
         elif self.cfg.fine_mode == "chips":
             scores = self._fine_chips(e_g, pts, yaws)
         else:
             scores = self._fine_dense(e_g, center, yaws, a)
         return FineWindow(np.asarray(center, dtype=np.float64), float(weight), np.asarray(yaws), pts, scores)
 
+    def _snap(self, center: np.ndarray, yaws: np.ndarray) -> np.ndarray:
+        """(R, 2) window centres: ``center`` snapped, per yaw, to the ``fine_step_m`` grid of that
+        yaw's frame, so that every window at that yaw lies on one world-fixed lattice."""
+        c, s = np.cos(yaws), np.sin(yaws)
+        st = self.cfg.fine_step_m
+        u = st * np.round((c * center[0] + s * center[1]) / st)
+        v = st * np.round((-s * center[0] + c * center[1]) / st)
+        return np.stack([c * u - s * v, s * u + c * v], axis=1)
+
+    def _keys(self, flat: np.ndarray, fy: np.ndarray) -> list[tuple[int, int, int]] | None:
+        """Cache keys (yaw bin, lattice u, lattice v) of the chips, or None when some chip is off
+        the world-anchored lattice (then nothing is cached)."""
+        kb = np.round(fy / self._yaw_bin)
+        c, s = np.cos(kb * self._yaw_bin), np.sin(kb * self._yaw_bin)
+        st = self.cfg.fine_step_m
+        u = (c * flat[:, 0] + s * flat[:, 1]) / st
+        v = (-s * flat[:, 0] + c * flat[:, 1]) / st
+        ku, kv = np.round(u), np.round(v)
+        if not (np.allclose(fy, kb * self._yaw_bin, atol=1e-9) and np.allclose(u, ku, atol=1e-6) and np.allclose(v, kv, atol=1e-6)):
+            return None
+        n_bins = int(round(2 * math.pi / self._yaw_bin))
+        return list(zip((kb.astype(np.int64) % n_bins).tolist(), ku.astype(np.int64).tolist(), kv.astype(np.int64).tolist()))
+
+    @torch.no_grad()
+    def _encode(self, flat: np.ndarray, fy: np.ndarray) -> torch.Tensor:
+        out = []
+        for i in range(0, len(flat), self.cfg.chip_batch):
+            chips = self._chips(flat[i : i + self.cfg.chip_batch], fy[i : i + self.cfg.chip_batch], self.geometry.size_px)
+            out.append(self.model.fine(chips))
+        return torch.cat(out) if out else torch.zeros(0, self.model.cfg.fine.embedding_dim)
+
+    @torch.no_grad()
     def _fine_chips(self, e_g: torch.Tensor, pts: np.ndarray, yaws: np.ndarray) -> np.ndarray:
         r, u, v, _ = pts.shape
         flat = pts.reshape(-1, 2)
         fy = np.repeat(yaws, u * v)
-        out = []
-        for i in range(0, len(flat), self.cfg.chip_batch):
-            chips = self._chips(flat[i : i + self.cfg.chip_batch], fy[i : i + self.cfg.chip_batch], self.geometry.size_px)
-            out.append((self.model.fine(chips) @ e_g).cpu().numpy())
-        return np.concatenate(out).reshape(r, u, v).astype(np.float64)
+        keys = self._keys(flat, fy) if self._cache is not None else None
+        if keys is None:
+            emb = self._encode(flat, fy)
+        else:
+            cache = self._cache
+            miss = [i for i, k in enumerate(keys) if k not in cache]
+            self.cache_hits += len(keys) - len(miss)
+            self.cache_misses += len(miss)
+            if miss:
+                new = self._encode(flat[miss], fy[miss])
+                for i, e in zip(miss, new):
+                    cache[keys[i]] = e.clone()
+            emb = torch.stack([cache[k] for k in keys])
+            for k in keys:
+                cache.move_to_end(k)
+            while len(cache) > self.cfg.chip_cache:
+                cache.popitem(last=False)
+        return (emb @ e_g).cpu().numpy().reshape(r, u, v).astype(np.float64)
 
     def _fine_dense(self, e_g: torch.Tensor, center: np.ndarray, yaws: np.ndarray, a: np.ndarray) -> np.ndarray:
         fine, st, blk = self.model.fine, self._stride, self._block
@@ -320,14 +405,24 @@ class LearnedMatcher:
         ib = int(np.argmax(sc))
         best = float(sc[ib])
         second = self._second_mode(wins, pts[ib])
-        near_rot = [float(w.scores[1:][np.hypot(*(w.points[1:] - pts[ib]).transpose(3, 0, 1, 2)) <= 2.0].max(initial=-np.inf))
-                    for w in wins if len(w.yaws) > 1]
+        # the paper's outlier test: rotated chips near the peak must not beat it. With a yaw estimate,
+        # "rotated" means beyond the fine network's yaw plateau around the window's yaw
+        plateau = math.radians(cfg.yaw_rescan_deg) if cfg.yaw_mode == "estimate" else 0.0
+        near_rot = []
+        for w in wins:
+            rot = np.abs(wrap_angle(w.yaws - w.yaws[0])) > plateau + 1e-9
+            if rot.any():
+                near = np.hypot(*(w.points[rot] - pts[ib]).transpose(3, 0, 1, 2)) <= 2.0
+                near_rot.append(float(w.scores[rot][near].max(initial=-np.inf)))
         rot_best = max(near_rot) if near_rot else -np.inf
         contrast = best - rot_best
         sigma_max = float(np.sqrt(np.linalg.eigvalsh(cov).max()))
         best_win = max(range(len(wins)), key=lambda k: float(wins[k].scores[0].max()))
         self.last_volume = wins[best_win].scores.astype(np.float32)
         self.last_window = wins[best_win]
+        yaw, yaw_var = float(prior_yaw), None
+        if cfg.yaw_mode == "estimate":
+            yaw, yaw_var = self._yaw_measurement(wins[best_win])
         reason = "ok"
         if best - second < cfg.min_peak_margin:
             reason = f"ambiguous: peak margin {best - second:.3f} < {cfg.min_peak_margin}"
@@ -336,12 +431,32 @@ class LearnedMatcher:
         elif sigma_max > cfg.max_sigma_m:
             reason = f"spread {sigma_max:.1f} m > {cfg.max_sigma_m} m"
         return Registration(
-            stamp=float(stamp), x=float(mu[0]), y=float(mu[1]), yaw=float(prior_yaw), covariance=cov, yaw_variance=None,
+            stamp=float(stamp), x=float(mu[0]), y=float(mu[1]), yaw=yaw, covariance=cov, yaw_variance=yaw_var,
             score=best, accepted=reason == "ok", reason=reason,
             extras={"search": how, "windows": len(wins), "second_peak": second, "yaw_contrast": contrast,
                     "peak_xy": pts[ib].tolist(), "sigma_max": sigma_max, "coverage": coverage,
                     "temperature": self.temperature},
         )
+
+    def _yaw_measurement(self, w: FineWindow) -> tuple[float, float]:
+        """Heading (rad) and its variance (rad^2) from the scores of each scanned yaw near the
+        window's peak (within 2 m): ``p ∝ exp(score / T)`` over the yaws, its mean and spread, plus
+        ``yaw_sigma_floor_deg`` in quadrature."""
+        iu, iv = np.unravel_index(int(np.argmax(w.scores[0])), w.scores[0].shape)
+        near = np.hypot(*(w.points - w.points[0, iu, iv]).transpose(3, 0, 1, 2)) <= 2.0
+        mean, var = self._yaw_softmax(w.yaws, np.where(near, w.scores, -np.inf).reshape(len(w.yaws), -1).max(axis=1))
+        return float(wrap_angle(w.yaws[0] + mean)), var + math.radians(self.cfg.yaw_sigma_floor_deg) ** 2
+
+    def _yaw_softmax(self, yaws: np.ndarray, s: np.ndarray) -> tuple[float, float]:
+        """Mean offset from ``yaws[0]`` (rad) and variance (rad^2) of ``p ∝ exp(s / T)`` over the
+        scanned yaws with a finite score. The fine network scores every yaw within about 8 deg of
+        the truth alike and falls steeply beyond 10 deg, so this mean is the centre of the plateau."""
+        ok = np.isfinite(s)
+        d = wrap_angle(yaws[ok] - yaws[0])
+        p = np.exp((s[ok] - s[ok].max()) / self.temperature)
+        p /= p.sum()
+        mean = float(p @ d)
+        return mean, float(p @ (d - mean) ** 2)
 
     def _second_mode(self, wins: list[FineWindow], best_xy: np.ndarray) -> float:
         """The best local maximum of the unrotated volumes farther than ``mode_separation_m`` from
