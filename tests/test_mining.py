@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from bevloc import mining
-from bevloc.errors import ShapeError
+from bevloc.errors import ConfigError, ShapeError
 
 
 def test_coarse_positive_is_closest_cell():
@@ -50,6 +50,18 @@ def test_offsets_half_positive_within_radius():
     assert abs(y.mean() - 0.5) < 0.02
     # direction uniform: mean offset near zero
     assert np.abs(off.mean(axis=0)).max() < 0.1
+
+
+def test_far_offsets_fill_the_annulus():
+    rng = np.random.default_rng(0)
+    off = mining.sample_far_offsets(20000, 4.0, 9.0, rng)
+    r = np.linalg.norm(off, axis=1)
+    assert r.min() >= 4.0 - 1e-9 and r.max() < 9.0
+    # area-uniform: the share inside radius rho is (rho^2 - 4^2) / (9^2 - 4^2)
+    assert abs(np.mean(r < 7.0) - (49 - 16) / (81 - 16)) < 0.015
+    assert np.abs(off.mean(axis=0)).max() < 0.1
+    with pytest.raises(ConfigError, match="far_radius_m"):
+        mining.MiningConfig(far_offsets=4, far_radius_m=3.0)
 
 
 def test_rotations_in_range():

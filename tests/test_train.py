@@ -193,6 +193,31 @@ def test_kill_and_resume_reaches_the_same_weights(world, tmp_path):
         assert torch.equal(a, b), k
 
 
+def test_far_offsets_and_init_from(world, tmp_path):
+    """``mining.far_offsets`` adds negatives beyond sqrt(2) tau_d; ``train.init_from`` starts a run
+    from a saved model's weights (and refuses a model of another shape)."""
+    from bevloc.errors import CheckpointError
+    from bevloc.models import BEVLocModel
+    from bevloc.train.run import _samples, make_trainer
+
+    cfg = tiny_config()
+    far = _samples(world, "train", replace(cfg, mining=replace(cfg.mining, far_offsets=3, far_radius_m=8.0)))
+    s = far[0]
+    assert s["offset_chips"].shape[0] == cfg.mining.n_offsets + 3 and s["offset_labels"][-3:].sum() == 0
+    d_m = s["offset_dist_px"][-3:].numpy() * far.map.resolution
+    assert np.all(d_m >= np.sqrt(2) * cfg.mining.tau_d_m - 1e-4) and np.all(d_m < 8.0)
+    torch.manual_seed(5)
+    src = BEVLocModel(cfg.model)
+    src.save(str(tmp_path / "src.pt"))
+    trainer, _ = make_trainer(world, tmp_path / "run", tiny_config(init_from=str(tmp_path / "src.pt")), progress=False)
+    for (k, a), (_, b) in zip(src.state_dict().items(), trainer.model.state_dict().items()):
+        assert torch.equal(a, b), k
+    other = BEVLocModel(replace(cfg.model, fine=replace(cfg.model.fine, chip_px=32)))
+    other.save(str(tmp_path / "other.pt"))
+    with pytest.raises(CheckpointError):
+        make_trainer(world, tmp_path / "run2", tiny_config(init_from=str(tmp_path / "other.pt")), progress=False)
+
+
 def _ddp_worker(rank: int, world_dir: str, out: str, port: int) -> None:
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE="2", LOCAL_RANK=str(rank))
     import torch.distributed as dist

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .errors import ShapeError
+from .errors import ConfigError, ShapeError
 
-__all__ = ["MiningConfig", "coarse_positive", "mine_coarse_negatives", "sample_offsets", "sample_rotations"]
+__all__ = ["MiningConfig", "coarse_positive", "mine_coarse_negatives", "sample_far_offsets", "sample_offsets", "sample_rotations"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,16 @@ class MiningConfig:
     #: the coarse crop is centred at the ground truth plus an offset uniform in +-this share of a
     #: cell per axis (0.5: the robot anywhere in its cell, as at inference; 0: always centred)
     crop_jitter: float = 0.5
+    #: extra offset chips per sample (beyond the paper), all negatives, area-uniform in the annulus
+    #: sqrt(2) tau_d .. far_radius_m: the paper's offsets stay within sqrt(2) tau_d (4.2 m), so
+    #: nothing teaches the fine network that a chip 5-9 m along the trail is wrong, and its volume
+    #: is flat across a tracking window (+-8 m)
+    far_offsets: int = 0
+    far_radius_m: float = 9.0
+
+    def __post_init__(self) -> None:
+        if self.far_offsets < 0 or (self.far_offsets and not self.far_radius_m > math.sqrt(2.0) * self.tau_d_m):
+            raise ConfigError(f"MiningConfig: far_offsets >= 0 and far_radius_m > sqrt(2) tau_d, got {self.far_offsets}, {self.far_radius_m}")
 
 
 def coarse_positive(cell_centers: np.ndarray, robot_xy: np.ndarray) -> int:
@@ -73,6 +83,13 @@ def sample_offsets(n: int, tau_d: float, generator: np.random.Generator) -> tupl
     phi = generator.uniform(-math.pi, math.pi, n)
     off = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
     return off, r < tau_d
+
+
+def sample_far_offsets(n: int, r_in: float, r_out: float, generator: np.random.Generator) -> np.ndarray:
+    """n offsets (m) [n x 2] area-uniform in the annulus r_in <= ||o|| < r_out."""
+    r = np.sqrt(generator.uniform(r_in**2, r_out**2, n))
+    phi = generator.uniform(-math.pi, math.pi, n)
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
 
 
 def sample_rotations(n_rot: int, max_deg: float, generator: np.random.Generator) -> np.ndarray:

@@ -160,6 +160,8 @@ def make_trainer(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, prog
 
     torch.manual_seed(tc.seed)
     model = BEVLocModel(cfg.model)
+    if tc.init_from:
+        model.load_state_dict(BEVLocModel.from_checkpoint(tc.init_from, expected=cfg.model).state_dict())
     trainer = Trainer(tc, model, run_dir, make_loader, BEVLocObjective(tc, cfg.losses, cfg.mining),
                       run_validation if val_set is not None else None, progress=progress)
     return trainer, val_set

@@ -5,7 +5,8 @@ each sample carries, all cut by ``bevloc.maps.tiling.extract_chips`` (Rust) in t
 workers:
 
 * ``offset_chips`` [n_off x 3 x S x S]: robot-aligned chips at the true heading whose centres are
-  moved by ``mining.sample_offsets`` (area-uniform in the disk of radius sqrt(2) tau_d), with
+  moved by ``mining.sample_offsets`` (area-uniform in the disk of radius sqrt(2) tau_d; plus
+  ``mining.far_offsets`` negatives out to ``far_radius_m``), with
   ``offset_labels`` [n_off] (1 inside tau_d) and ``offset_dist_px`` [n_off] (the offset's physical
   length in *map* pixels, for the Gaussian weight with sigma_o = 64 px);
 * ``rot_chips`` [n_rot x 3 x S x S]: chips at the true position rotated by ``rot_delta`` [n_rot]
@@ -28,6 +29,7 @@ resumed run sees identical samples. Call ``set_epoch`` before building each epoc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,7 +39,7 @@ from torch.utils.data import Dataset
 
 from ..data import BagMapDataset
 from ..errors import ConfigError, OutOfBoundsError
-from ..mining import MiningConfig, sample_offsets, sample_rotations
+from ..mining import MiningConfig, sample_far_offsets, sample_offsets, sample_rotations
 from ..models.config import ModelConfig
 
 __all__ = ["ChipGeometry", "TrainSamples", "batch_to", "chip_geometry", "collate", "cut_chips", "to_chw"]
@@ -116,7 +118,11 @@ class TrainSamples(Dataset):
         return cut_chips(self.map, self.geometry, xy, yaws)
 
     def _offsets(self, rng: np.random.Generator, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        off, labels = sample_offsets(self.mining.n_offsets, self.mining.tau_d_m, rng)
+        mc = self.mining
+        off, labels = sample_offsets(mc.n_offsets, mc.tau_d_m, rng)
+        if mc.far_offsets:
+            off = np.concatenate([off, sample_far_offsets(mc.far_offsets, math.sqrt(2.0) * mc.tau_d_m, mc.far_radius_m, rng)])
+            labels = np.concatenate([labels, np.zeros(mc.far_offsets, bool)])
         inside = self.map.contains(xy[None] + off)
         off[~inside] *= -1.0  # near the map edge: the mirrored offset (same length and label)
         if not self.map.contains(xy[None] + off).all():
