@@ -1,0 +1,2 @@
+learned: {yaw_mode: estimate}
+fusion: {use_registration_yaw: true}
