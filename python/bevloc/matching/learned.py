@@ -29,6 +29,19 @@ Two ways to compute the fine scores:
   uses that: with the shipped model the dense volumes localise far worse than the chips (a chip's
   border sees zeros, a crop's sees the neighbours). It is only for a fine network trained for it.
 
+Heading (beyond the paper, ``yaw_mode="estimate"``): the rotated chips near the peak also measure
+the yaw. The trained fine network scores every chip within about 8 degrees of the true heading
+alike and falls off steeply beyond 10 degrees, so the softmax mean over the scanned yaws is the
+centre of that plateau; when it is more than ``yaw_rescan_deg`` from the prior's heading, the
+position volume is rescanned at the nearest scanned yaw. The registration then carries yaw and a
+variance, and the fusion adds it as a yaw factor: a drifting odometry heading is corrected instead
+of rotating every later scan.
+
+Chip cache (chips mode): the aerial side is static, so chip embeddings are kept in an LRU keyed by
+(yaw bin, lattice point). For that the scanned yaws are rounded to ``cache_yaw_bin_deg`` and each
+yaw's lattice is anchored to the world (its centre snapped to the 1 m grid of that yaw's frame):
+consecutive tracking windows then share most of their chips.
+
 Tracking (beyond the paper, on by default): when the estimate is confident (largest position
 std-dev at most ``track_sigma_m``) the coarse step is skipped and one window is scanned around the
 estimate, with a radius of 3 sigma plus a margin, clipped to [``min_track_radius_m``,
