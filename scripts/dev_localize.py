@@ -27,6 +27,7 @@ def main() -> None:
     ap.add_argument("--checkpoint", help="model (default: the shipped one)")
     ap.add_argument("--classical", action="store_true")
     ap.add_argument("--max-trajectories", type=int)
+    ap.add_argument("--only", help="comma-separated trajectory names (default: all)")
     args = ap.parse_args()
     cfg = load_localizer_config(args.config) if args.config else LocalizerConfig()
     cfg = replace(cfg, fusion=replace(cfg.fusion, gps_mode="first"))
@@ -37,7 +38,8 @@ def main() -> None:
         model = BEVLocModel.from_checkpoint(str(args.checkpoint or default_checkpoint()))
     doc = json.loads((args.data / "splits.json").read_text())["world"]
     rows = {}
-    for name in doc["test"][: args.max_trajectories or None]:
+    names = doc["test"] if not args.only else [n for n in doc["test"] if n in args.only.split(",")]
+    for name in names[: args.max_trajectories or None]:
         t = doc["trajectories"][name]
         s = localize_bag(args.data / t["bag"], args.data / doc["map"]["tif"], args.out / name, config=cfg, model=model,
                          gt=args.data / t["gt"], progress=False)

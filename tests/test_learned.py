@@ -56,14 +56,15 @@ def test_dense_equals_chips_for_an_equivariant_backbone():
     centre = np.array([90.0, 90.0])
     vols = {}
     for mode in ("dense", "chips"):
-        cfg = LearnedConfig(fine_mode=mode, fine_step_m=step, yaw_range_deg=10.0, rotated_scope="full", chip_cache=0)
+        cfg = LearnedConfig(fine_mode=mode, fine_step_m=step, yaw_range_deg=10.0, yaw_step_deg=10.0, rotated_scope="full", chip_cache=0)
         vols[mode] = LearnedMatcher(m, model, cfg).fine_window(e_g, centre, 0.4, radius=2 * step)
     d, c = vols["dense"], vols["chips"]
     assert d.scores.shape == c.scores.shape == (3, 5, 5)
     np.testing.assert_allclose(d.points, c.points)
     np.testing.assert_allclose(d.scores, c.scores, atol=2e-5)
     # "peak" scope: the rotated yaws are scored only on the 3 x 3 points around the unrotated peak
-    p = LearnedMatcher(m, model, LearnedConfig(fine_step_m=step, yaw_range_deg=10.0, chip_cache=0)).fine_window(e_g, centre, 0.4, radius=2 * step)
+    p = LearnedMatcher(m, model, LearnedConfig(fine_step_m=step, yaw_range_deg=10.0, yaw_step_deg=10.0, yaw_mode="test", chip_cache=0)).fine_window(
+        e_g, centre, 0.4, radius=2 * step)
     np.testing.assert_allclose(p.scores[0], c.scores[0], atol=1e-6)
     iu, iv = np.unravel_index(np.argmax(c.scores[0]), (5, 5))
     near = np.zeros((5, 5), bool)
@@ -139,6 +140,27 @@ def test_registration_is_the_softmax_mean_and_covariance(model):
     assert abs(reg.x - 102.0) < 0.05 and abs(reg.y - 99.0) < 0.05
 
 
+def test_along_track_floor_follows_the_window_heading(model):
+    yaw = 0.6
+    w = _window((100.0, 100.0), (102.0, 99.0), yaws=(yaw, yaw + 0.35))
+    base = _matcher_with([w], model).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), yaw, np.eye(2))
+    reg = _matcher_with([w], model, along_track_floor_m=3.0).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), yaw, np.eye(2))
+    fwd, left = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+    extra = reg.covariance - base.covariance
+    np.testing.assert_allclose(fwd @ extra @ fwd, 9.0, atol=1e-9)
+    np.testing.assert_allclose(left @ extra @ left, 0.0, atol=1e-9)
+    np.testing.assert_allclose([reg.x, reg.y], [base.x, base.y])
+
+
+def test_edge_peak_rejection_is_optional(model):
+    w = _window((100.0, 100.0), (105.0, 100.0))  # the peak on the window's +x border
+    assert _matcher_with([w], model).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2)).accepted
+    reg = _matcher_with([w], model, reject_edge_peak=True).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    assert not reg.accepted and reg.reason.startswith("edge")
+    inner = _window((100.0, 100.0), (103.0, 100.0))
+    assert _matcher_with([inner], model, reject_edge_peak=True).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2)).accepted
+
+
 def test_registration_rejects_rotated_and_ambiguous_matches(model):
     rotated = _window((100.0, 100.0), (102.0, 99.0), rot=0.95)
     reg = _matcher_with([rotated], model, min_yaw_contrast=0.0).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
@@ -149,6 +171,12 @@ def test_registration_rejects_rotated_and_ambiguous_matches(model):
     assert not reg.accepted and reg.reason.startswith("ambiguous")
     reg = _matcher_with([twin], model).register(1.0, torch.zeros(1), 0.001, np.zeros(2) + 100, 0.0, np.eye(2))
     assert not reg.accepted and reg.reason.startswith("coverage")
+    # the same two maxima joined by a ridge (a trail) are one mode: accepted, the ridge in the covariance
+    ridge = twin.scores[0]
+    ridge[1:10, 5] = np.maximum(ridge[1:10, 5], 0.88)
+    reg = _matcher_with([twin], model, max_sigma_m=10.0).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    assert reg.accepted, reg.reason
+    assert reg.covariance[0, 0] > 4 * reg.covariance[1, 1]
 
 
 def test_yaw_estimate_is_the_softmax_over_the_scanned_yaws(model):
@@ -156,7 +184,7 @@ def test_yaw_estimate_is_the_softmax_over_the_scanned_yaws(model):
     scanned yaw, its variance the softmax spread plus the floor; "test" keeps the prior's yaw."""
     w = _window((100.0, 100.0), (102.0, 99.0), rot=0.85, yaws=(0.1, 0.1 - 0.2, 0.1 + 0.2))
     w.scores[2] = 0.88  # the +0.2 rad chips nearly match
-    reg = _matcher_with([w], model, yaw_mode="estimate", yaw_sigma_floor_deg=2.0).register(
+    reg = _matcher_with([w], model, yaw_mode="estimate", yaw_factor=True, yaw_sigma_floor_deg=2.0).register(
         1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
     s = np.array([0.9, 0.85, 0.88])
     p = np.exp((s - s.max()) / 0.05)
@@ -166,8 +194,11 @@ def test_yaw_estimate_is_the_softmax_over_the_scanned_yaws(model):
     assert reg.accepted, reg.reason
     assert reg.yaw == pytest.approx(0.1 + mean)
     assert reg.yaw_variance == pytest.approx(p @ (d - mean) ** 2 + math.radians(2.0) ** 2)
-    plain = _matcher_with([w], model).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
+    plain = _matcher_with([w], model, yaw_mode="test").register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
     assert plain.yaw == 0.1 and plain.yaw_variance is None
+    # without yaw_factor the yaw is measured (and reported) but carries no variance: no yaw factor
+    quiet = _matcher_with([w], model, yaw_mode="estimate").register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
+    assert quiet.yaw == pytest.approx(reg.yaw) and quiet.yaw_variance is None
 
 
 def test_yaw_estimate_rescans_the_winning_rotation(model):
@@ -186,7 +217,7 @@ def test_yaw_estimate_rescans_the_winning_rotation(model):
     prior_yaw = true_yaw - math.radians(15.0)
     out = {}
     for mode in ("estimate", "test"):
-        m = LearnedMatcher(_map(), model, LearnedConfig(yaw_mode=mode, yaw_step_deg=5.0, temperature=0.03, chip_cache=0))
+        m = LearnedMatcher(_map(), model, LearnedConfig(yaw_mode=mode, yaw_factor=True, yaw_step_deg=5.0, temperature=0.03, chip_cache=0))
         m._fine_chips = scores
         w = m.fine_window(torch.zeros(1), np.array([100.0, 100.0]), prior_yaw, 4.0)
         out[mode] = (w, m.assess(1.0, [w], "tracking", 1.0, np.array([100.0, 100.0]), prior_yaw))

@@ -29,13 +29,20 @@ Two ways to compute the fine scores:
   uses that: with the shipped model the dense volumes localise far worse than the chips (a chip's
   border sees zeros, a crop's sees the neighbours). It is only for a fine network trained for it.
 
-Heading (beyond the paper, ``yaw_mode="estimate"``): the rotated chips near the peak also measure
-the yaw. The trained fine network scores every chip within about 8 degrees of the true heading
-alike and falls off steeply beyond 10 degrees, so the softmax mean over the scanned yaws is the
-centre of that plateau; when it is more than ``yaw_rescan_deg`` from the prior's heading, the
-position volume is rescanned at the nearest scanned yaw. The registration then carries yaw and a
-variance, and the fusion adds it as a yaw factor: a drifting odometry heading is corrected instead
-of rotating every later scan.
+Heading (beyond the paper, ``yaw_mode="estimate"``, the default): the rotated chips near the peak
+also measure the yaw. The trained fine network scores every chip within about 8 degrees of the
+true heading alike and falls off steeply beyond 10 degrees, so the softmax mean over the scanned
+yaws (+-30 degrees every 5 by default) is the centre of that plateau; when it is more than
+``yaw_rescan_deg`` from the prior's heading, the position volume is rescanned at the nearest
+scanned yaw, so a drifting odometry heading no longer rotates every scan. The registration reports
+that yaw; only with ``yaw_factor`` does it carry a variance and become a yaw factor in the fusion
+(off by default, see ``LearnedConfig.yaw_factor``). ``yaw_mode="test"`` is the paper's: the
+rotated chips only reject.
+
+Outlier tests: the paper's rotated-chip test (in estimate mode it counts only yaws beyond the
+plateau), a second mode (a local maximum at least ``mode_separation_m`` away, separated from the
+peak by a valley, scoring within ``min_peak_margin`` of it), the spread (``max_sigma_m``) and,
+optionally, a peak on the window's border (``reject_edge_peak``).
 
 Chip cache (chips mode): the aerial side is static, so chip embeddings are kept in an LRU keyed by
 (yaw bin, lattice point). For that the scanned yaws are rounded to ``cache_yaw_bin_deg`` and each
@@ -90,8 +97,11 @@ class LearnedConfig:
     max_track_radius_m: float = 8.0  #: largest tracking window radius, m (a wider need means "lost")
     fine_half_width_m: float | None = None  #: fine scan half-width around a coarse match; None = G/2
     fine_step_m: float = 1.0  #: fine lattice step (paper: 1 m)
-    yaw_range_deg: float = 20.0  #: rotated volumes at +-this (paper: [-20, 20])
-    yaw_step_deg: float = 10.0  #: step between the scanned yaws
+    #: rotated volumes at +-this (paper: [-20, 20]); wider by default because with
+    #: yaw_mode="estimate" the range bounds the heading correction one registration can measure
+    #: (development set, GPS first: APE pooled 13.3 m at 20, 7.2 m at 30, 7.2 m at 40)
+    yaw_range_deg: float = 30.0
+    yaw_step_deg: float = 5.0  #: step between the scanned yaws (the paper's test needs only +-10, +-20; the estimate is finer at 5)
     fine_mode: Literal["dense", "chips"] = "chips"  #: how fine scores are computed (module doc)
     #: where the rotated yaws are scored: "peak" = the 3 x 3 lattice points around the unrotated
     #: peak (all the outlier test reads; chips mode only), "full" = whole volumes (the paper)
@@ -115,19 +125,47 @@ class LearnedConfig:
     #: unrotated peak, its whole volume is scanned and becomes the position volume, and the
     #: registration reports yaw = the softmax mean over the scanned yaws near the peak, with its
     #: variance plus ``yaw_sigma_floor_deg`` (so a drifting odometry heading can be corrected)
-    yaw_mode: Literal["test", "estimate"] = "test"
+    yaw_mode: Literal["test", "estimate"] = "estimate"
+    #: with yaw_mode="estimate": also hand the measured yaw to the fusion (``yaw_variance`` set, a
+    #: yaw factor when ``FusionConfig.use_registration_yaw``). Off by default: the shipped model's
+    #: yaw measurement is pulled towards the prior's heading (on the validation split a 20 deg
+    #: heading error is measured as about 15 deg), so at 5 Hz the factors hold a drifting heading
+    #: in place; the measurement then only picks the yaw of the position volume (the rescan)
+    yaw_factor: bool = False
     yaw_sigma_floor_deg: float = 5.0  #: std-dev added to the yaw measurement (the rotation loss's +-10 deg plateau)
     #: rescan the position volume at the measured yaw when it is this far from the prior's, deg
     yaw_rescan_deg: float = 7.5
     #: best score minus the second *mode*: the best local maximum (3 x 3 lattice neighbourhood) of
-    #: any window more than ``mode_separation_m`` from the best point. A smooth single hill is
+    #: any window more than ``mode_separation_m`` from the best point and separated from it by a
+    #: valley (``mode_valley``). A smooth single hill is
     #: unambiguous however flat (its flatness is in the covariance); two hills are not.
     min_peak_margin: float = 0.01
     #: a second local maximum this far from the best is another mode, m: twice the fine loss's
     #: positive radius tau_d (3 m), since training makes every chip within tau_d score alike
     mode_separation_m: float = 6.0
+    #: a second local maximum is another mode only when a valley separates it from the best: on
+    #: the straight line between them (same window) the scores fall at least this far below the
+    #: lower of the two. Ripples along one broad ridge (a trail) are not two modes: on the
+    #: validation split, counting them rejected 50 of 60 registrations, which were more accurate
+    #: than the 9 kept (``scripts/val_registration_errors.py``); 0 counts every far maximum
+    mode_valley: float = 0.1
     max_sigma_m: float = 6.0  #: reject when the covariance's largest std-dev exceeds this, m
+    #: reject when the best score lies on the border of its window's lattice: the scores still rise
+    #: beyond the scanned area (typically a ridge along a trail), so the window may not contain the
+    #: match. Off by default: on the development set (GPS first) it rejected about half of the
+    #: registrations and raised the pooled APE from 7.2 m to 21.6 m
+    reject_edge_peak: bool = False
     covariance_floor_m: float = 0.75  #: std-dev added in quadrature (lattice step, residual bias)
+    #: extra std-dev along the robot's forward axis, in quadrature: the ground BEV is a forward
+    #: wedge, so the fine scores change less along-track than across it and the peak's along-track
+    #: error is the larger one (``scripts/val_registration_errors.py`` measures both on the
+    #: validation split), m
+    along_track_floor_m: float = 0.0
+    #: multiplies the reported covariance and yaw variance (not the tests): registrations a fraction
+    #: of a second apart match overlapping frame windows against the same map, so a wrong match
+    #: repeats for seconds, while the fusion treats every registration as independent; about the
+    #: number of consecutive registrations that share an error
+    covariance_inflation: float = 1.0
 
     def __post_init__(self) -> None:
         if self.cells_per_axis < 1 or self.top_k < 1 or self.top_k > self.cells_per_axis**2:
@@ -140,6 +178,9 @@ class LearnedConfig:
             raise ConfigError(f"LearnedConfig: coarse in {{tracking, always}}, fine_mode in {{dense, chips}}, got {self.coarse}, {self.fine_mode}")
         if self.chip_cache < 0 or not self.cache_yaw_bin_deg > 0:
             raise ConfigError(f"LearnedConfig: chip_cache >= 0 and cache_yaw_bin_deg > 0, got {self.chip_cache}, {self.cache_yaw_bin_deg}")
+        if not (self.covariance_floor_m >= 0 and self.along_track_floor_m >= 0 and self.covariance_inflation >= 1):
+            raise ConfigError("LearnedConfig: covariance_floor_m and along_track_floor_m must be >= 0 and covariance_inflation >= 1, got "
+                              f"{self.covariance_floor_m}, {self.along_track_floor_m}, {self.covariance_inflation}")
         if self.yaw_mode not in ("test", "estimate") or not self.yaw_sigma_floor_deg >= 0:
             raise ConfigError(f"LearnedConfig: yaw_mode in {{test, estimate}} and yaw_sigma_floor_deg >= 0, got {self.yaw_mode}, {self.yaw_sigma_floor_deg}")
 
@@ -379,9 +420,17 @@ class LearnedMatcher:
                 if self.map.contains(centers[i][None])[0]]
         return wins, "coarse"
 
+    def floor(self, yaw: float) -> np.ndarray:
+        """The covariance floor (2, 2) m^2, world frame, for a registration at heading ``yaw``:
+        ``covariance_floor_m`` on both axes plus ``along_track_floor_m`` along the heading."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        fwd = np.array([c, s])
+        return np.eye(2) * self.cfg.covariance_floor_m**2 + np.outer(fwd, fwd) * self.cfg.along_track_floor_m**2
+
     def fuse(self, wins: list[FineWindow], temperature: float) -> tuple[np.ndarray, np.ndarray]:
         """The windows' unrotated volumes as one distribution ``p ∝ w_k exp(score / T)`` over their
-        world lattice points -> (mean (2,), covariance (2, 2) + the floor), world frame, m."""
+        world lattice points -> (mean (2,), covariance (2, 2) + the floor at the first window's
+        heading), world frame, m."""
         pts = np.concatenate([w.points[0].reshape(-1, 2) for w in wins])
         sc = np.concatenate([w.scores[0].ravel() for w in wins])
         logw = np.concatenate([np.full(w.scores[0].size, math.log(max(w.weight, 1e-12))) for w in wins])
@@ -390,7 +439,7 @@ class LearnedMatcher:
         p /= p.sum()
         mu = p @ pts
         d = pts - mu
-        return mu, (d * p[:, None]).T @ d + np.eye(2) * self.cfg.covariance_floor_m**2
+        return mu, (d * p[:, None]).T @ d + self.floor(float(wins[0].yaws[0]))
 
     def register(self, stamp: float, e_g: torch.Tensor, coverage: float, prior_xy: np.ndarray, prior_yaw: float,
                  prior_cov: np.ndarray | None = None) -> Registration:
@@ -436,20 +485,40 @@ class LearnedMatcher:
         yaw, yaw_var = float(prior_yaw), None
         if cfg.yaw_mode == "estimate":
             yaw, yaw_var = self._yaw_measurement(wins[best_win])
+            if not cfg.yaw_factor:
+                yaw_var = None
         reason = "ok"
-        if best - second < cfg.min_peak_margin:
+        edge = self._edge_peak(wins, ib) if cfg.reject_edge_peak else False
+        if edge:
+            reason = "edge: the peak lies on the border of the scanned window"
+        elif best - second < cfg.min_peak_margin:
             reason = f"ambiguous: peak margin {best - second:.3f} < {cfg.min_peak_margin}"
         elif contrast < cfg.min_yaw_contrast:
             reason = f"rotated match: yaw contrast {contrast:.3f} < {cfg.min_yaw_contrast}"
         elif sigma_max > cfg.max_sigma_m:
             reason = f"spread {sigma_max:.1f} m > {cfg.max_sigma_m} m"
+        k = cfg.covariance_inflation
         return Registration(
-            stamp=float(stamp), x=float(mu[0]), y=float(mu[1]), yaw=yaw, covariance=cov, yaw_variance=yaw_var,
+            stamp=float(stamp), x=float(mu[0]), y=float(mu[1]), yaw=yaw, covariance=cov * k,
+            yaw_variance=None if yaw_var is None else yaw_var * k,
             score=best, accepted=reason == "ok", reason=reason,
             extras={"search": how, "windows": len(wins), "second_peak": second, "yaw_contrast": contrast,
                     "peak_xy": pts[ib].tolist(), "sigma_max": sigma_max, "coverage": coverage,
                     "temperature": self.temperature},
         )
+
+    @staticmethod
+    def _edge_peak(wins: list[FineWindow], ib: int) -> bool:
+        """Whether flat index ``ib`` (over the windows' unrotated lattices, in order) is on the
+        border of its window."""
+        for w in wins:
+            n = w.scores[0].size
+            if ib < n:
+                iu, iv = np.unravel_index(ib, w.scores[0].shape)
+                nu, nv = w.scores[0].shape
+                return bool(iu in (0, nu - 1) or iv in (0, nv - 1)) and min(nu, nv) > 2
+            ib -= n
+        return False
 
     def _yaw_measurement(self, w: FineWindow) -> tuple[float, float]:
         """Heading (rad) and its variance (rad^2) from the scores of each scanned yaw near the
@@ -473,7 +542,8 @@ class LearnedMatcher:
 
     def _second_mode(self, wins: list[FineWindow], best_xy: np.ndarray) -> float:
         """The best local maximum of the unrotated volumes farther than ``mode_separation_m`` from
-        ``best_xy`` (-1 when there is none)."""
+        ``best_xy`` and, in the best point's own window, separated from it by a ``mode_valley``
+        deep valley (-1 when there is none)."""
         from scipy.ndimage import maximum_filter
 
         second = -1.0
@@ -481,7 +551,22 @@ class LearnedMatcher:
             v = w.scores[0]
             peaks = (v >= maximum_filter(v, size=3, mode="constant", cval=-np.inf)) & np.isfinite(v)
             far = np.hypot(*(w.points[0] - best_xy).transpose(2, 0, 1)) > self.cfg.mode_separation_m
-            sel = peaks & far
-            if sel.any():
-                second = max(second, float(v[sel].max()))
+            for iu, iv in zip(*np.nonzero(peaks & far)):
+                if float(v[iu, iv]) > second and self._separated(w, best_xy, iu, iv):
+                    second = float(v[iu, iv])
         return second
+
+    def _separated(self, w: FineWindow, best_xy: np.ndarray, iu: int, iv: int) -> bool:
+        """Whether the lattice point (iu, iv) of ``w`` and ``best_xy`` are two modes: the best
+        point is in another window, or the scores on the segment between them (nearest lattice
+        points) dip ``mode_valley`` below the lower end."""
+        v, pts = w.scores[0], w.points[0]
+        d = np.hypot(*(pts - best_xy).transpose(2, 0, 1))
+        ju, jv = np.unravel_index(int(np.argmin(d)), d.shape)
+        if d[ju, jv] > 1e-6 or self.cfg.mode_valley <= 0:
+            return True
+        n = 2 * max(abs(iu - ju), abs(iv - jv)) + 1
+        t = np.linspace(0.0, 1.0, n)
+        su, sv = np.rint(ju + t * (iu - ju)).astype(int), np.rint(jv + t * (iv - jv)).astype(int)
+        low = min(float(v[iu, iv]), float(v[ju, jv]))
+        return bool(v[su, sv].min() <= low - self.cfg.mode_valley)

@@ -1,0 +1,1 @@
+fusion: {use_registration_yaw: false}

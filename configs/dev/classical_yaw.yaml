@@ -1,1 +1,0 @@
-fusion: {use_registration_yaw: true}

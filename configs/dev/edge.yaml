@@ -1,0 +1,1 @@
+learned: {reject_edge_peak: true}

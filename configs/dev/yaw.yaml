@@ -1,2 +1,0 @@
-learned: {yaw_mode: estimate}
-fusion: {use_registration_yaw: true}

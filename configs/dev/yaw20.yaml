@@ -1,0 +1,1 @@
+learned: {yaw_range_deg: 20.0}

@@ -1,0 +1,1 @@
+learned: {yaw_range_deg: 40.0}
