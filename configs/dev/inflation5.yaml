@@ -1,0 +1,1 @@
+learned: {covariance_inflation: 5.0}
