@@ -69,7 +69,7 @@ class FusionConfig:
     registration_rate_hz: float = 5.0  #: registrations requested per second (paper: 5 Hz)
     registration_sigma_floor_m: float = 0.5  #: sigma added to each axis of a registration covariance (m): a peaked softmax is not a 0 m error
     #: also add the registration's yaw as a factor when it has a variance (classical mode, and the
-    #: learned mode with yaw_mode="estimate"): without it a drifting odometry heading is only
+    #: learned mode with ``LearnedConfig.yaw_factor``): without it a drifting odometry heading is only
     #: corrected through the positions, and the matcher then scans at the wrong heading
     use_registration_yaw: bool = True
     registration_yaw_sigma_floor_rad: float = 0.02  #: sigma added to the registration yaw (rad)

@@ -488,8 +488,7 @@ class LearnedMatcher:
             if not cfg.yaw_factor:
                 yaw_var = None
         reason = "ok"
-        edge = self._edge_peak(wins, ib) if cfg.reject_edge_peak else False
-        if edge:
+        if cfg.reject_edge_peak and self._edge_peak(wins, ib):
             reason = "edge: the peak lies on the border of the scanned window"
         elif best - second < cfg.min_peak_margin:
             reason = f"ambiguous: peak margin {best - second:.3f} < {cfg.min_peak_margin}"
@@ -549,24 +548,20 @@ class LearnedMatcher:
         second = -1.0
         for w in wins:
             v = w.scores[0]
+            d = np.hypot(*(w.points[0] - best_xy).transpose(2, 0, 1))
             peaks = (v >= maximum_filter(v, size=3, mode="constant", cval=-np.inf)) & np.isfinite(v)
-            far = np.hypot(*(w.points[0] - best_xy).transpose(2, 0, 1)) > self.cfg.mode_separation_m
-            for iu, iv in zip(*np.nonzero(peaks & far)):
-                if float(v[iu, iv]) > second and self._separated(w, best_xy, iu, iv):
+            jb = np.unravel_index(int(np.argmin(d)), d.shape)
+            own = d[jb] <= 1e-6 and self.cfg.mode_valley > 0  # the best point is in this window
+            for iu, iv in zip(*np.nonzero(peaks & (d > self.cfg.mode_separation_m))):
+                if float(v[iu, iv]) > second and (not own or self._valley(v, jb, (iu, iv))):
                     second = float(v[iu, iv])
         return second
 
-    def _separated(self, w: FineWindow, best_xy: np.ndarray, iu: int, iv: int) -> bool:
-        """Whether the lattice point (iu, iv) of ``w`` and ``best_xy`` are two modes: the best
-        point is in another window, or the scores on the segment between them (nearest lattice
-        points) dip ``mode_valley`` below the lower end."""
-        v, pts = w.scores[0], w.points[0]
-        d = np.hypot(*(pts - best_xy).transpose(2, 0, 1))
-        ju, jv = np.unravel_index(int(np.argmin(d)), d.shape)
-        if d[ju, jv] > 1e-6 or self.cfg.mode_valley <= 0:
-            return True
-        n = 2 * max(abs(iu - ju), abs(iv - jv)) + 1
+    def _valley(self, v: np.ndarray, a: tuple[int, int], b: tuple[int, int]) -> bool:
+        """Whether the scores ``v`` on the segment between lattice points ``a`` and ``b`` (nearest
+        points) dip ``mode_valley`` below the lower end: two modes rather than one ridge."""
+        n = 2 * max(abs(b[0] - a[0]), abs(b[1] - a[1])) + 1
         t = np.linspace(0.0, 1.0, n)
-        su, sv = np.rint(ju + t * (iu - ju)).astype(int), np.rint(jv + t * (iv - jv)).astype(int)
-        low = min(float(v[iu, iv]), float(v[ju, jv]))
+        su, sv = np.rint(a[0] + t * (b[0] - a[0])).astype(int), np.rint(a[1] + t * (b[1] - a[1])).astype(int)
+        low = min(float(v[a]), float(v[b]))
         return bool(v[su, sv].min() <= low - self.cfg.mode_valley)
