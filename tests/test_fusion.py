@@ -371,6 +371,50 @@ def test_registration_records_and_gate_reset():
     assert all(r.key == 19 for r in offset)
 
 
+def _drive_east(graph: FusionGraph, regs, n: int = 120, speed: float = 1.0) -> list:
+    """Drive east at ``speed`` m/s (10 Hz frames, GPS at the start only); ``regs(k)`` gives the
+    registration (x, y) at frame k or None. Returns the records in order."""
+    recs = []
+    for k in range(n):
+        t = 0.1 * k
+        fix = WorldFix(0.0, np.array([E0, N0]), np.eye(2) * 0.25) if k == 0 else None
+        graph.add_frame(t, np.array([speed * t, 0.0, 0.0]), gps=fix)
+        z = regs(k)
+        if z is not None:
+            recs.append(graph.add_registration(Registration(t, z[0], z[1], 0.0, np.eye(2) * 0.5, None, 1.0, True)))
+    return recs
+
+
+def test_motion_confirmation_admits_registrations_that_move_with_odometry():
+    graph = FusionGraph(FusionConfig(gps_mode="first", confirm_travel_m=5.0))
+    rng = np.random.default_rng(3)
+    recs = _drive_east(graph, lambda k: (E0 + 0.1 * k + rng.normal(0, 0.3), N0 + rng.normal(0, 0.3)) if k % 2 else None)
+    # nothing is confirmed before the robot has travelled 5 m (the first ones are held, and
+    # confirmed later); afterwards each one is confirmed when it arrives
+    assert all(not rec.accepted for rec in recs if rec.stamp < 4.95)
+    assert not recs[0].accepted and recs[0].reason.startswith("held")
+    assert graph.registrations[0].accepted and graph.registrations[0].reason == "ok: confirmed later"
+    late = [rec for rec in recs if rec.stamp > 5.5]
+    assert late and all(rec.accepted and rec.reason == "ok" for rec in late)
+    assert graph.stats()["registration_outcomes"].get("accepted") >= len(recs) - 10
+
+
+def test_motion_confirmation_rejects_registrations_stuck_on_one_place():
+    # the robot drives east at 1 m/s while every registration reports the start (a landmark the
+    # matcher locks onto): plain fusion is dragged back, the confirmation keeps them out
+    stuck = lambda k: (E0, N0) if k % 2 else None  # noqa: E731
+    plain = FusionGraph(FusionConfig(gps_mode="first", odom_sigma_per_m=0.2))
+    _drive_east(plain, stuck)
+    held = FusionGraph(FusionConfig(gps_mode="first", odom_sigma_per_m=0.2, confirm_travel_m=5.0))
+    _drive_east(held, stuck)
+    truth = E0 + 11.9
+    assert abs(plain.estimate().x - truth) > 1.5  # (the gate stops the rest)
+    assert abs(held.estimate().x - truth) < 0.5
+    assert held.stats()["registration_outcomes"].get("accepted", 0) == 0
+    assert held.stats()["unconfirmed_registrations"] == sum(r.reason.startswith("held") for r in held.registrations) > 0
+    assert all(r.reason.startswith(("held", "gate")) for r in held.registrations)
+
+
 def test_registration_yaw_factor_corrects_heading():
     cfg = FusionConfig(gps_mode="first", use_registration_yaw=True, initial_yaw=0.3, initial_yaw_sigma_rad=0.5)
     graph = FusionGraph(cfg)
@@ -418,6 +462,10 @@ def test_bad_inputs_raise_typed_errors():
         ({"odom_sigma_floor_m": 0.0}, "odom_sigma_floor_m"),
         ({"odom_covariance": "bag"}, "odom_covariance"),
         ({"registration_rate_hz": float("nan")}, "registration_rate_hz"),
+        ({"confirm_travel_m": 30.0}, "confirm_travel_m"),
+        ({"confirm_travel_m": -1.0}, "confirm_travel_m"),
+        ({"confirm_odom_drift": -0.1}, "confirm_odom_drift"),
+        ({"confirm_probability": 1.0}, "confirm_probability"),
     ],
 )
 def test_config_validation(kwargs, field):

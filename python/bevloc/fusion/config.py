@@ -18,14 +18,14 @@ __all__ = ["FusionConfig", "IsamConfig", "ROBUST_KERNELS", "chi2_2dof_threshold"
 ROBUST_KERNELS = ("huber", "cauchy")
 
 
-def chi2_2dof_threshold(probability: float) -> float:
+def chi2_2dof_threshold(probability: float, name: str = "gate_probability") -> float:
     """Squared Mahalanobis distance below which a 2-D Gaussian sample falls with ``probability``.
 
     The chi-square CDF with 2 degrees of freedom is ``1 - exp(-d2 / 2)``, so the quantile is
     closed-form: ``d2 = -2 ln(1 - p)`` (p = 0.997 gives 11.62).
     """
     if not 0.0 < probability < 1.0:
-        raise ConfigError(f"gate_probability: expected a probability in (0, 1), got {probability!r}")
+        raise ConfigError(f"{name}: expected a probability in (0, 1), got {probability!r}")
     return -2.0 * math.log1p(-probability)
 
 
@@ -78,6 +78,19 @@ class FusionConfig:
     gate_probability: float | None = 0.997  #: Mahalanobis gate, chi-square 2-dof probability; None disables the gate
     gate_reset_after: int = 25  #: after this many consecutive gated registrations admit the next (robust kernel only); 0: never
     stamp_tolerance_s: float = 0.05  #: a registration attaches to the keyframe within this time of its stamp (s)
+    #: motion confirmation (beyond the paper): a registration that passes the gate is held until
+    #: a later one, made after the robot travelled between ``confirm_travel_m`` and
+    #: ``confirm_max_travel_m`` (odometry), agrees with it on the displacement odometry measured
+    #: (chi-square 2-dof at ``confirm_probability``, with both covariances and an odometry sigma of
+    #: ``confirm_odom_drift`` per metre travelled); then both become factors, and one that no later
+    #: registration confirms is dropped. It rejects registrations locked onto one map feature
+    #: (they stay put while the robot drives on), which a gate centred on the estimate admits once
+    #: the estimate has followed them. 0 = off; None = the localizer's mode default (learned: 5 m,
+    #: classical: off); a ``FusionGraph`` alone reads None as off
+    confirm_travel_m: float | None = None
+    confirm_max_travel_m: float = 20.0  #: the longest travel between two registrations compared (m)
+    confirm_odom_drift: float = 0.1  #: odometry position sigma per metre travelled in the comparison (m/m)
+    confirm_probability: float = 0.95  #: chi-square 2-dof probability of the agreement test
 
     # --- GPS ---
     gps_mode: str = "every:10"  #: "every:SECONDS", "all", "first" or "none" (paper: a fix every 10 s, semi-open loop)
@@ -118,6 +131,12 @@ class FusionConfig:
             raise ConfigError(f"robust_kernel: expected one of {ROBUST_KERNELS} or None, got {self.robust_kernel!r}")
         if self.gate_probability is not None:
             chi2_2dof_threshold(self.gate_probability)
+        if self.confirm_travel_m is not None and not (math.isfinite(self.confirm_travel_m) and 0.0 <= self.confirm_travel_m < self.confirm_max_travel_m):
+            raise ConfigError(f"confirm_travel_m: expected None or 0 <= confirm_travel_m < confirm_max_travel_m "
+                              f"({self.confirm_max_travel_m!r}), got {self.confirm_travel_m!r}")
+        if not (math.isfinite(self.confirm_odom_drift) and self.confirm_odom_drift >= 0.0):
+            raise ConfigError(f"confirm_odom_drift: expected a finite value >= 0, got {self.confirm_odom_drift!r}")
+        chi2_2dof_threshold(self.confirm_probability, "confirm_probability")
         if self.gate_reset_after < 0:
             raise ConfigError(f"gate_reset_after: expected >= 0, got {self.gate_reset_after!r}")
         parse_gps_mode(self.gps_mode)  # raises ConfigError naming gps_mode

@@ -6,8 +6,16 @@ given to :meth:`FusionGraph.add_frame`), keys ``0, 1, 2, ...`` from P0. Factors:
 * P0: a world-frame position prior (the first GPS fix) and a heading prior;
 * ``BetweenFactorPose2`` from consecutive odometry poses (body-frame increment and noise);
 * registrations: world-frame position factors (robust kernel), optionally a yaw factor, admitted
-  through a Mahalanobis gate against the current iSAM2 marginal;
+  through a Mahalanobis gate against the current iSAM2 marginal and, optionally, held until a
+  later registration confirms them (``FusionConfig.confirm_travel_m``, below);
 * GPS fixes: world-frame position factors on the configured schedule.
+
+Motion confirmation: registration ``i`` (position ``z_i``, covariance ``C_i``, at keyframe ``i``) and a
+later ``j`` agree when ``r = (z_j - z_i) - R(phi) (o_j - o_i)`` passes a chi-square test with
+``C_i + C_j + (drift * travel)^2 I``, where ``o`` are the odometry positions and ``phi`` the current
+estimate's heading minus the odometry's (the odometry-to-world rotation). Pairs are compared only
+when the robot travelled ``confirm_travel_m`` to ``confirm_max_travel_m`` between them, so that a
+registration stuck on one place of the map cannot agree with its own repetitions.
 
 Online, ``gtsam.ISAM2`` is updated per keyframe; :meth:`FusionGraph.smooth` runs a final
 Levenberg-Marquardt pass over everything for the batch result.
@@ -17,14 +25,14 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
 
 from ..errors import ConfigError, InvalidValueError, ShapeError
 from ..types import Estimate, Registration
-from .config import FusionConfig
+from .config import FusionConfig, chi2_2dof_threshold
 from .factors import (
     as_covariance,
     body_to_world_covariance,
@@ -50,6 +58,19 @@ class RegistrationRecord:
     accepted: bool  #: True when it became a factor
     reason: str  #: "ok", or why it was refused ("matcher: ...", "gate: ...", ...)
     mahalanobis2: float | None  #: squared Mahalanobis distance to the prediction (None if not computed)
+
+
+@dataclass
+class _Held:
+    """A registration that passed the gate, with what the confirmation test and its factors need."""
+
+    key: int
+    z: np.ndarray  #: (2,) world m
+    cov: np.ndarray  #: (2, 2) with the floor
+    yaw: float
+    yaw_sigma: float | None
+    record: int  #: index into FusionGraph.registrations
+    confirmed: bool = False
 
 
 @dataclass
@@ -93,6 +114,10 @@ class FusionGraph:
         self._last: _Frame | None = None  # the latest keyframe's inputs
         self._latest_pose: gtsam.Pose2 | None = None  # current estimate of the latest keyframe
         self._consecutive_gated = 0
+        self._odom: list[np.ndarray] = []  # odometry pose [x, y, yaw] of keyframe k
+        self._travel: list[float] = []  # odometry path length from keyframe 0 to k (m)
+        self._held: list[_Held] = []  # gated registrations within confirm_max_travel_m of the newest
+        self.n_unconfirmed = 0  #: registrations that passed the gate but no later one confirmed
         self._pending_odometry: tuple[gtsam.Pose2, np.ndarray] | None = None  # newest increment, its covariance
         self._prev_stamp: float | None = None
         self.initial_pose: InitialPose | None = None  #: P0 once known
@@ -189,10 +214,58 @@ class FusionGraph:
                 self._consecutive_gated += 1
                 return self._record(reg, key, False, f"gate: mahalanobis^2 {d2:.2f} > {threshold:.2f}", d2)
         self._consecutive_gated = 0
-        self._add_factor(position_factor(key, z, cov, cfg.robust_kernel, cfg.robust_param))
-        if yaw_sigma is not None and yaw_sigma > 0.0:
-            self._add_factor(yaw_factor(key, reg.yaw, yaw_sigma, cfg.robust_kernel, cfg.robust_param))
-        return self._record(reg, key, True, "ok", d2)
+        held = _Held(key, z, cov, float(reg.yaw), yaw_sigma, len(self.registrations))
+        if not cfg.confirm_travel_m:
+            self._commit(held)
+            return self._record(reg, key, True, "ok", d2)
+        agree = self._confirmations(held)
+        if not agree:
+            self._held.append(held)
+            return self._record(reg, key, False, "held: no later registration has confirmed it yet", d2)
+        rec = self._record(reg, key, True, "ok", d2)
+        self._commit(held)
+        self._held.append(held)
+        for h in agree:
+            if not h.confirmed:
+                self._commit(h)
+                r = self.registrations[h.record]
+                self.registrations[h.record] = replace(r, accepted=True, reason="ok: confirmed later")
+        return rec
+
+    def _commit(self, h: _Held) -> None:
+        cfg = self.config
+        self._add_factor(position_factor(h.key, h.z, h.cov, cfg.robust_kernel, cfg.robust_param))
+        if h.yaw_sigma is not None and h.yaw_sigma > 0.0:
+            self._add_factor(yaw_factor(h.key, h.yaw, h.yaw_sigma, cfg.robust_kernel, cfg.robust_param))
+        h.confirmed = True
+
+    def _confirmations(self, new: _Held) -> list[_Held]:
+        """Held registrations that ``new`` agrees with (see the module doc); drops, and counts, the
+        unconfirmed ones too far back to be compared any more."""
+        cfg = self.config
+        t_new = self._travel[new.key]
+        keep = []
+        for h in self._held:
+            if t_new - self._travel[h.key] > cfg.confirm_max_travel_m:
+                self.n_unconfirmed += 0 if h.confirmed else 1
+            else:
+                keep.append(h)
+        self._held = keep
+        latest = len(self._stamps) - 1
+        phi = self._latest_pose.theta() - float(self._odom[latest][2])
+        c, s = math.cos(phi), math.sin(phi)
+        rot = np.array([[c, -s], [s, c]])
+        threshold = chi2_2dof_threshold(cfg.confirm_probability, "confirm_probability")
+        out = []
+        for h in self._held:
+            travel = t_new - self._travel[h.key]
+            if travel < cfg.confirm_travel_m:
+                continue
+            r = (new.z - h.z) - rot @ (self._odom[new.key][:2] - self._odom[h.key][:2])
+            S = new.cov + h.cov + np.eye(2) * (cfg.confirm_odom_drift * travel) ** 2
+            if float(r @ np.linalg.solve(S, r)) <= threshold:
+                out.append(h)
+        return out
 
     # ----------------------------------------------------------------------------- outputs
     def estimate(self, key: int | None = None) -> Estimate | None:
@@ -227,6 +300,7 @@ class FusionGraph:
             "registrations": len(self.registrations),
             "registration_outcomes": outcomes,
             "gps_factors": self.n_gps_factors,
+            "unconfirmed_registrations": self.n_unconfirmed + sum(not h.confirmed for h in self._held),
             "gps_invalid": self.n_gps_invalid,
             "heading_source": None if self.initial_pose is None else self.initial_pose.heading_source,
         }
@@ -281,6 +355,8 @@ class FusionGraph:
         self._buffer = []
         anchor = frames[0]
         self._stamps.append(anchor.stamp)
+        self._odom.append(anchor.odom)
+        self._travel.append(0.0)
         self._new_values.insert(0, gtsam.Pose2(p0.x, p0.y, p0.yaw))
         self._add_factor(position_factor(0, np.array([p0.x, p0.y]), p0.position_covariance))
         self._add_factor(yaw_factor(0, p0.yaw, p0.yaw_sigma))
@@ -310,6 +386,8 @@ class FusionGraph:
         self._latest_pose = self._latest_pose.compose(inc)
         self._new_values.insert(k, self._latest_pose)
         self._stamps.append(f.stamp)
+        self._odom.append(f.odom)
+        self._travel.append(self._travel[-1] + math.hypot(inc.x(), inc.y()))
         if f.fix is not None and self._schedule.use(f.stamp):
             self._add_factor(position_factor(k, f.fix.xy, f.fix.covariance))
             self.n_gps_factors += 1

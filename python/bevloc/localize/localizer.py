@@ -9,7 +9,7 @@ estimate (never the ground truth), and the graph gates and adds the registration
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -21,7 +21,12 @@ from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
 from ..matching.learned import LearnedConfig, LearnedGround, LearnedMatcher
 from ..types import Estimate, Registration
 
-__all__ = ["LocalizerConfig", "Localizer", "StepResult", "load_localizer_config"]
+__all__ = ["LocalizerConfig", "Localizer", "StepResult", "load_localizer_config", "LEARNED_CONFIRM_TRAVEL_M"]
+
+#: the learned mode's ``FusionConfig.confirm_travel_m`` when the config leaves it None: its
+#: registrations can lock onto one place of the map (a trail junction) while the robot drives on
+#: (classical registrations do not, and are used at once)
+LEARNED_CONFIRM_TRAVEL_M = 5.0
 
 
 @dataclass(frozen=True)
@@ -62,7 +67,10 @@ class Localizer:
         self.config = config
         self.map = aerial_map
         self.model = model
-        self.graph = FusionGraph(config.fusion, to_world=self._to_world)
+        fusion = config.fusion
+        if fusion.confirm_travel_m is None:
+            fusion = replace(fusion, confirm_travel_m=LEARNED_CONFIRM_TRAVEL_M if model is not None else 0.0)
+        self.graph = FusionGraph(fusion, to_world=self._to_world)
         self.bev = LocalBev(config.classical)  # the coloured BEV (classical matching; pictures in both modes)
         self.matcher: ClassicalMatcher | LearnedMatcher = ClassicalMatcher(aerial_map, config.classical)
         self.ground: LearnedGround | None = None
