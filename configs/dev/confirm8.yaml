@@ -1,0 +1,2 @@
+fusion:
+  confirm_travel_m: 8.0

@@ -1,0 +1,2 @@
+fusion:
+  confirm_travel_m: 0.0

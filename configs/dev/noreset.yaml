@@ -1,0 +1,2 @@
+fusion:
+  gate_reset_after: 0
