@@ -302,3 +302,16 @@ def test_localizer_config_file(tmp_path):
     f.write_text("learned:\n  topk: 5\n")
     with pytest.raises(ConfigError, match="topk"):
         load_localizer_config(f)
+
+
+def test_motion_confirmation_defaults_by_mode(model):
+    from dataclasses import replace
+
+    from bevloc.fusion import FusionConfig
+    from bevloc.localize.localizer import LEARNED_CONFIRM_TRAVEL_M, Localizer, LocalizerConfig
+
+    m = _map()
+    assert Localizer(LocalizerConfig(), m, model).graph.config.confirm_travel_m == LEARNED_CONFIRM_TRAVEL_M
+    assert Localizer(LocalizerConfig(), m, None).graph.config.confirm_travel_m == 0.0
+    explicit = replace(LocalizerConfig(), fusion=FusionConfig(confirm_travel_m=7.0))
+    assert Localizer(explicit, m, None).graph.config.confirm_travel_m == 7.0
