@@ -612,3 +612,37 @@ def test_settings_import_without_gtsam():
     code = "import sys, bevloc.fusion.args, bevloc.fusion as f; f.FusionConfig(); print('gtsam' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_finalize_registrations_rewrites_held_rows(tmp_path):
+    import csv
+
+    from bevloc.localize.outputs import UNCONFIRMED, TrajectoryWriter, finalize_registrations
+    from bevloc.types import Estimate
+
+    graph = FusionGraph(FusionConfig(gps_mode="first", confirm_travel_m=5.0))
+    rng = np.random.default_rng(0)
+    writer = TrajectoryWriter(tmp_path)
+    for k in range(120):
+        t = 0.1 * k
+        fix = WorldFix(0.0, np.array([E0, N0]), np.eye(2) * 0.25) if k == 0 else None
+        graph.add_frame(t, np.array([t, 0.0, 0.0]), gps=fix)
+        reg = status = None
+        if k % 2:
+            # moving with the robot, except a stretch stuck at one place
+            z = (E0 + 2.0, N0) if 80 <= k < 90 else (E0 + t + rng.normal(0, 0.2), N0 + rng.normal(0, 0.2))
+            reg = Registration(t, z[0], z[1], 0.0, np.eye(2) * 0.5, None, 1.0, True)
+            status = graph.add_registration(reg).reason
+        writer.write(graph.estimate(), np.array([t, 0.0, 0.0]), reg, status)
+    writer.close()
+    before = list(csv.DictReader((tmp_path / "trajectory.csv").open(newline="")))
+    assert sum(r["reg_status"].startswith("held") for r in before) > 5
+    assert finalize_registrations(tmp_path / "trajectory.csv", graph.registrations) > 0
+    after = list(csv.DictReader((tmp_path / "trajectory.csv").open(newline="")))
+    assert [r["stamp"] for r in after] == [r["stamp"] for r in before]
+    tried = [r for r in after if r["reg_tried"] == "1"]
+    assert not any(r["reg_status"].startswith("held") for r in after)
+    assert any(r["reg_status"] == "ok: confirmed later" and r["reg_accepted"] == "1" for r in tried)
+    stuck = [r for r in tried if abs(float(r["reg_x"]) - (E0 + 2.0)) < 1e-3 and float(r["stamp"]) > 7.9]
+    assert stuck and all(r["reg_accepted"] == "0" and (r["reg_status"] == UNCONFIRMED or r["reg_status"].startswith("gate")) for r in stuck)
+    assert sum(r["reg_accepted"] == "1" for r in tried) == sum(r.accepted for r in graph.registrations)

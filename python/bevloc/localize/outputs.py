@@ -7,12 +7,16 @@
 * ``trajectory.csv``: per keyframe the online estimate, its covariance (xx, xy, yy, yaw std) and
   the registration diagnostics of that frame (if one was tried), including the matcher's 2-D
   position covariance ``reg_cov_xx/xy/yy`` (m^2, world frame; before the fusion's sigma floor).
+  A registration held for motion confirmation (``FusionConfig.confirm_travel_m``) is written as
+  ``held: ...`` with ``reg_accepted`` 0; at the end the file is rewritten atomically with the final
+  outcome (``ok: confirmed later``, or ``unconfirmed: ...``), see ``finalize_registrations``.
 * ``summary.json`` (atomic): counts, timings, metrics when ground truth or GPS is available.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -23,7 +27,10 @@ import numpy as np
 
 from .._atomic import write_bytes_atomic
 
-__all__ = ["TrajectoryWriter", "write_tum", "write_json_atomic", "read_tum"]
+__all__ = ["TrajectoryWriter", "write_tum", "write_json_atomic", "read_tum", "finalize_registrations", "UNCONFIRMED"]
+
+#: the final ``reg_status`` of a held registration that no later one confirmed
+UNCONFIRMED = "unconfirmed: no later registration agreed with it"
 
 CSV_FIELDS = [
     "stamp", "x", "y", "yaw", "cov_xx", "cov_xy", "cov_yy", "yaw_std", "odom_x", "odom_y", "odom_yaw",
@@ -48,6 +55,31 @@ def read_tum(path: str | Path) -> np.ndarray:
     qx, qy, qz, qw = a[:, 4], a[:, 5], a[:, 6], a[:, 7]
     yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
     return np.column_stack([a[:, 0], a[:, 1], a[:, 2], yaw])
+
+
+def finalize_registrations(csv_path: Path, records) -> int:
+    """Rewrite ``trajectory.csv`` (atomically) with the final outcome of every registration that was
+    held for motion confirmation. ``records``: ``FusionGraph.registrations``, one per row with
+    ``reg_tried`` 1, in order. Returns the number of rows changed."""
+    if not any(r.reason.startswith(("held", "ok: confirmed")) for r in records):
+        return 0  # nothing was ever held: the file is final already
+    with Path(csv_path).open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    tried = [row for row in rows if row.get("reg_tried") == "1"]
+    if len(tried) != len(records):
+        raise ValueError(f"{csv_path}: {len(tried)} registration rows for {len(records)} registrations")
+    changed = 0
+    for row, rec in zip(tried, records):
+        status = UNCONFIRMED if rec.reason.startswith("held") else rec.reason
+        if row["reg_status"] != status:
+            row["reg_status"], row["reg_accepted"] = status, str(int(rec.accepted))
+            changed += 1
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CSV_FIELDS)
+    w.writeheader()
+    w.writerows(rows)
+    _write_text_atomic(Path(csv_path), buf.getvalue())
+    return changed
 
 
 def _write_text_atomic(path: Path, text: str) -> Path:

@@ -74,7 +74,7 @@ def localize_bag(
     from ..io import BagReader, TopicConfig
     from ..maps import load_map
     from .localizer import Localizer, LocalizerConfig
-    from .outputs import TrajectoryWriter, read_tum, write_json_atomic, write_tum
+    from .outputs import TrajectoryWriter, finalize_registrations, read_tum, write_json_atomic, write_tum
     from .plots import plot_trajectory
 
     out = Path(out)
@@ -128,6 +128,8 @@ def localize_bag(
             "(check --gps-topic and --gps) and a heading (ENU odometry, --initial-yaw, or a GPS track)"
         )
     est = np.asarray(est_rows)
+    finalize_registrations(out / "trajectory.csv", loc.graph.registrations)
+    reg_xy = [[r.x, r.y] for r in loc.graph.registrations if r.accepted]
     (out / "trajectory.tum").replace(out / "trajectory_online.tum")
     smoothed = loc.smooth()
     final = np.array([[s.stamp, s.x, s.y, s.yaw] for s in smoothed])
