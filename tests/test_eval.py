@@ -254,6 +254,13 @@ def test_a_run_made_with_other_settings_is_not_reused(evaluated, world, checkpoi
     assert not new and summary["frames"] == 12
     summary, new = ensure_run(d, w.trajectories[0], w.map_tif, Method("classical"), None, "first", EvalConfig(max_frames=6))
     assert new and summary["frames"] == 6
+    # a run made by other code (another fingerprint in its key) is not reused either
+    key_file = d / "eval_key.json"
+    key = json.loads(key_file.read_text())
+    assert len(key["code"]) == 64 and key["config"]["fusion"]["gps_mode"] == "first"
+    key_file.write_text(json.dumps({**key, "code": "0" * 64}))
+    summary, new = ensure_run(d, w.trajectories[0], w.map_tif, Method("classical"), None, "first", EvalConfig(max_frames=6))
+    assert new and json.loads(key_file.read_text()) == key
 
 
 # ---- benchmark report ----------------------------------------------------------------------------

@@ -2,8 +2,9 @@
 
 A run is ``localize_bag`` into ``<out>/runs/<world>/<trajectory>/<method>/<setting>/``; a folder
 whose ``summary.json`` exists is complete (``localize_bag`` writes it last, atomically) and is
-reused while its ``eval_key.json`` (bag, checkpoint and its mtime, GPS mode, ``max_frames``)
-matches, so an interrupted evaluation loses nothing it finished and a changed one reruns.
+reused while its ``eval_key.json`` (bag, checkpoint and its mtime, GPS mode, ``max_frames``, the
+localizer configuration and a fingerprint of the installed bevloc code) matches, so an interrupted
+evaluation loses nothing it finished and a changed one (data, settings or code) reruns.
 
 Registrations are read back from the run's ``trajectory.csv`` (one row per keyframe; see
 ``localize.outputs``): every tried registration counts for the acceptance rate; the accepted ones
@@ -15,6 +16,8 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
+import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -32,11 +35,33 @@ def run_dir(out: Path, world: str, traj: str, method: str, setting: str) -> Path
     return Path(out) / "runs" / world / traj / method / setting
 
 
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """SHA-256 over the installed bevloc package's Python sources and compiled extension (path and
+    bytes), so that a run made by other code is not reused."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.is_file() and p.suffix in (".py", ".so", ".pyd")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _localizer_config(gps_mode: str):
+    from ..fusion import FusionConfig
+    from ..localize.localizer import LocalizerConfig
+
+    return LocalizerConfig(fusion=dataclasses.replace(FusionConfig(), gps_mode=gps_mode))
+
+
 def run_key(traj: Trajectory, method: Method, gps_mode: str, cfg: EvalConfig) -> dict:
-    """What a run depends on beyond the code: a complete run is reused only while this matches."""
+    """What a run depends on: a complete run is reused only while this matches."""
+    from ..models.config import to_dict
+
     ck = Path(method.checkpoint) if method.checkpoint else None
     return {"bag": str(traj.bag), "gt": str(traj.gt), "method": method.name, "checkpoint": str(ck) if ck else None,
-            "checkpoint_mtime": ck.stat().st_mtime if ck else None, "gps_mode": gps_mode, "max_frames": cfg.max_frames}
+            "checkpoint_mtime": ck.stat().st_mtime if ck else None, "gps_mode": gps_mode, "max_frames": cfg.max_frames,
+            "config": json.loads(json.dumps(to_dict(_localizer_config(gps_mode)), default=str)), "code": code_fingerprint()}
 
 
 def ensure_run(out_dir: Path, traj: Trajectory, map_tif: Path, method: Method, model, gps_mode: str, cfg: EvalConfig) -> tuple[dict, bool]:
@@ -48,13 +73,11 @@ def ensure_run(out_dir: Path, traj: Trajectory, map_tif: Path, method: Method, m
     key = run_key(traj, method, gps_mode, cfg)
     if done.is_file() and key_file.is_file() and json.loads(key_file.read_text()) == key:
         return json.loads(done.read_text()), False
-    from ..fusion import FusionConfig
-    from ..localize.localizer import LocalizerConfig
     from ..localize.run import localize_bag
 
     key_file.unlink(missing_ok=True)
     done.unlink(missing_ok=True)
-    lcfg = LocalizerConfig(fusion=dataclasses.replace(FusionConfig(), gps_mode=gps_mode))
+    lcfg = _localizer_config(gps_mode)
     summary = localize_bag(traj.bag, map_tif, out_dir, lcfg, model=model if method.learned else None, gt=traj.gt,
                            max_frames=cfg.max_frames, volumes=1, progress=False)
     write_json_atomic(key_file, key)
