@@ -1,0 +1,2 @@
+fusion:
+  registration_rate_hz: 2.5

@@ -1,0 +1,2 @@
+learned:
+  yaw_factor: true
