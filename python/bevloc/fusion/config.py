@@ -162,3 +162,8 @@ class FusionConfig:
     def gate_threshold(self) -> float | None:
         """The squared Mahalanobis distance a registration must stay below, or None (no gate)."""
         return None if self.gate_probability is None else chi2_2dof_threshold(self.gate_probability)
+
+    @property
+    def confirm_threshold(self) -> float:
+        """The chi-square 2-dof bound of the motion confirmation's agreement test."""
+        return chi2_2dof_threshold(self.confirm_probability, "confirm_probability")

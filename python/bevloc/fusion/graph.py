@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import ConfigError, InvalidValueError, ShapeError
 from ..types import Estimate, Registration
-from .config import FusionConfig, chi2_2dof_threshold
+from .config import FusionConfig
 from .factors import (
     as_covariance,
     body_to_world_covariance,
@@ -255,7 +255,7 @@ class FusionGraph:
         phi = self._latest_pose.theta() - float(self._odom[latest][2])
         c, s = math.cos(phi), math.sin(phi)
         rot = np.array([[c, -s], [s, c]])
-        threshold = chi2_2dof_threshold(cfg.confirm_probability, "confirm_probability")
+        threshold = cfg.confirm_threshold
         out = []
         for h in self._held:
             travel = t_new - self._travel[h.key]

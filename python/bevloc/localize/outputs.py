@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .._atomic import write_bytes_atomic
+from ..errors import InvalidValueError
 
 __all__ = ["TrajectoryWriter", "write_tum", "write_json_atomic", "read_tum", "finalize_registrations", "UNCONFIRMED"]
 
@@ -67,7 +68,7 @@ def finalize_registrations(csv_path: Path, records) -> int:
         rows = list(csv.DictReader(f))
     tried = [row for row in rows if row.get("reg_tried") == "1"]
     if len(tried) != len(records):
-        raise ValueError(f"{csv_path}: {len(tried)} registration rows for {len(records)} registrations")
+        raise InvalidValueError(f"{csv_path}: {len(tried)} registration rows for {len(records)} registrations")
     changed = 0
     for row, rec in zip(tried, records):
         status = UNCONFIRMED if rec.reason.startswith("held") else rec.reason

@@ -87,7 +87,8 @@ def localize_bag(
     loc = Localizer(cfg, m, model)
     writer = TrajectoryWriter(out)
     (out / "volumes").mkdir(exist_ok=True)
-    odoms, est_rows, gps_xy, reg_xy, first = [], [], [], [], None
+    odoms, est_rows, gps_xy, first = [], [], [], None
+    n_ok = 0  # registrations that became factors when tried (the progress bar's count)
     t0 = time.time()
     n = 0
     bar = tqdm(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
@@ -111,13 +112,12 @@ def localize_bag(
             odoms.append(r.odom)
             est_rows.append([e.stamp, e.x, e.y, e.yaw])
             writer.write(e, r.odom, r.registration, r.registration_status)
-            if r.registration_status == "ok":
-                reg_xy.append([r.registration.x, r.registration.y])
+            n_ok += r.registration_status == "ok"
             if r.registration is not None and volumes > 0 and loc.last_volume is not None:
                 k = len(loc.graph.registrations)
                 if k % 25 == 1 and len(list((out / "volumes").glob("*.png"))) < volumes:
                     loc.save_volume_picture(out / "volumes" / f"reg_{k:05d}.png", f"t = {e.stamp:.1f} s: {r.registration_status}")
-            bar.set_postfix(fps=f"{n / max(1e-9, time.time() - t0):.1f}", reg=len(reg_xy))
+            bar.set_postfix(fps=f"{n / max(1e-9, time.time() - t0):.1f}", reg=n_ok)
     finally:
         bar.close()
         writer.close()
@@ -129,7 +129,7 @@ def localize_bag(
         )
     est = np.asarray(est_rows)
     finalize_registrations(out / "trajectory.csv", loc.graph.registrations)
-    reg_xy = [[r.x, r.y] for r in loc.graph.registrations if r.accepted]
+    reg_xy = [[r.x, r.y] for r in loc.graph.registrations if r.accepted]  # final outcomes, confirmed-later included
     (out / "trajectory.tum").replace(out / "trajectory_online.tum")
     smoothed = loc.smooth()
     final = np.array([[s.stamp, s.x, s.y, s.yaw] for s in smoothed])
