@@ -308,3 +308,23 @@ def test_cli_cuda_without_a_gpu(world, tmp_path, capsys):
 
     assert main(["train", str(world), "--out", str(tmp_path / "r"), "--device", "cuda", "--no-progress"]) == 2
     assert "no CUDA device" in capsys.readouterr().err
+
+
+def test_augmented_samples_keep_their_geometry(world, samples):
+    """With ``augment`` on, a sample has the same geometry (offsets, rotations, GT) and deterministic
+    colours; the ground frames and every aerial chip are jittered; validation is never jittered."""
+    from bevloc.train.augment import AugmentConfig
+    from bevloc.train.run import _samples
+
+    aug = AugmentConfig(brightness=0.3, contrast=0.3, saturation=0.3, hue_deg=20.0)
+    jittered = replace(samples, augment=aug)
+    a, b, plain = jittered[2], jittered[2], samples[2]
+    for k in ("rot_delta", "offset_dist_px", "gt"):
+        assert torch.equal(a[k], plain[k]), k
+    for k in ("rgb", "cells", "offset_chips", "rot_chips", "batch_chips"):
+        assert torch.equal(a[k], b[k]), k
+        assert a[k].dtype == plain[k].dtype and a[k].shape == plain[k].shape
+        assert not torch.equal(a[k], plain[k]), k
+    cfg = replace(tiny_config(), augment=aug)
+    assert _samples(world, "train", cfg).augment == aug
+    assert not _samples(world, "val", cfg).augment.enabled

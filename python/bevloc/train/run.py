@@ -37,6 +37,7 @@ from ..models.config import from_dict, to_dict
 from .config import TrainConfig
 from .loop import Trainer, TrainResult
 from .objective import BEVLocObjective
+from .augment import AugmentConfig
 from .samples import TrainSamples, collate
 from .validate import ValidationConfig, validate
 
@@ -52,6 +53,7 @@ class RunConfig:
     sample: dict[str, int] = field(default_factory=dict)  #: SampleConfig overrides (see the module doc)
     cells_per_axis: int = 5  #: local crop side in coarse cells when the sample section leaves it open
     mining: MiningConfig = field(default_factory=MiningConfig)  #: offsets / rotations / coarse share
+    augment: AugmentConfig = field(default_factory=AugmentConfig)  #: photometric jitter of the samples (off by default)
     losses: LossConfig = field(default_factory=LossConfig)  #: the paper's margins
     validation: ValidationConfig = field(default_factory=ValidationConfig)  #: the validation pass
 
@@ -128,7 +130,8 @@ def _samples(root: Path, split: str, cfg: RunConfig) -> TrainSamples:
     if res is None:
         raise ConfigError(f"{root}: splits.json names no map resolution (not a `bevloc synth` folder)")
     ds = SynthDataset(root, split, config=cfg.sample_config(float(res)))
-    return TrainSamples(ds, cfg.model, cfg.mining, seed=cfg.train.seed)
+    augment = cfg.augment if split == "train" else AugmentConfig()  # validation and calibration see the data as it is
+    return TrainSamples(ds, cfg.model, cfg.mining, seed=cfg.train.seed, augment=augment)
 
 
 def make_trainer(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, progress: bool = True) -> tuple[Trainer, TrainSamples | None]:

@@ -41,6 +41,7 @@ from ..data import BagMapDataset
 from ..errors import ConfigError, OutOfBoundsError
 from ..mining import MiningConfig, sample_far_offsets, sample_offsets, sample_rotations
 from ..models.config import ModelConfig
+from .augment import AugmentConfig, apply_jitter, draw_jitter
 
 __all__ = ["ChipGeometry", "TrainSamples", "batch_to", "chip_geometry", "collate", "cut_chips", "to_chw"]
 
@@ -94,6 +95,7 @@ class TrainSamples(Dataset):
     mining: MiningConfig = field(default_factory=MiningConfig)  #: offsets / rotations per sample
     seed: int = 0  #: with the epoch and the index, seeds every sample's RNG
     epoch: int = 0  #: set with ``set_epoch`` before each epoch's loader is built
+    augment: AugmentConfig = field(default_factory=AugmentConfig)  #: photometric jitter (``augment`` module; off by default)
 
     def __post_init__(self) -> None:
         window, frames = self.base.config.window, self.model_cfg.ground.frames
@@ -149,6 +151,11 @@ class TrainSamples(Dataset):
         sample["cell_size_m"] = torch.tensor(self.base.config.cell_size * self.map.resolution)
         sample["index"] = torch.tensor(int(index))
         del sample["crop"], sample["crop_valid"], sample["chip"], sample["chip_valid"]  # unused by the losses
+        if self.augment.enabled:  # drawn last, so the geometry a sample has does not depend on it
+            sample["rgb"] = apply_jitter(sample["rgb"], draw_jitter(self.augment, rng), channels_last=True)
+            aerial = draw_jitter(self.augment, rng)
+            for k in ("cells", "offset_chips", "rot_chips", "batch_chips"):
+                sample[k] = apply_jitter(sample[k], aerial, channels_last=False)
         return sample
 
 
