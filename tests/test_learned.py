@@ -152,6 +152,30 @@ def test_along_track_floor_follows_the_window_heading(model):
     np.testing.assert_allclose([reg.x, reg.y], [base.x, base.y])
 
 
+def test_ridge_axis_is_unobserved_and_the_other_kept(model):
+    """ridge_ratio: a volume flat along x to the window's border (a trail) constrains y only; its x
+    variance becomes ridge_sigma_m^2. Flat on both axes rejects; a peaked volume is unchanged."""
+    w = _window((100.0, 100.0), (102.0, 99.0))
+    du = w.points[0, :, :, 1] - 99.0
+    w.scores[0] = 0.1 + 0.8 * np.exp(-0.5 * du**2)  # a ridge along x through y = 99
+    reg = _matcher_with([w], model, ridge_ratio=0.5, ridge_sigma_m=40.0).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    plain = _matcher_with([w], model, max_sigma_m=10.0).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    assert reg.accepted, reg.reason
+    assert reg.extras["unobserved_axes"] == 1
+    np.testing.assert_allclose(reg.covariance[0, 0], 1600.0, rtol=1e-9)
+    np.testing.assert_allclose(reg.covariance[1, 1], plain.covariance[1, 1], rtol=1e-9)
+    assert abs(reg.y - 99.0) < 0.05 and abs(reg.covariance[0, 1]) < 1e-6
+    flat = _window((100.0, 100.0), (102.0, 99.0))
+    flat.scores[0] = 0.5
+    reg = _matcher_with([flat], model, ridge_ratio=0.5).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    assert not reg.accepted and reg.reason.startswith("flat")
+    peaked = _window((100.0, 100.0), (102.0, 99.0))
+    a = _matcher_with([peaked], model, ridge_ratio=0.5).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    b = _matcher_with([peaked], model).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    assert a.extras["unobserved_axes"] == 0
+    np.testing.assert_allclose(a.covariance, b.covariance, atol=1e-12)
+
+
 def test_edge_peak_rejection_is_optional(model):
     w = _window((100.0, 100.0), (105.0, 100.0))  # the peak on the window's +x border
     assert _matcher_with([w], model).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2)).accepted
@@ -197,7 +221,7 @@ def test_yaw_estimate_is_the_softmax_over_the_scanned_yaws(model):
     plain = _matcher_with([w], model, yaw_mode="test").register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
     assert plain.yaw == 0.1 and plain.yaw_variance is None
     # without yaw_factor the yaw is measured (and reported) but carries no variance: no yaw factor
-    quiet = _matcher_with([w], model, yaw_mode="estimate").register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
+    quiet = _matcher_with([w], model, yaw_mode="estimate", yaw_factor=False).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
     assert quiet.yaw == pytest.approx(reg.yaw) and quiet.yaw_variance is None
 
 

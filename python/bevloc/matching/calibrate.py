@@ -6,12 +6,13 @@ consistent: each validation window is registered from a prior drawn around its g
 (``prior_sigma_m``, the spread of a tracked estimate), and ``T`` is the grid value whose share of
 registrations with NEES ``e^T Sigma^-1 e`` inside the 95 % chi-square(2) bound (5.991) is closest
 to 95 %. Registrations that the temperature-independent tests reject (ambiguous peak, rotated
-match) are left out, as the localizer leaves them out.
+match) are left out, as the localizer leaves them out. The covariance is the volume's full one
+(no axis marked unobserved, whatever ``ridge_ratio`` says).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -43,7 +44,9 @@ def calibrate_temperature(
 ) -> CalibrationResult:
     """Choose the temperature on ``samples`` (a validation split); see the module docstring."""
     model.eval()
-    base = cfg or LearnedConfig()
+    # the full covariance is what the temperature is calibrated for: an axis marked unobserved
+    # (``ridge_ratio``) would count every registration as consistent along it
+    base = replace(cfg or LearnedConfig(), ridge_ratio=0.0)
     matcher = LearnedMatcher(samples.map, model, base, temperature=temperatures[0])
     rng = np.random.default_rng(seed)
     wins_all, gts = [], []
@@ -65,7 +68,7 @@ def calibrate_temperature(
         nees = []
         e_t = []
         for wins, gt in zip(wins_all, gts):
-            mu, cov = matcher.fuse(wins, t)
+            mu, cov, _ = matcher.fuse(wins, t)
             e = mu - gt
             nees.append(float(e @ np.linalg.solve(cov, e)))
             e_t.append(e)

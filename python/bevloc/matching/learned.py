@@ -36,8 +36,17 @@ yaws (+-30 degrees every 5 by default) is the centre of that plateau; when it is
 ``yaw_rescan_deg`` from the prior's heading, the position volume is rescanned at the nearest
 scanned yaw, so a drifting odometry heading no longer rotates every scan. The registration reports
 that yaw; only with ``yaw_factor`` does it carry a variance and become a yaw factor in the fusion
-(off by default, see ``LearnedConfig.yaw_factor``). ``yaw_mode="test"`` is the paper's: the
+(on by default, see ``LearnedConfig.yaw_factor``). ``yaw_mode="test"`` is the paper's: the
 rotated chips only reject.
+
+Unobserved axes (beyond the paper, ``ridge_ratio``): along a trail the fine scores often do not
+fall off inside the window, so the softmax mean along the trail is the window's centre, i.e. the
+prior, and its spread is only the window's size; fused at 5 Hz, such registrations hold the
+estimate where it already is. An axis of the covariance whose variance reaches ``ridge_ratio`` of
+a uniform distribution's over the scanned extent is marked unobserved and given ``ridge_sigma_m``:
+the registration then constrains the position across the trail only, as a degenerate scan match
+does (Zhang et al., "On degeneracy of optimization-based state estimation problems", ICRA 2016).
+With both axes unobserved it is rejected ("flat").
 
 Outlier tests: the paper's rotated-chip test (in estimate mode it counts only yaws beyond the
 plateau), a second mode (a local maximum at least ``mode_separation_m`` away, separated from the
@@ -127,11 +136,13 @@ class LearnedConfig:
     #: variance plus ``yaw_sigma_floor_deg`` (so a drifting odometry heading can be corrected)
     yaw_mode: Literal["test", "estimate"] = "estimate"
     #: with yaw_mode="estimate": also hand the measured yaw to the fusion (``yaw_variance`` set, a
-    #: yaw factor when ``FusionConfig.use_registration_yaw``). Off by default: the shipped model's
-    #: yaw measurement is pulled towards the prior's heading (on the validation split a 20 deg
-    #: heading error is measured as about 15 deg), so at 5 Hz the factors hold a drifting heading
-    #: in place; the measurement then only picks the yaw of the position volume (the rescan)
-    yaw_factor: bool = False
+    #: yaw factor when ``FusionConfig.use_registration_yaw``). The shipped model's yaw measurement
+    #: is pulled towards the prior's heading (on the validation split a 20 deg heading error is
+    #: measured as about 15 deg), but it still corrects a drifting odometry heading: development
+    #: set, GPS first, APE pooled 5.28 m without it, 5.10 m with it (and 4.98 m with ``ridge_ratio``,
+    #: whose across-trail constraints need the heading). False: the measurement only picks the
+    #: yaw of the position volume (the rescan)
+    yaw_factor: bool = True
     yaw_sigma_floor_deg: float = 5.0  #: std-dev added to the yaw measurement (the rotation loss's +-10 deg plateau)
     #: rescan the position volume at the measured yaw when it is this far from the prior's, deg
     yaw_rescan_deg: float = 7.5
@@ -150,6 +161,15 @@ class LearnedConfig:
     #: than the 9 kept (``scripts/val_registration_errors.py``); 0 counts every far maximum
     mode_valley: float = 0.1
     max_sigma_m: float = 6.0  #: reject when the covariance's largest std-dev exceeds this, m
+    #: an axis of the volume's covariance is *unobserved* when its variance is at least this share
+    #: of a uniform distribution's over the scanned extent along it (``r^2 / 3`` for half-extent
+    #: ``r``): the scores do not fall off inside the window (a trail scores alike along its
+    #: length), so the softmax mean on that axis is only the window's centre, i.e. the prior.
+    #: Such an axis gets ``ridge_sigma_m`` (the registration constrains the other axis only,
+    #: like a degenerate scan match); both axes unobserved rejects. 0 = off. Development set (GPS
+    #: first, with ``yaw_factor``): APE pooled 5.10 m without, 4.98 m at 0.5
+    ridge_ratio: float = 0.5
+    ridge_sigma_m: float = 50.0  #: std-dev given to an unobserved axis, m
     #: reject when the best score lies on the border of its window's lattice: the scores still rise
     #: beyond the scanned area (typically a ridge along a trail), so the window may not contain the
     #: match. Off by default: on the development set (GPS first) it rejected about half of the
@@ -181,6 +201,8 @@ class LearnedConfig:
         if not (self.covariance_floor_m >= 0 and self.along_track_floor_m >= 0 and self.covariance_inflation >= 1):
             raise ConfigError("LearnedConfig: covariance_floor_m and along_track_floor_m must be >= 0 and covariance_inflation >= 1, got "
                               f"{self.covariance_floor_m}, {self.along_track_floor_m}, {self.covariance_inflation}")
+        if not (0.0 <= self.ridge_ratio <= 1.0 and self.ridge_sigma_m > 0):
+            raise ConfigError(f"LearnedConfig: need 0 <= ridge_ratio <= 1 and ridge_sigma_m > 0, got {self.ridge_ratio}, {self.ridge_sigma_m}")
         if self.yaw_mode not in ("test", "estimate") or not self.yaw_sigma_floor_deg >= 0:
             raise ConfigError(f"LearnedConfig: yaw_mode in {{test, estimate}} and yaw_sigma_floor_deg >= 0, got {self.yaw_mode}, {self.yaw_sigma_floor_deg}")
 
@@ -427,10 +449,10 @@ class LearnedMatcher:
         fwd = np.array([c, s])
         return np.eye(2) * self.cfg.covariance_floor_m**2 + np.outer(fwd, fwd) * self.cfg.along_track_floor_m**2
 
-    def fuse(self, wins: list[FineWindow], temperature: float) -> tuple[np.ndarray, np.ndarray]:
+    def fuse(self, wins: list[FineWindow], temperature: float) -> tuple[np.ndarray, np.ndarray, int]:
         """The windows' unrotated volumes as one distribution ``p ∝ w_k exp(score / T)`` over their
         world lattice points -> (mean (2,), covariance (2, 2) + the floor at the first window's
-        heading), world frame, m."""
+        heading, the number of unobserved axes (``ridge_ratio``)), world frame, m."""
         pts = np.concatenate([w.points[0].reshape(-1, 2) for w in wins])
         sc = np.concatenate([w.scores[0].ravel() for w in wins])
         logw = np.concatenate([np.full(w.scores[0].size, math.log(max(w.weight, 1e-12))) for w in wins])
@@ -439,7 +461,18 @@ class LearnedMatcher:
         p /= p.sum()
         mu = p @ pts
         d = pts - mu
-        return mu, (d * p[:, None]).T @ d + self.floor(float(wins[0].yaws[0]))
+        cov = (d * p[:, None]).T @ d
+        unobserved = 0
+        if self.cfg.ridge_ratio > 0:
+            lam, vec = np.linalg.eigh(cov)
+            for k in range(2):
+                proj = d @ vec[:, k]
+                half = 0.5 * float(proj.max() - proj.min())
+                if half > 0 and lam[k] >= self.cfg.ridge_ratio * half**2 / 3.0:
+                    lam[k] = self.cfg.ridge_sigma_m**2
+                    unobserved += 1
+            cov = (vec * lam) @ vec.T
+        return mu, cov + self.floor(float(wins[0].yaws[0])), unobserved
 
     def register(self, stamp: float, e_g: torch.Tensor, coverage: float, prior_xy: np.ndarray, prior_yaw: float,
                  prior_cov: np.ndarray | None = None) -> Registration:
@@ -461,7 +494,7 @@ class LearnedMatcher:
         cfg = self.cfg
         if not wins:
             return Registration.rejected(stamp, prior_xy, prior_yaw, "no coarse cell on the map")
-        mu, cov = self.fuse(wins, self.temperature)
+        mu, cov, unobserved = self.fuse(wins, self.temperature)
         pts = np.concatenate([w.points[0].reshape(-1, 2) for w in wins])
         sc = np.concatenate([w.scores[0].ravel() for w in wins])
         ib = int(np.argmax(sc))
@@ -478,7 +511,8 @@ class LearnedMatcher:
                 near_rot.append(float(w.scores[rot][near].max(initial=-np.inf)))
         rot_best = max(near_rot) if near_rot else -np.inf
         contrast = best - rot_best
-        sigma_max = float(np.sqrt(np.linalg.eigvalsh(cov).max()))
+        lam = np.linalg.eigvalsh(cov)  # ascending; the unobserved axes are the largest
+        sigma_max = float(np.sqrt(lam[len(lam) - 1 - unobserved])) if unobserved < 2 else math.inf
         best_win = max(range(len(wins)), key=lambda k: float(wins[k].scores[0].max()))
         self.last_volume = wins[best_win].scores.astype(np.float32)
         self.last_window = wins[best_win]
@@ -494,6 +528,8 @@ class LearnedMatcher:
             reason = f"ambiguous: peak margin {best - second:.3f} < {cfg.min_peak_margin}"
         elif contrast < cfg.min_yaw_contrast:
             reason = f"rotated match: yaw contrast {contrast:.3f} < {cfg.min_yaw_contrast}"
+        elif unobserved == 2:
+            reason = "flat: the scores do not fall off across the window on any axis"
         elif sigma_max > cfg.max_sigma_m:
             reason = f"spread {sigma_max:.1f} m > {cfg.max_sigma_m} m"
         k = cfg.covariance_inflation
@@ -502,7 +538,7 @@ class LearnedMatcher:
             yaw_variance=None if yaw_var is None else yaw_var * k,
             score=best, accepted=reason == "ok", reason=reason,
             extras={"search": how, "windows": len(wins), "second_peak": second, "yaw_contrast": contrast,
-                    "peak_xy": pts[ib].tolist(), "sigma_max": sigma_max, "coverage": coverage,
+                    "peak_xy": pts[ib].tolist(), "sigma_max": sigma_max, "unobserved_axes": unobserved, "coverage": coverage,
                     "temperature": self.temperature},
         )
 

@@ -1,0 +1,2 @@
+fusion:
+  odom_sigma_yaw_per_m: 0.02

@@ -1,0 +1,6 @@
+# the session 5 defaults plus the unobserved-axis test
+learned:
+  ridge_ratio: 0.5
+  yaw_factor: false
+fusion:
+  odom_sigma_yaw_per_m: 0.002
