@@ -34,10 +34,10 @@ from ..losses import LossConfig
 from ..mining import MiningConfig
 from ..models import BEVLocModel, ModelConfig
 from ..models.config import from_dict, to_dict
+from .augment import AugmentConfig
 from .config import TrainConfig
 from .loop import Trainer, TrainResult
 from .objective import BEVLocObjective
-from .augment import AugmentConfig
 from .samples import TrainSamples, collate
 from .validate import ValidationConfig, validate
 
