@@ -16,6 +16,12 @@ fi
 STAMP="$VENV/.bevloc-deps-$(sha256sum "$ROOT/pyproject.toml" | cut -c1-16)"
 if [ ! -f "$STAMP" ]; then
   echo "[env] installing Python dependencies (first run: torch from PyPI is a CUDA build, ~3 GB; it runs on the CPU)"
+  # The installed environment takes about 7 GB (torch, its nvidia packages and triton); say so
+  # up front rather than leave pip to fail half-way with ENOSPC.
+  FREE_KB="$(df -Pk "$VENV" | awk 'NR==2 {print $4}')"
+  if [ -n "$FREE_KB" ] && [ "$FREE_KB" -lt $((8 * 1024 * 1024)) ]; then
+    echo "[env] warning: only $((FREE_KB / 1024)) MiB free under $VENV; the install needs about 7 GB" >&2
+  fi
   "$VENV/bin/python" -m pip install -q --upgrade pip "maturin>=1.9,<2"
   "$VENV/bin/python" -m pip install -q -e "$ROOT[test]"
   rm -f "$VENV"/.bevloc-deps-*
