@@ -78,6 +78,16 @@ def test_registrations_read_back_from_a_run_csv(tmp_path):
     assert stats["nees_mean"] == pytest.approx(3.0**2 / 4.0 + 4.0**2 / 1.0)
 
 
+def test_a_registration_with_an_unobserved_axis_is_scored_along_the_other(tmp_path):
+    rows = [{"stamp": 0.5, "reg_tried": 1, "reg_accepted": 1, "reg_status": "ok", "reg_x": 30.0, "reg_y": 2.0,
+             "reg_cov_xx": 2500.0, "reg_cov_xy": 0.0, "reg_cov_yy": 4.0, "reg_unobserved_axes": 1}]
+    _write_csv(tmp_path / "trajectory.csv", rows)
+    regs = read_registrations(tmp_path / "trajectory.csv", np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]))
+    assert regs.unobserved.tolist() == [1]
+    stats = registration_stats([regs], floor_m=0.0)
+    assert stats["nees_mean"] == pytest.approx(-2.0 * math.log(math.erfc(math.sqrt(1.0 / 2.0))))  # y: 2 m / 2 m, 1 dof
+
+
 def test_nees_of_registrations_drawn_from_their_covariance_is_consistent():
     rng = np.random.default_rng(3)
     n = 4000

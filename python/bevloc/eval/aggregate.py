@@ -3,7 +3,7 @@
 * Fine RMSE: one true RMSE over every accepted registration of the world (all trajectories pooled).
 * NEES: pooled over the same registrations, with the matcher's covariance (``nees``) and with the
   covariance the factor graph actually uses, the matcher's plus ``registration_sigma_floor_m``^2 I
-  (``nees_fused``).
+  (``nees_fused``); on the observed axes only (``metrics.nees_observed``).
 * APE RMSE: pooled exactly, ``sqrt(sum_i n_i rmse_i^2 / sum_i n_i)`` over trajectories with n_i
   matched poses. RPE RMSE: the mean over the trajectories where the distance fits (evo's RPE
   pairs are not reported per trajectory, so no exact pooling).
@@ -15,22 +15,24 @@ import math
 
 import numpy as np
 
-from .metrics import CHI2_2DOF_95, fine_rmse, nees, nees_summary
+from .metrics import CHI2_2DOF_95, fine_rmse, nees_observed, nees_summary
 from .runs import RegistrationSet
 
 __all__ = ["registration_stats", "trajectory_stats", "check_targets", "heldout_loss", "nees_values"]
 
 
 def nees_values(sets: list[RegistrationSet], floor_m: float = 0.0) -> np.ndarray:
-    """Pooled NEES [A] of accepted registrations with ``floor_m``^2 added to each axis's variance;
-    registrations without a finite covariance are left out."""
+    """Pooled NEES [A] of accepted registrations with ``floor_m``^2 added to each axis's variance,
+    on their observed axes (chi2(2) scale); registrations without a finite covariance or with no
+    observed axis are left out."""
     vals = []
     for s in sets:
         if not len(s.xy):
             continue
-        ok = np.isfinite(s.cov).all(axis=(1, 2))
+        unobs = s.unobserved if s.unobserved is not None else np.zeros(len(s.xy), dtype=np.int64)
+        ok = np.isfinite(s.cov).all(axis=(1, 2)) & (unobs < 2)
         if ok.any():
-            vals.append(nees(s.xy[ok], s.cov[ok] + np.eye(2)[None] * floor_m**2, s.gt_xy[ok]))
+            vals.append(nees_observed(s.xy[ok], s.cov[ok] + np.eye(2)[None] * floor_m**2, s.gt_xy[ok], unobs[ok]))
     return np.concatenate(vals) if vals else np.zeros(0)
 
 

@@ -104,6 +104,9 @@ class RegistrationSet:
     xy: np.ndarray  #: [A x 2] m, map CRS
     cov: np.ndarray  #: [A x 2 x 2] m^2, the matcher's covariance (NaN when the CSV lacks it)
     gt_xy: np.ndarray  #: [A x 2] m, ground truth at the stamps
+    #: [A] int, how many axes of ``cov`` the matcher marked unobserved (its largest eigen-axes;
+    #: ``reg_unobserved_axes``, 0 when the CSV lacks the column)
+    unobserved: np.ndarray | None = None
 
     @property
     def errors(self) -> np.ndarray:
@@ -125,5 +128,6 @@ def read_registrations(csv_path: Path, gt: np.ndarray) -> RegistrationSet:
     xy = np.array([[_f(r, "reg_x"), _f(r, "reg_y")] for r in acc], dtype=np.float64).reshape(-1, 2)
     cov = np.array([[[_f(r, "reg_cov_xx"), _f(r, "reg_cov_xy")], [_f(r, "reg_cov_xy"), _f(r, "reg_cov_yy")]] for r in acc],
                    dtype=np.float64).reshape(-1, 2, 2)
+    unobs = np.array([int(r.get("reg_unobserved_axes") or 0) for r in acc], dtype=np.int64)
     g, inside = gt_at(stamps, gt) if len(stamps) else (np.zeros((0, 2)), np.zeros(0, dtype=bool))
-    return RegistrationSet(len(rows), len(acc), stamps[inside], xy[inside], cov[inside], g[inside])
+    return RegistrationSet(len(rows), len(acc), stamps[inside], xy[inside], cov[inside], g[inside], unobs[inside])

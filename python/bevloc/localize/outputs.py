@@ -36,7 +36,7 @@ UNCONFIRMED = "unconfirmed: no later registration agreed with it"
 CSV_FIELDS = [
     "stamp", "x", "y", "yaw", "cov_xx", "cov_xy", "cov_yy", "yaw_std", "odom_x", "odom_y", "odom_yaw",
     "reg_tried", "reg_accepted", "reg_status", "reg_x", "reg_y", "reg_yaw", "reg_score", "reg_sigma_max",
-    "reg_cov_xx", "reg_cov_xy", "reg_cov_yy",
+    "reg_cov_xx", "reg_cov_xy", "reg_cov_yy", "reg_unobserved_axes",
 ]
 
 
@@ -118,7 +118,8 @@ class TrajectoryWriter:
             row.update({"reg_x": f"{reg.x:.4f}", "reg_y": f"{reg.y:.4f}", "reg_yaw": f"{reg.yaw:.6f}",
                         "reg_score": f"{reg.score:.4f}", "reg_sigma_max": f"{reg.extras.get('sigma_max', float('nan')):.3f}",
                         "reg_cov_xx": f"{reg.covariance[0, 0]:.6g}", "reg_cov_xy": f"{reg.covariance[0, 1]:.6g}",
-                        "reg_cov_yy": f"{reg.covariance[1, 1]:.6g}"})
+                        "reg_cov_yy": f"{reg.covariance[1, 1]:.6g}",
+                        "reg_unobserved_axes": int(reg.extras.get("unobserved_axes", 0))})
         self._csv.writerow(row)
         self._tum.flush()
         self._csv_file.flush()
