@@ -123,7 +123,7 @@ def nees_observed(est_xy: np.ndarray, cov: np.ndarray, gt_xy: np.ndarray, unobse
     out = np.full(len(e), np.nan)
     full = u == 0
     if full.any():
-        out[full] = nees(est_xy[full], cov[full], gt_xy[full])
+        out[full] = nees(e[full], cov[full], np.zeros_like(e[full]))
     for i in np.flatnonzero(u == 1):
         lam, vec = np.linalg.eigh(cov[i])  # ascending: the observed axis is the smaller one
         out[i] = _chi2_1dof_as_2dof(float(vec[:, 0] @ e[i]) ** 2 / lam[0])

@@ -74,8 +74,8 @@ def render_markdown(results: dict, plots: bool = True) -> str:
              "over the offsets inside each cell at the true heading. Fine RMSE: accepted registrations vs the ground "
              "truth interpolated at their stamp ({s}). NEES: with the covariance the fusion uses (matcher's + its sigma "
              "floor), on the axes each registration observes (an axis the matcher marked unobserved is left out and the "
-             "1-dof NEES mapped to chi2(2) by quantile); 2 and 95 % inside 5.991 when consistent. Trajectory error: evo APE RMSE and RPE RMSE per 10 m / "
-             "100 m of the smoothed trajectory; `(online)` rows are the causal iSAM2 estimates.".format(
+             "1-dof NEES mapped to chi2(2) by quantile); 2 and 95 % inside 5.991 when consistent. Trajectory error: evo "
+             "APE RMSE and RPE RMSE per 10 m / 100 m of the smoothed trajectory; `(online)` rows are the causal iSAM2 estimates.".format(
                  c=results["config"]["cells_per_axis"], s=settings[0]), ""]
     for name, w in results["worlds"].items():
         parts += [f"## {name} world ({len(w['trajectories'])} trajectories)", "", "### Coarse recall", "",
