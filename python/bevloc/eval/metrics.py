@@ -124,9 +124,11 @@ def nees_observed(est_xy: np.ndarray, cov: np.ndarray, gt_xy: np.ndarray, unobse
     full = u == 0
     if full.any():
         out[full] = nees(e[full], cov[full], np.zeros_like(e[full]))
-    for i in np.flatnonzero(u == 1):
-        lam, vec = np.linalg.eigh(cov[i])  # ascending: the observed axis is the smaller one
-        out[i] = _chi2_1dof_as_2dof(float(vec[:, 0] @ e[i]) ** 2 / lam[0])
+    one = u == 1
+    if one.any():
+        lam, vec = np.linalg.eigh(cov[one])  # ascending per registration: the observed axis is the smaller one
+        x = np.einsum("ni,ni->n", vec[:, :, 0], e[one]) ** 2 / lam[:, 0]
+        out[one] = [_chi2_1dof_as_2dof(float(v)) for v in x]
     return out
 
 
