@@ -238,14 +238,12 @@ def _write_tif(path, transform, crs="EPSG:26914"):
         ds.write(np.ones((1, 4, 5), np.uint8))
 
 
+# Rotated, south-up, non-square and geographic rasters are reprojected (tests/test_maps_crs.py).
 @pytest.mark.parametrize(
     "transform,crs,match",
     [
-        (Affine(1.0, 0.2, 0.0, 0.0, -1.0, 0.0), "EPSG:26914", "rotated"),
-        (Affine(1.0, 0.0, 0.0, 0.0, 1.0, 0.0), "EPSG:26914", "not north-up"),
-        (Affine(1.0, 0.0, 0.0, 0.0, -2.0, 0.0), "EPSG:26914", "not square"),
         (Affine(1.0, 0.0, 0.0, 0.0, -1.0, 0.0), None, "no CRS"),
-        (Affine(0.001, 0.0, -99.0, 0.0, -0.001, 47.0), "EPSG:4326", "not a projected CRS"),
+        (Affine.identity(), "EPSG:26914", "no geotransform"),
     ],
 )
 def test_bad_geotiff_is_a_map_error(tmp_path, transform, crs, match):

@@ -22,8 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("fusion")
     g.add_argument("--gps", metavar="MODE", help="GPS fixes used: first | none | all | every:SECONDS (default every:10, the paper's)")
     g.add_argument("--gps-outage", metavar="A-B[,C-D]", help="GPS outage intervals, seconds since the first frame")
-    g.add_argument("--initial-yaw", type=float, metavar="DEG", help="heading of the initial pose, degrees CCW from east")
-    g.add_argument("--initial-position", metavar="E,N", help="position of the initial pose in the map CRS, metres (default: the first GPS fix)")
+    g.add_argument("--initial-yaw", type=float, metavar="DEG", help="heading of the initial pose, degrees CCW from the map file's grid east")
+    g.add_argument("--initial-position", metavar="E,N", help="position of the initial pose in the map file's CRS (metres; lon,lat degrees in a geographic CRS; default: the first GPS fix)")
     g.add_argument(
         "--odom-not-enu", action="store_true",
         help="the odometry frame is not ENU-aligned: take the initial heading from the GPS track, not the odometry yaw",

@@ -1,12 +1,16 @@
 """Outputs of ``bevloc localize``, written as the run goes so an interrupted run leaves valid files.
 
-* ``trajectory.tum``: ``stamp x y z qx qy qz qw`` per keyframe, x/y in the map's CRS (m), z = 0,
-  the heading as a rotation about z. While running it holds the online (iSAM2) estimates, one
+* ``trajectory.tum``: ``stamp x y z qx qy qz qw`` per keyframe, x/y in the output CRS (the map
+  file's own CRS unless ``--output-crs`` names another; metres, or degrees lon/lat in a
+  geographic CRS), z = 0, the heading as a rotation about z (counter-clockwise from that CRS's
+  grid east; from east in a geographic CRS). While running it holds the online (iSAM2) estimates, one
   flushed line per frame; at the end it is replaced atomically by the smoothed (LM) trajectory and
   the online one is kept as ``trajectory_online.tum``.
 * ``trajectory.csv``: per keyframe the online estimate, its covariance (xx, xy, yy, yaw std) and
   the registration diagnostics of that frame (if one was tried), including the matcher's 2-D
   position covariance ``reg_cov_xx/xy/yy`` (m^2, world frame; before the fusion's sigma floor).
+  Positions and headings are in the output CRS like the TUM file; covariances and sigmas stay in
+  metres of the working frame (``bevloc.maps.crs``); ``odom_*`` are in the odometry's own frame.
   A registration held for motion confirmation (``FusionConfig.confirm_travel_m``) is written as
   ``held: ...`` with ``reg_accepted`` 0; at the end the file is rewritten atomically with the final
   outcome (``ok: confirmed later``, or ``unconfirmed: ...``), see ``finalize_registrations``.
@@ -27,8 +31,9 @@ import numpy as np
 
 from .._atomic import write_bytes_atomic
 from ..errors import InvalidValueError
+from ..maps.crs import PoseConverter
 
-__all__ = ["TrajectoryWriter", "write_tum", "write_json_atomic", "read_tum", "finalize_registrations", "UNCONFIRMED"]
+__all__ = ["TrajectoryWriter", "convert_rows", "write_tum", "write_json_atomic", "read_tum", "finalize_registrations", "UNCONFIRMED"]
 
 #: the final ``reg_status`` of a held registration that no later one confirmed
 UNCONFIRMED = "unconfirmed: no later registration agreed with it"
@@ -40,14 +45,36 @@ CSV_FIELDS = [
 ]
 
 
-def _tum_line(stamp: float, x: float, y: float, yaw: float) -> str:
-    return f"{stamp:.9f} {x:.4f} {y:.4f} 0.0 0.0 0.0 {math.sin(yaw / 2):.9f} {math.cos(yaw / 2):.9f}\n"
+def _tum_line(stamp: float, x: float, y: float, yaw: float, nd: int = 4) -> str:
+    return f"{stamp:.9f} {x:.{nd}f} {y:.{nd}f} 0.0 0.0 0.0 {math.sin(yaw / 2):.9f} {math.cos(yaw / 2):.9f}\n"
 
 
-def write_tum(path: Path, rows: np.ndarray) -> Path:
-    """Write (N, 4) [stamp, x, y, yaw] rows as TUM, atomically."""
-    text = "".join(_tum_line(*r) for r in np.asarray(rows, dtype=np.float64))
-    return _write_text_atomic(path, "# stamp x y z qx qy qz qw (map CRS, metres)\n" + text)
+def _digits(converter: PoseConverter | None) -> int:
+    """Decimals of an output coordinate: 0.1 mm in metres, about 0.1 mm in degrees."""
+    return 9 if converter is not None and converter.dst is not None and converter.dst.is_geographic else 4
+
+
+def _units(converter: PoseConverter | None) -> str:
+    if converter is None:
+        return "map CRS, metres"
+    return f"{converter.name}, {'degrees lon/lat' if _digits(converter) == 9 else 'metres'}"
+
+
+def convert_rows(rows: np.ndarray, converter: PoseConverter | None) -> np.ndarray:
+    """(N, 4) [stamp, x, y, yaw] from the working CRS into ``converter``'s output CRS."""
+    r = np.array(rows, dtype=np.float64, ndmin=2)
+    if converter is None or converter.identity or not len(r):
+        return r
+    xy, yaw = converter.poses(r[:, 1:3], r[:, 3])
+    return np.column_stack([r[:, 0], xy, yaw])
+
+
+def write_tum(path: Path, rows: np.ndarray, converter: PoseConverter | None = None) -> Path:
+    """Write (N, 4) [stamp, x, y, yaw] working-frame rows as TUM in ``converter``'s output CRS
+    (default: unchanged), atomically."""
+    nd = _digits(converter)
+    text = "".join(_tum_line(*r, nd=nd) for r in convert_rows(rows, converter))
+    return _write_text_atomic(path, f"# stamp x y z qx qy qz qw ({_units(converter)})\n" + text)
 
 
 def read_tum(path: str | Path) -> np.ndarray:
@@ -93,29 +120,41 @@ def write_json_atomic(path: Path, data: dict[str, Any]) -> Path:
 
 
 class TrajectoryWriter:
-    """Appends one TUM line and one CSV row per keyframe, flushed immediately."""
+    """Appends one TUM line and one CSV row per keyframe, flushed immediately; positions and
+    headings converted by ``converter`` (working CRS -> output CRS; None = unchanged)."""
 
-    def __init__(self, out_dir: Path) -> None:
+    def __init__(self, out_dir: Path, converter: PoseConverter | None = None) -> None:
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.converter = None if converter is None or converter.identity else converter
+        self._nd = _digits(converter)
         self._tum = (self.out_dir / "trajectory.tum").open("w")
-        self._tum.write("# stamp x y z qx qy qz qw (map CRS, metres; online estimate)\n")
+        self._tum.write(f"# stamp x y z qx qy qz qw ({_units(converter)}; online estimate)\n")
         self._csv_file = (self.out_dir / "trajectory.csv").open("w", newline="")
         self._csv = csv.DictWriter(self._csv_file, fieldnames=CSV_FIELDS)
         self._csv.writeheader()
         self.rows = 0
 
+    def _pose(self, x: float, y: float, yaw: float) -> tuple[float, float, float]:
+        if self.converter is None:
+            return x, y, yaw
+        xy, a = self.converter.poses(np.array([[x, y]]), np.array([yaw]))
+        return float(xy[0, 0]), float(xy[0, 1]), float(a[0])
+
     def write(self, est, odom: np.ndarray, reg=None, status: str | None = None) -> None:
-        self._tum.write(_tum_line(est.stamp, est.x, est.y, est.yaw))
+        nd = self._nd
+        x, y, yaw = self._pose(est.x, est.y, est.yaw)
+        self._tum.write(_tum_line(est.stamp, x, y, yaw, nd))
         c = est.covariance
         row = {
-            "stamp": f"{est.stamp:.9f}", "x": f"{est.x:.4f}", "y": f"{est.y:.4f}", "yaw": f"{est.yaw:.6f}",
+            "stamp": f"{est.stamp:.9f}", "x": f"{x:.{nd}f}", "y": f"{y:.{nd}f}", "yaw": f"{yaw:.6f}",
             "cov_xx": f"{c[0, 0]:.6g}", "cov_xy": f"{c[0, 1]:.6g}", "cov_yy": f"{c[1, 1]:.6g}", "yaw_std": f"{math.sqrt(max(c[2, 2], 0)):.6g}",
             "odom_x": f"{odom[0]:.4f}", "odom_y": f"{odom[1]:.4f}", "odom_yaw": f"{odom[2]:.6f}",
             "reg_tried": int(reg is not None), "reg_accepted": int(status == "ok"), "reg_status": status or "",
         }
         if reg is not None:
-            row.update({"reg_x": f"{reg.x:.4f}", "reg_y": f"{reg.y:.4f}", "reg_yaw": f"{reg.yaw:.6f}",
+            rx, ry, ryaw = self._pose(reg.x, reg.y, reg.yaw)
+            row.update({"reg_x": f"{rx:.{nd}f}", "reg_y": f"{ry:.{nd}f}", "reg_yaw": f"{ryaw:.6f}",
                         "reg_score": f"{reg.score:.4f}", "reg_sigma_max": f"{reg.extras.get('sigma_max', float('nan')):.3f}",
                         "reg_cov_xx": f"{reg.covariance[0, 0]:.6g}", "reg_cov_xy": f"{reg.covariance[0, 1]:.6g}",
                         "reg_cov_yy": f"{reg.covariance[1, 1]:.6g}",

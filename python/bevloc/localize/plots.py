@@ -45,7 +45,7 @@ def plot_trajectory(path: Path, m: AerialMap, tracks: dict[str, np.ndarray], reg
     u1, v1 = int(min(m.width, np.ceil(uv_hi[0]) + 1)), int(min(m.height, np.ceil(uv_hi[1]) + 1))
     fig, ax = plt.subplots(figsize=(8, 8))
     if u1 > u0 and v1 > v0:
-        crop = m.image[v0:v1, u0:u1, :3]
+        crop = m.read_window(u0, v0, u1, v1)[0][:, :, :3]
         tl = m.pixel_to_world(np.array([[u0 - 0.5, v0 - 0.5]]))[0]
         br = m.pixel_to_world(np.array([[u1 - 0.5, v1 - 0.5]]))[0]
         ax.imshow(crop, extent=(tl[0], br[0], br[1], tl[1]), interpolation="nearest")
@@ -58,7 +58,8 @@ def plot_trajectory(path: Path, m: AerialMap, tracks: dict[str, np.ndarray], reg
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
-    ax.set_xlabel("easting (m)")
+    crs = m.crs.to_string() if m.crs is not None else "map frame"
+    ax.set_xlabel(f"easting (m, {crs})")
     ax.set_ylabel("northing (m)")
     ax.legend(loc="best", fontsize=8)
     ax.ticklabel_format(useOffset=False, style="plain")

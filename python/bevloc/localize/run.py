@@ -37,6 +37,38 @@ def _check_explicit_topics(bag: str, given: dict[str, str | None], reader) -> No
             raise TopicNotFoundError(f"{bag}: {role} topic {name!r} is not in the bag; its topics are:\n{format_topic_table(reader.topics.types)}")
 
 
+def _initial_pose_in_working_crs(cfg: Any, m: Any) -> Any:
+    """``cfg`` with the user's initial position / heading (given in the map file's CRS) moved into
+    the map's working CRS; unchanged when the map was not reprojected."""
+    f = cfg.fusion
+    if not m.reprojected or (f.initial_position is None and f.initial_yaw is None):
+        return cfg
+    conv = m.from_crs()
+    if f.initial_position is not None:
+        xy0 = np.asarray([f.initial_position], np.float64)
+    else:  # a heading alone: convert it at the map's centre
+        b = m.to_crs().points(np.array([[(m.bounds[0] + m.bounds[2]) / 2, (m.bounds[1] + m.bounds[3]) / 2]]))
+        xy0 = b
+    xy, yaw = conv.poses(xy0, np.array([f.initial_yaw or 0.0]))
+    changes: dict[str, Any] = {}
+    if f.initial_position is not None:
+        changes["initial_position"] = (float(xy[0, 0]), float(xy[0, 1]))
+    if f.initial_yaw is not None:
+        changes["initial_yaw"] = float(yaw[0])
+    return dataclasses.replace(cfg, fusion=dataclasses.replace(f, **changes))
+
+
+def _crs_summary(m: Any, to_out: Any) -> dict:
+    def name(c: Any) -> str | None:
+        if c is None:
+            return None
+        code = c.to_epsg()
+        return f"EPSG:{code}" if code else c.name
+
+    return {"working": name(m.crs), "map_file": name(m.native_crs or m.crs), "output": to_out.name,
+            "reprojected": bool(m.reprojected), "resolution_m": m.resolution}
+
+
 def load_model_for(args: Any):
     """The model ``bevloc localize`` runs: None with ``--classical``, the ``--checkpoint`` file, else
     the shipped default model."""
@@ -60,12 +92,17 @@ def localize_bag(
     volumes: int = 4,
     explicit_topics: dict[str, str | None] | None = None,
     progress: bool = True,
+    output_crs: Any = None,
 ) -> dict:
     """Localize ``bag`` in the map at ``map_path``; writes ``out``/trajectory.tum, trajectory_online.tum,
     trajectory.csv, trajectory.png, volumes/ and summary.json, and returns the summary.
 
     ``model``: a ``BEVLocModel`` (learned mode) or None (classical mode). ``gt``: a TUM file in the
-    map CRS for the metrics. ``explicit_topics``: role -> topic the user named (must exist).
+    map file's CRS for the metrics. ``explicit_topics``: role -> topic the user named (must exist).
+    The localizer works in the map's working CRS (true metres, ``bevloc.maps.crs``); the
+    trajectories are written in ``output_crs`` (anything pyproj accepts; default the map file's
+    CRS), and ``config``'s initial position/heading and ``gt`` are read in the map file's CRS.
+    Metrics are in working-frame metres.
     """
     from tqdm import tqdm
 
@@ -74,18 +111,19 @@ def localize_bag(
     from ..io import BagReader, TopicConfig
     from ..maps import load_map
     from .localizer import Localizer, LocalizerConfig
-    from .outputs import TrajectoryWriter, finalize_registrations, read_tum, write_json_atomic, write_tum
+    from .outputs import TrajectoryWriter, convert_rows, finalize_registrations, read_tum, write_json_atomic, write_tum
     from .plots import plot_trajectory
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     m = load_map(map_path)
-    cfg = config or LocalizerConfig()
+    cfg = _initial_pose_in_working_crs(config or LocalizerConfig(), m)
+    to_out = m.to_crs(output_crs)
     reader = BagReader(bag, topics=topics or TopicConfig())
     if explicit_topics:
         _check_explicit_topics(str(bag), explicit_topics, reader)
     loc = Localizer(cfg, m, model)
-    writer = TrajectoryWriter(out)
+    writer = TrajectoryWriter(out, to_out)
     (out / "volumes").mkdir(exist_ok=True)
     odoms, est_rows, gps_xy, first = [], [], [], None
     n_ok = 0  # registrations that became factors when tried (the progress bar's count)
@@ -133,7 +171,7 @@ def localize_bag(
     (out / "trajectory.tum").replace(out / "trajectory_online.tum")
     smoothed = loc.smooth()
     final = np.array([[s.stamp, s.x, s.y, s.yaw] for s in smoothed])
-    write_tum(out / "trajectory.tum", final)
+    write_tum(out / "trajectory.tum", final, to_out)
     odom_w = odom_in_world(np.asarray(odoms), *first)
     summary: dict = {
         "bag": str(bag), "map": str(map_path), "mode": loc.mode, "frames": n, "seconds": round(elapsed, 2),
@@ -142,10 +180,12 @@ def localize_bag(
         "fusion": loc.graph.stats(), "timings_ms": loc.timings(),
         "chip_cache": {"hits": getattr(loc.matcher, "cache_hits", 0), "misses": getattr(loc.matcher, "cache_misses", 0)},
         "topics": {k: getattr(reader.topics, k) for k in ("image", "depth", "camera_info", "odometry", "gps")},
+        "crs": _crs_summary(m, to_out),
     }
     tracks = {"odometry": odom_w[:, :2], "BEVLoc": final[:, 1:3]}
     if gt:
         g = read_tum(gt)
+        g = convert_rows(g, m.from_crs()) if m.reprojected else g
         tracks = {"ground truth": g[:, 1:3], **tracks}
         summary["metrics_vs_ground_truth"] = {
             "bevloc": trajectory_errors(final[:, 0], final[:, 1:], g[:, 0], g[:, [1, 2, 3]]),

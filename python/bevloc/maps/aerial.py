@@ -11,23 +11,29 @@ Frames and conventions (``rust/src/lib.rs``):
   position of the upper-left outer corner of pixel ``(0, 0)`` (GDAL's geotransform origin).
 * Yaw in the world frame is counter-clockwise from grid east. In a UTM CRS grid north differs
   from true north by the meridian convergence (up to ~2 deg at a zone edge).
+* ``crs`` is the *working* CRS (metric, true to scale); ``native_crs`` the file's, which may
+  differ (EPSG:3857, 4326, ...: see ``bevloc.maps.crs`` for when and why a map is reprojected).
+
+Two classes share these frames (``Georeferenced``): ``AerialMap`` holds its pixels in memory;
+``bevloc.maps.raster.RasterMap`` reads windows of a raster on disk on demand (maps larger than
+memory). Pixel access for both goes through ``read_window``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from pyproj import CRS, Transformer
+from pyproj import CRS
 
 from ..errors import DtypeError, EmptyInputError, InvalidValueError, MapError, ShapeError
+from .crs import PoseConverter, as_crs, is_metric, transformer
 
-__all__ = ["AerialMap", "as_points"]
+__all__ = ["AerialMap", "Georeferenced", "as_points"]
 
-_WGS84 = "EPSG:4326"
+_WGS84 = CRS.from_epsg(4326)
 
 
 def as_points(xy: npt.ArrayLike, name: str) -> np.ndarray:
@@ -44,23 +50,17 @@ def as_points(xy: npt.ArrayLike, name: str) -> np.ndarray:
 
 
 def _as_crs(crs: Any) -> CRS | None:
+    """The working CRS of a map: projected, in metres (``bevloc.maps.crs``)."""
     if crs is None:
         return None
-    try:
-        c = CRS.from_user_input(crs)
-    except Exception as e:  # pyproj raises CRSError (a subclass of its own base), keep the text
-        raise MapError(f"crs: cannot interpret {crs!r} as a coordinate reference system: {e}") from e
+    c = as_crs(crs)
     if not c.is_projected:
-        raise MapError(f"crs: {c.to_string()} is not a projected CRS; maps need metric easting/northing")
-    units = {a.unit_name for a in c.axis_info[:2]}
-    if not units <= {"metre", "meter"}:
-        raise MapError(f"crs: {c.to_string()} axes are in {sorted(units)}, expected metres")
+        raise MapError(f"crs: {c.to_string()} is not a projected CRS; maps need metric easting/northing "
+                       "(load_map reprojects geographic and scaled maps to UTM)")
+    if not is_metric(c):
+        units = sorted({a.unit_name for a in c.axis_info[:2]})
+        raise MapError(f"crs: {c.to_string()} axes are in {units}, expected metres")
     return c
-
-
-@lru_cache(maxsize=32)
-def _transformer(src_wkt: str, dst_wkt: str) -> Transformer:
-    return Transformer.from_crs(CRS.from_wkt(src_wkt), CRS.from_wkt(dst_wkt), always_xy=True)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -69,73 +69,27 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return v
 
 
-@dataclass(frozen=True, eq=False)
-class AerialMap:
-    """A georeferenced, north-up aerial image. Arrays are stored read-only."""
+class Georeferenced:
+    """World <-> pixel <-> lat/lon frames of a north-up map of square pixels. Subclasses provide
+    ``height``, ``width``, ``channels``, ``dtype``, ``resolution``, ``top_left``, ``crs``,
+    ``native_crs``, ``has_nodata`` and ``read_window``."""
 
-    #: (H, W, C) pixels, uint8 (RGB or more bands, e.g. NAIP's R, G, B, NIR) or float32.
-    image: np.ndarray
-    #: ground sampling distance in metres per pixel (square pixels).
     resolution: float
-    #: world (x, y) in metres of the upper-left outer corner of pixel (0, 0).
     top_left: tuple[float, float]
-    #: projected CRS of the world frame (anything pyproj accepts: CRS, 26914, "EPSG:26914"); None
-    #: for a map in a local metric frame without georeference (lat/lon methods then raise).
-    crs: CRS | None = None
-    #: nodata value of the bands (a pixel whose every band equals it is invalid), or None.
-    nodata: float | None = None
-    #: (H, W) bool, True where the pixel holds data; None = derive from ``nodata`` (else all True).
-    valid: np.ndarray | None = field(default=None)
-
-    def __post_init__(self) -> None:
-        img = np.asarray(self.image)
-        if img.ndim == 2:
-            img = img[:, :, None]
-        if img.ndim != 3:
-            raise ShapeError(f"image: expected shape (H, W, C), got {img.shape}")
-        if img.dtype not in (np.uint8, np.float32):
-            raise DtypeError(f"image: expected dtype uint8 or float32, got {img.dtype}")
-        if 0 in img.shape:
-            raise EmptyInputError(f"image: must not be empty, got shape {img.shape}")
-        res = float(self.resolution)
-        if not (np.isfinite(res) and res > 0):
-            raise InvalidValueError(f"resolution: must be finite and > 0 m/px, got {self.resolution}")
-        tl = tuple(float(t) for t in self.top_left)
-        if len(tl) != 2 or not all(np.isfinite(tl)):
-            raise InvalidValueError(f"top_left: expected two finite metres (x, y), got {self.top_left}")
-        nodata = None if self.nodata is None else float(self.nodata)
-        if self.valid is None:
-            if nodata is None:
-                valid = np.ones(img.shape[:2], dtype=bool)
-            elif np.isnan(nodata):
-                valid = ~np.isnan(img).all(axis=2)
-            else:
-                valid = ~(img == nodata).all(axis=2)
-        else:
-            valid = np.asarray(self.valid)
-            if valid.shape != img.shape[:2]:
-                raise ShapeError(f"valid: expected shape {img.shape[:2]} (H, W of image), got {valid.shape}")
-            if valid.dtype != np.bool_:
-                raise DtypeError(f"valid: expected dtype bool, got {valid.dtype}")
-        object.__setattr__(self, "image", _readonly(img))
-        object.__setattr__(self, "resolution", res)
-        object.__setattr__(self, "top_left", tl)
-        object.__setattr__(self, "crs", _as_crs(self.crs))
-        object.__setattr__(self, "nodata", nodata)
-        object.__setattr__(self, "valid", _readonly(valid))
-
-    # --- shape ------------------------------------------------------------------------------
-    @property
-    def height(self) -> int:
-        return int(self.image.shape[0])
+    crs: CRS | None
+    native_crs: CRS | None
 
     @property
-    def width(self) -> int:
-        return int(self.image.shape[1])
+    def height(self) -> int:  # pragma: no cover - overridden
+        raise NotImplementedError
 
     @property
-    def channels(self) -> int:
-        return int(self.image.shape[2])
+    def width(self) -> int:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def read_window(self, u0: int, v0: int, u1: int, v1: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        """Pixels ``[v0:v1, u0:u1]`` as ((h, w, C) image, (h, w) valid), zero / False off the map."""
+        raise NotImplementedError
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -180,16 +134,43 @@ class AerialMap:
             raise ShapeError(f"lat, lon: expected two (N,) arrays of equal length, got {la.shape} and {lo.shape}")
         if not (np.isfinite(la).all() and np.isfinite(lo).all() and (np.abs(la) <= 90).all()):
             raise InvalidValueError("lat, lon: expected finite degrees with |lat| <= 90")
-        x, y = _transformer(CRS.from_user_input(_WGS84).to_wkt(), crs.to_wkt()).transform(lo, la)
+        x, y = transformer(_WGS84, crs).transform(lo, la)
         return np.stack([np.asarray(x, np.float64), np.asarray(y, np.float64)], axis=1)
 
     def world_to_latlon(self, xy: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """World (N, 2) metres -> (lat (N,), lon (N,)) WGS84 degrees, through pyproj."""
         crs = self._require_crs("world_to_latlon")
         p = as_points(xy, "xy")
-        lon, lat = _transformer(crs.to_wkt(), CRS.from_user_input(_WGS84).to_wkt()).transform(p[:, 0], p[:, 1])
+        lon, lat = transformer(crs, _WGS84).transform(p[:, 0], p[:, 1])
         return np.asarray(lat, np.float64), np.asarray(lon, np.float64)
 
+    # --- CRS conversions ----------------------------------------------------------------------
+    @property
+    def reprojected(self) -> bool:
+        """True when the map was reprojected on load (its file CRS is not the working CRS)."""
+        return self.native_crs is not None and self.crs is not None and self.native_crs != self.crs
+
+    def _other_crs(self, other: Any, what: str) -> CRS:
+        if other is None:
+            if self.crs is None:
+                raise MapError(f"{what}: this map has no CRS (a local map frame)")
+            return self.native_crs or self.crs
+        self._require_crs(what)
+        return as_crs(other, what)
+
+    def to_crs(self, crs: Any = None) -> PoseConverter:
+        """Converter from the working CRS to ``crs`` (default: the map's native/file CRS)."""
+        if crs is None and self.crs is None:
+            return PoseConverter.local()
+        return PoseConverter(self._require_crs("to_crs"), self._other_crs(crs, "output crs"))
+
+    def from_crs(self, crs: Any = None) -> PoseConverter:
+        """Converter from ``crs`` (default: the map's native/file CRS) to the working CRS."""
+        if crs is None and self.crs is None:
+            return PoseConverter.local()
+        return PoseConverter(self._other_crs(crs, "input crs"), self._require_crs("from_crs"))
+
+    # --- extent -------------------------------------------------------------------------------
     def contains(self, xy: npt.ArrayLike, margin_m: float = 0.0) -> np.ndarray:
         """(N,) bool: the points lie inside the image's outer edges shrunk by ``margin_m`` metres."""
         p = as_points(xy, "xy")
@@ -201,4 +182,117 @@ class AerialMap:
         """The bounds as text for error messages, with the CRS."""
         x_min, y_min, x_max, y_max = self.bounds
         crs = self.crs.to_string() if self.crs is not None else "local map frame"
+        if self.reprojected:
+            crs += f", reprojected from {self.native_crs.to_string()}"
         return f"x in [{x_min:.2f}, {x_max:.2f}] m, y in [{y_min:.2f}, {y_max:.2f}] m ({crs})"
+
+
+def _check_georeference(resolution: float, top_left: Any) -> tuple[float, tuple[float, float]]:
+    res = float(resolution)
+    if not (np.isfinite(res) and res > 0):
+        raise InvalidValueError(f"resolution: must be finite and > 0 m/px, got {resolution}")
+    tl = tuple(float(t) for t in top_left)
+    if len(tl) != 2 or not all(np.isfinite(tl)):
+        raise InvalidValueError(f"top_left: expected two finite metres (x, y), got {top_left}")
+    return res, tl  # type: ignore[return-value]
+
+
+@dataclass(frozen=True, eq=False)
+class AerialMap(Georeferenced):
+    """A georeferenced, north-up aerial image held in memory. Arrays are stored read-only."""
+
+    #: (H, W, C) pixels, uint8 (RGB or more bands, e.g. NAIP's R, G, B, NIR) or float32.
+    image: np.ndarray
+    #: ground sampling distance in metres per pixel (square pixels).
+    resolution: float
+    #: world (x, y) in metres of the upper-left outer corner of pixel (0, 0).
+    top_left: tuple[float, float]
+    #: projected metric CRS of the world frame (anything pyproj accepts: CRS, 26914,
+    #: "EPSG:26914"); None for a map in a local metric frame without georeference (lat/lon
+    #: methods then raise).
+    crs: CRS | None = None
+    #: nodata value of the bands (a pixel whose every band equals it is invalid), or None.
+    nodata: float | None = None
+    #: (H, W) bool, True where the pixel holds data; None = derive from ``nodata`` (else all True).
+    valid: np.ndarray | None = field(default=None)
+    #: the CRS of the file the map came from, when it was reprojected into ``crs`` on load
+    #: (outputs are converted back to it); None = the same as ``crs``.
+    native_crs: CRS | None = None
+
+    def __post_init__(self) -> None:
+        img = np.asarray(self.image)
+        if img.ndim == 2:
+            img = img[:, :, None]
+        if img.ndim != 3:
+            raise ShapeError(f"image: expected shape (H, W, C), got {img.shape}")
+        if img.dtype not in (np.uint8, np.float32):
+            raise DtypeError(f"image: expected dtype uint8 or float32, got {img.dtype}")
+        if 0 in img.shape:
+            raise EmptyInputError(f"image: must not be empty, got shape {img.shape}")
+        res, tl = _check_georeference(self.resolution, self.top_left)
+        nodata = None if self.nodata is None else float(self.nodata)
+        if self.valid is None:
+            if nodata is None:
+                valid = np.ones(img.shape[:2], dtype=bool)
+            elif np.isnan(nodata):
+                valid = ~np.isnan(img).all(axis=2)
+            else:
+                valid = ~(img == nodata).all(axis=2)
+        else:
+            valid = np.asarray(self.valid)
+            if valid.shape != img.shape[:2]:
+                raise ShapeError(f"valid: expected shape {img.shape[:2]} (H, W of image), got {valid.shape}")
+            if valid.dtype != np.bool_:
+                raise DtypeError(f"valid: expected dtype bool, got {valid.dtype}")
+        crs = _as_crs(self.crs)
+        native = None if self.native_crs is None else as_crs(self.native_crs, "native_crs")
+        object.__setattr__(self, "image", _readonly(img))
+        object.__setattr__(self, "resolution", res)
+        object.__setattr__(self, "top_left", tl)
+        object.__setattr__(self, "crs", crs)
+        object.__setattr__(self, "native_crs", None if native == crs else native)
+        object.__setattr__(self, "nodata", nodata)
+        object.__setattr__(self, "valid", _readonly(valid))
+        object.__setattr__(self, "_has_nodata", not bool(valid.all()))
+
+    # --- shape ------------------------------------------------------------------------------
+    @property
+    def height(self) -> int:
+        return int(self.image.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.image.shape[1])
+
+    @property
+    def channels(self) -> int:
+        return int(self.image.shape[2])
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self.image.dtype
+
+    @property
+    def has_nodata(self) -> bool:
+        """Some pixel is invalid (nodata / masked)."""
+        return bool(self._has_nodata)  # type: ignore[attr-defined]
+
+    def read_window(self, u0: int, v0: int, u1: int, v1: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels ``[v0:v1, u0:u1]`` (any integers; zero and invalid off the image) as
+        ((v1-v0, u1-u0, C) image, (v1-v0, u1-u0) valid). A view when inside the image."""
+        return _slice_window(self.image, self.valid, u0, v0, u1, v1)
+
+
+def _slice_window(image: np.ndarray, valid: np.ndarray, u0: int, v0: int, u1: int, v1: int) -> tuple[np.ndarray, np.ndarray]:
+    h, w = image.shape[:2]
+    if u1 <= u0 or v1 <= v0:
+        raise ShapeError(f"window: empty or inverted ({u0}, {v0}) - ({u1}, {v1})")
+    if u0 >= 0 and v0 >= 0 and u1 <= w and v1 <= h:
+        return image[v0:v1, u0:u1], valid[v0:v1, u0:u1]
+    img = np.zeros((v1 - v0, u1 - u0, image.shape[2]), image.dtype)
+    ok = np.zeros((v1 - v0, u1 - u0), bool)
+    a0, a1, b0, b1 = max(u0, 0), min(u1, w), max(v0, 0), min(v1, h)
+    if a1 > a0 and b1 > b0:
+        img[b0 - v0:b1 - v0, a0 - u0:a1 - u0] = image[b0:b1, a0:a1]
+        ok[b0 - v0:b1 - v0, a0 - u0:a1 - u0] = valid[b0:b1, a0:a1]
+    return img, ok

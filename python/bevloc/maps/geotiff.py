@@ -1,4 +1,4 @@
-"""GeoTIFF maps through rasterio: north-up projected rasters in, compressed GeoTIFFs out."""
+"""GeoTIFF maps through rasterio: rasters in any CRS in (true metres), compressed GeoTIFFs out."""
 
 from __future__ import annotations
 
@@ -10,58 +10,44 @@ import numpy as np
 from ..errors import MapError
 from .._atomic import atomic_path
 from .aerial import AerialMap
+from .raster import RasterMap, RasterSource
 
 __all__ = ["load_geotiff", "save_geotiff"]
 
 
-def _check_transform(path: Path, t: object) -> float:
-    """The resolution of a north-up, square-pixel affine ``t``; anything else is a MapError."""
-    a, b, d, e = t.a, t.b, t.d, t.e  # type: ignore[attr-defined]
-    if b != 0.0 or d != 0.0:
-        raise MapError(f"{path}: the geotransform is rotated or sheared (b = {b}, d = {d}); only north-up maps are supported")
-    if not (a > 0 and e < 0):
-        raise MapError(f"{path}: the geotransform is not north-up (pixel size x = {a}, y = {e}; expected x > 0, y < 0)")
-    if not np.isclose(a, -e, rtol=1e-9, atol=0.0):
-        raise MapError(f"{path}: pixels are not square ({a} x {-e} m); resample the map first")
-    return float(a)
+#: rasters larger than this (bytes, in the working frame) stay on disk as a ``RasterMap``.
+MAX_IN_MEMORY_MB = 1024.0
 
 
-def load_geotiff(path: str | Path, channels: Sequence[int] | None = None) -> AerialMap:
-    """Read a north-up GeoTIFF (any projected metric CRS) into an ``AerialMap``.
+def load_geotiff(path: str | Path, channels: Sequence[int] | None = None,
+                 max_in_memory_mb: float | None = None, cache_mb: float = 128.0) -> AerialMap | RasterMap:
+    """Read a GeoTIFF, VRT mosaic or any georeferenced GDAL raster as a map in true metres.
 
+    Any CRS pyproj understands: a north-up raster in a metric, true-to-scale CRS (UTM, national
+    grids) is used as it is; anything else (EPSG:3857 / 3395, geographic degrees, feet, rotated or
+    sheared geotransforms) is reprojected to the UTM zone of its centre (``bevloc.maps.crs``).
     ``channels``: 0-based band indices to keep (e.g. ``(0, 1, 2)`` for NAIP's RGB), default all.
-    uint8 and float32 rasters keep their dtype; other numeric types become float32. The valid
-    mask is GDAL's dataset mask (nodata in every band, an alpha band or an internal mask).
-    """
-    import rasterio
-    from rasterio.errors import RasterioIOError
+    uint8 rasters stay uint8, other types become float32. The valid mask is GDAL's dataset mask
+    (nodata, an alpha band, an internal mask, the area outside a warped footprint).
 
+    Rasters up to ``max_in_memory_mb`` (default ``MAX_IN_MEMORY_MB``) are read into an
+    ``AerialMap``; larger ones are a ``RasterMap`` read in cached blocks (``cache_mb``).
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"map file not found: {path}")
+    src = RasterSource(path, channels)
+    limit = MAX_IN_MEMORY_MB if max_in_memory_mb is None else float(max_in_memory_mb)
+    if src.nbytes > limit * 2**20:
+        return RasterMap(path, cache_mb=cache_mb, source=src)
+    native = src.native_crs if src.reprojected else None
     try:
-        ds = rasterio.open(path)
-    except RasterioIOError as e:
-        raise MapError(f"{path}: not a readable raster: {e}") from e
-    with ds:
-        if ds.crs is None:
-            raise MapError(f"{path}: the GeoTIFF has no CRS; bevloc needs a georeferenced, projected map")
-        res = _check_transform(path, ds.transform)
-        count = ds.count
-        idx = list(range(count)) if channels is None else [int(c) for c in channels]
-        if not idx or any(c < 0 or c >= count for c in idx):
-            raise MapError(f"channels: expected 0-based band indices in [0, {count}), got {list(idx)}")
-        data = ds.read([c + 1 for c in idx])
-        mask = ds.dataset_mask() > 0
-        nodatas = {ds.nodatavals[c] for c in idx}
-        nodata = nodatas.pop() if len(nodatas) == 1 else None
-        crs = ds.crs.to_wkt()
-        top_left = (float(ds.transform.c), float(ds.transform.f))
-    image = np.ascontiguousarray(np.moveaxis(data, 0, -1))
-    if image.dtype not in (np.uint8, np.float32):
-        image = image.astype(np.float32)
+        image, mask = src.read_all()
+    finally:
+        src.close()
     try:
-        return AerialMap(image=image, resolution=res, top_left=top_left, crs=crs, nodata=nodata, valid=mask)
+        return AerialMap(image=image, resolution=src.resolution, top_left=src.top_left, crs=src.crs,
+                         nodata=src.nodata, valid=mask, native_crs=native)
     except MapError as e:
         raise MapError(f"{path}: {e}") from e
 

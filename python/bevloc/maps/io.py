@@ -7,27 +7,30 @@ from pathlib import Path
 
 from ..errors import MapError
 from .aerial import AerialMap
+from .raster import RasterMap
 from .geotiff import load_geotiff, save_geotiff
 from .mapyaml import load_yaml_map, save_yaml_map
 
 __all__ = ["load_map", "save_map"]
 
-_TIFF = {".tif", ".tiff"}
+_TIFF = {".tif", ".tiff", ".vrt"}
 _YAML = {".yaml", ".yml"}
 
 
-def load_map(path: str | Path, channels: Sequence[int] | None = None) -> AerialMap:
-    """Load an aerial map from a GeoTIFF (``.tif``/``.tiff``) or a map_server YAML sidecar
-    (``.yaml``/``.yml``, see ``bevloc.maps.mapyaml``).
+def load_map(path: str | Path, channels: Sequence[int] | None = None,
+             max_in_memory_mb: float | None = None) -> AerialMap | RasterMap:
+    """Load an aerial map from a GeoTIFF or GDAL VRT mosaic (``.tif``/``.tiff``/``.vrt``, any CRS,
+    see ``load_geotiff``) or a map_server YAML sidecar (``.yaml``/``.yml``, see
+    ``bevloc.maps.mapyaml``). Rasters over ``max_in_memory_mb`` stay on disk (``RasterMap``).
 
     ``channels``: 0-based bands to keep (e.g. ``(0, 1, 2)`` = RGB of a 4-band NAIP tile); default
     all. Raises ``FileNotFoundError`` for a missing file and ``MapError`` for an unusable one
-    (no georeference, rotated or non-north-up transform, bad sidecar).
+    (no georeference, a truncated or damaged raster, bad sidecar).
     """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix in _TIFF:
-        return load_geotiff(path, channels)
+        return load_geotiff(path, channels, max_in_memory_mb)
     if suffix in _YAML:
         m = load_yaml_map(path)
         if channels is None:
@@ -36,7 +39,7 @@ def load_map(path: str | Path, channels: Sequence[int] | None = None) -> AerialM
         if not idx or any(c < 0 or c >= m.channels for c in idx):
             raise MapError(f"channels: expected 0-based band indices in [0, {m.channels}), got {idx}")
         return AerialMap(m.image[:, :, idx], m.resolution, m.top_left, m.crs, m.nodata, m.valid)
-    raise MapError(f"{path}: unknown map format '{path.suffix}'; expected .tif/.tiff or .yaml/.yml")
+    raise MapError(f"{path}: unknown map format '{path.suffix}'; expected .tif/.tiff/.vrt or .yaml/.yml")
 
 
 def save_map(

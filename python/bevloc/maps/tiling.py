@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from .. import _core
 from ..errors import InvalidValueError, OutOfBoundsError, ShapeError
-from .aerial import AerialMap, as_points
+from .aerial import AerialMap, Georeferenced, as_points
 
 __all__ = ["Cells", "Chips", "extract_cells", "extract_chips", "rotate_crop"]
 
@@ -49,7 +49,7 @@ class Cells(NamedTuple):
     per_axis: int
 
 
-def _require_inside(m: AerialMap, xy: np.ndarray, name: str) -> None:
+def _require_inside(m: Georeferenced, xy: np.ndarray, name: str) -> None:
     inside = m.contains(xy)
     if not inside.all():
         k = int(np.flatnonzero(~inside)[0])
@@ -57,7 +57,7 @@ def _require_inside(m: AerialMap, xy: np.ndarray, name: str) -> None:
         raise OutOfBoundsError(f"{where} = ({xy[k, 0]:.3f}, {xy[k, 1]:.3f}) m lies outside the map: {m.describe_bounds()}")
 
 
-def _scale(m: AerialMap, chip_resolution: float | None) -> float:
+def _scale(m: Georeferenced, chip_resolution: float | None) -> float:
     if chip_resolution is None:
         return 1.0
     r = float(chip_resolution)
@@ -66,21 +66,37 @@ def _scale(m: AerialMap, chip_resolution: float | None) -> float:
     return r / m.resolution
 
 
-def _mask_nodata(m: AerialMap, centers_px: np.ndarray, yaws: np.ndarray, size: int, scale: float, chips: np.ndarray, valid: np.ndarray) -> None:
+def _pixels(m: Georeferenced, uv: np.ndarray, radius_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The pixels the kernels sample around ``uv`` (N, 2) within ``radius_px``: (image, uv in that
+    image, its uint8 valid mask (H, W, 1) or None when every pixel is valid)."""
+    if isinstance(m, AerialMap):
+        if not m.has_nodata:
+            return m.image, uv, None
+        mask = _mask_images.get(m)
+        if mask is None:
+            mask = m.valid.astype(np.uint8)[:, :, None]
+            _mask_images[m] = mask
+        return m.image, uv, mask
+    r = float(radius_px) + 2.0
+    u0, v0 = (int(np.floor(float(uv[:, k].min()) - r)) for k in (0, 1))
+    u1, v1 = (int(np.ceil(float(uv[:, k].max()) + r)) + 1 for k in (0, 1))
+    img, ok = m.read_window(u0, v0, u1, v1)
+    local = uv - np.array([u0, v0], np.float64)
+    return img, local, (None if ok.all() else ok.astype(np.uint8)[:, :, None])
+
+
+def _mask_nodata(mask: np.ndarray | None, centers_px: np.ndarray, yaws: np.ndarray, size: int, scale: float,
+                 chips: np.ndarray, valid: np.ndarray) -> None:
     """Clear ``valid`` (and zero the samples) where the bilinear footprint touches nodata."""
-    if m.valid.all():
-        return
-    mask = _mask_images.get(m)
     if mask is None:
-        mask = m.valid.astype(np.uint8)[:, :, None]
-        _mask_images[m] = mask
+        return
     weight, _ = _core.extract_chips(mask, centers_px, yaws, size, scale)
     valid &= weight[..., 0] >= 1.0 - _MASK_TOLERANCE
     chips[~valid] = 0.0
 
 
 def extract_chips(
-    aerial_map: AerialMap,
+    aerial_map: Georeferenced,
     xy: npt.ArrayLike,
     yaws: npt.ArrayLike,
     size: int,
@@ -96,12 +112,13 @@ def extract_chips(
     _require_inside(aerial_map, p, "xy")
     scale = _scale(aerial_map, chip_resolution)
     uv = aerial_map.world_to_pixel(p)
-    chips, valid = _core.extract_chips(aerial_map.image, uv, y, int(size), scale)
-    _mask_nodata(aerial_map, uv, y, int(size), scale, chips, valid)
+    image, uv, mask = _pixels(aerial_map, uv, 0.5 * np.sqrt(2.0) * int(size) * scale)
+    chips, valid = _core.extract_chips(image, uv, y, int(size), scale)
+    _mask_nodata(mask, uv, y, int(size), scale, chips, valid)
     return Chips(chips, valid)
 
 
-def rotate_crop(aerial_map: AerialMap, xy: npt.ArrayLike, yaw: float, size: int) -> Chips:
+def rotate_crop(aerial_map: Georeferenced, xy: npt.ArrayLike, yaw: float, size: int) -> Chips:
     """The ``size`` x ``size`` crop around world ``xy`` (2,) rotated into heading ``yaw``:
     ``images`` (S, S, C), ``valid`` (S, S) — one chip at the map's resolution."""
     p = as_points(xy, "xy")
@@ -112,7 +129,7 @@ def rotate_crop(aerial_map: AerialMap, xy: npt.ArrayLike, yaw: float, size: int)
 
 
 def extract_cells(
-    aerial_map: AerialMap,
+    aerial_map: Georeferenced,
     xy: npt.ArrayLike,
     crop_size: int,
     cell_size: int,
@@ -127,10 +144,13 @@ def extract_cells(
     if len(p) != 1:
         raise ShapeError(f"xy: expected one point (2,), got {len(p)} rows")
     _require_inside(aerial_map, p, "xy")
-    uv = aerial_map.world_to_pixel(p)[0]
+    uv_all = aerial_map.world_to_pixel(p)
+    image, uv_local, mask = _pixels(aerial_map, uv_all, 0.5 * np.sqrt(2.0) * int(crop_size))
+    uv = uv_local[0]
     cells, centers_px, valid = _core.extract_cells(
-        aerial_map.image, (float(uv[0]), float(uv[1])), int(crop_size), int(cell_size), None if stride is None else int(stride)
+        image, (float(uv[0]), float(uv[1])), int(crop_size), int(cell_size), None if stride is None else int(stride)
     )
     n = int(round(np.sqrt(len(centers_px))))
-    _mask_nodata(aerial_map, centers_px, np.zeros(len(centers_px)), int(cell_size), 1.0, cells, valid)
+    _mask_nodata(mask, centers_px, np.zeros(len(centers_px)), int(cell_size), 1.0, cells, valid)
+    centers_px = centers_px + (uv_all[0] - uv)  # back to the map's pixel frame
     return Cells(cells, aerial_map.pixel_to_world(centers_px), valid, n)

@@ -276,7 +276,7 @@ class LearnedMatcher:
         g = model.cfg.ground.grid
         self.cell_m = max(g.shape[0] * g.voxel_size[0], g.shape[1] * g.voxel_size[1])
         self.cell_px = max(1, round(self.cell_m / aerial_map.resolution))
-        self.scale = 1.0 / 255.0 if aerial_map.image.dtype == np.uint8 else 1.0
+        self.scale = 1.0 / 255.0 if aerial_map.dtype == np.uint8 else 1.0
         self.last_volume: np.ndarray | None = None  #: (R, U, V) scores of the best window, for pictures
         self.last_window: FineWindow | None = None  #: the best window of the latest registration
         self._cache: OrderedDict | None = OrderedDict() if self.cfg.chip_cache > 0 and self.cfg.fine_mode == "chips" else None
