@@ -6,7 +6,8 @@
 //!
 //! # Conventions (defined here once; every module follows them)
 //! * Units are SI: metres, radians, seconds.
-//! * Map/world frame: ENU — x east, y north, z up; yaw is counter-clockwise from east.
+//! * Map/world frame: ENU — x east, y north, z up; yaw is counter-clockwise from east. On the Python
+//!   side this is the map's working CRS, metric and true to scale (`python/bevloc/maps/crs.py`).
 //! * Robot body frame (`base`): FLU — x forward, y left, z up (REP 103).
 //! * Camera optical frame (`cam`): x right, y down, z forward (REP 103 `_optical` suffix).
 //! * A transform `T_target_source` maps coordinates expressed in `source` into `target`:

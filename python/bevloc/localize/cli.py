@@ -25,7 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera-info-topic", help="CameraInfo of the colour image")
     p.add_argument("--odom-topic", help="nav_msgs/Odometry topic ('none': use the built-in RGB-D visual odometry)")
     p.add_argument("--gps-topic", help="sensor_msgs/NavSatFix topic")
-    p.add_argument("--gt", help="ground-truth trajectory (TUM, in the map file's CRS) for the metrics summary")
+    p.add_argument("--gt", help="ground-truth trajectory (TUM) for the metrics summary")
+    p.add_argument("--gt-crs", metavar="CRS", default=None, help="CRS of --gt (default: the map file's own CRS)")
     p.add_argument("--output-crs", metavar="CRS", default=None,
                    help="CRS of the written trajectories, e.g. EPSG:4326 (default: the map file's own CRS; "
                         "the localizer itself works in true metres, see README 'Maps')")
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
                 "odometry": None if args.odom_topic == "none" else args.odom_topic, "gps": args.gps_topic}
     summary = localize_bag(args.bag, args.map, args.out, cfg, model=model, topics=topics, gt=args.gt,
                            max_frames=args.max_frames, volumes=args.volumes, explicit_topics=explicit,
-                           output_crs=args.output_crs)
+                           output_crs=args.output_crs, gt_crs=args.gt_crs)
     print(f"localized {summary['frames']} frames in {summary['seconds']:.1f} s ({summary['frames_per_second']} frames/s, "
           f"{summary['mode']} mode); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json")
     if "metrics_vs_ground_truth" in summary:

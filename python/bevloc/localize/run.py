@@ -58,6 +58,21 @@ def _initial_pose_in_working_crs(cfg: Any, m: Any) -> Any:
     return dataclasses.replace(cfg, fusion=dataclasses.replace(f, **changes))
 
 
+def _ground_truth_in_working_crs(g: np.ndarray, m: Any, path: Any, gt_crs: Any) -> np.ndarray:
+    """Ground-truth rows (stamp, x, y, yaw) from ``gt_crs`` (default the map file's) into the
+    working CRS; a track that misses the map entirely is a ConfigError (another CRS, most likely)."""
+    from ..errors import ConfigError
+    from .outputs import convert_rows
+
+    conv = m.from_crs(gt_crs)
+    out = convert_rows(g, conv) if not conv.identity else g
+    if len(out) and not m.contains(out[:, 1:3], margin_m=-1000.0).any():
+        raise ConfigError(f"{path}: the ground truth lies outside the map ({m.describe_bounds()}) when read in "
+                          f"{conv.src.to_string() if conv.src is not None else 'the map frame'}; "
+                          "give its CRS with --gt-crs")
+    return out
+
+
 def _crs_summary(m: Any, to_out: Any) -> dict:
     def name(c: Any) -> str | None:
         if c is None:
@@ -93,6 +108,7 @@ def localize_bag(
     explicit_topics: dict[str, str | None] | None = None,
     progress: bool = True,
     output_crs: Any = None,
+    gt_crs: Any = None,
 ) -> dict:
     """Localize ``bag`` in the map at ``map_path``; writes ``out``/trajectory.tum, trajectory_online.tum,
     trajectory.csv, trajectory.png, volumes/ and summary.json, and returns the summary.
@@ -101,7 +117,8 @@ def localize_bag(
     map file's CRS for the metrics. ``explicit_topics``: role -> topic the user named (must exist).
     The localizer works in the map's working CRS (true metres, ``bevloc.maps.crs``); the
     trajectories are written in ``output_crs`` (anything pyproj accepts; default the map file's
-    CRS), and ``config``'s initial position/heading and ``gt`` are read in the map file's CRS.
+    CRS), ``config``'s initial position/heading in the map file's CRS, and ``gt`` in ``gt_crs``
+    (default: the map file's CRS).
     Metrics are in working-frame metres.
     """
     from tqdm import tqdm
@@ -119,6 +136,7 @@ def localize_bag(
     m = load_map(map_path)
     cfg = _initial_pose_in_working_crs(config or LocalizerConfig(), m)
     to_out = m.to_crs(output_crs)
+    g = _ground_truth_in_working_crs(read_tum(gt), m, gt, gt_crs) if gt else None  # checked before the run
     reader = BagReader(bag, topics=topics or TopicConfig())
     if explicit_topics:
         _check_explicit_topics(str(bag), explicit_topics, reader)
@@ -183,9 +201,7 @@ def localize_bag(
         "crs": _crs_summary(m, to_out),
     }
     tracks = {"odometry": odom_w[:, :2], "BEVLoc": final[:, 1:3]}
-    if gt:
-        g = read_tum(gt)
-        g = convert_rows(g, m.from_crs()) if m.reprojected else g
+    if g is not None:
         tracks = {"ground truth": g[:, 1:3], **tracks}
         summary["metrics_vs_ground_truth"] = {
             "bevloc": trajectory_errors(final[:, 0], final[:, 1:], g[:, 0], g[:, [1, 2, 3]]),

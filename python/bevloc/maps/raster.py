@@ -34,6 +34,8 @@ from .crs import as_crs, is_metric, transformer, working_crs
 __all__ = ["RasterMap", "RasterSource"]
 
 _WGS84 = CRS.from_epsg(4326)
+#: GDAL's own raster block cache while bevloc reads (MB)
+GDAL_CACHE_MB = 64
 
 
 def _footprint_lonlat(crs: CRS, transform: Any, width: int, height: int) -> np.ndarray:
@@ -159,8 +161,11 @@ class RasterSource:
 
         if cols <= 0 or rows <= 0 or col0 < 0 or row0 < 0 or col0 + cols > self.width or row0 + rows > self.height:
             raise ShapeError(f"{self.path}: window ({col0}, {row0}) + ({cols}, {rows}) is not inside {self.width} x {self.height}")
+        import rasterio
+
         win = Window(col0, row0, cols, rows)
-        with self._lock:
+        # bevloc keeps its own block cache: GDAL's (5 % of RAM by default) would grow beside it
+        with self._lock, rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
             self._ensure_open()
             try:
                 data = self._src.read(self.bands, window=win)
