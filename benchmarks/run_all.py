@@ -35,6 +35,7 @@ QUICK_ARGS = {
     "bench_fusion": ["--duration", "20"], "bench_geometry": ["--repeats", "2"], "bench_io": ["--frames", "5"],
     "bench_localize": ["--frames", "20"], "bench_maps": ["--repeats", "2", "--batch", "16"], "bench_render": ["--objects", "2000", "--frames", "2", "--ortho", "200"],
     "bench_scan": ["--quick"], "bench_vo": ["--max-frames", "10"],
+    "bench_large_map": ["--size", "3000", "--frames", "20"],
 }
 
 
@@ -62,15 +63,17 @@ def run_benchmarks(quick: bool, data: Path | None = None) -> list[dict]:
                 continue
             cmd.insert(2, str(data))
         print(f"running {' '.join(cmd[1:])}", file=sys.stderr, flush=True)
+        before = machine_now()
         p = subprocess.run(cmd, capture_output=True, text=True, env=_env(), cwd=ROOT)
         lines = [ln for ln in p.stdout.strip().splitlines() if ln.strip()]
+        entry = {"bench": path.stem, "command": _rel(cmd), "machine": before}
         if p.returncode != 0 or not lines:
-            out.append({"bench": path.stem, "command": _rel(cmd), "error": (p.stderr.strip().splitlines() or ["no output"])[-1]})
+            out.append(entry | {"error": (p.stderr.strip().splitlines() or ["no output"])[-1]})
             continue
         try:
-            out.append({"bench": path.stem, "command": _rel(cmd), "result": json.loads(lines[-1])})
+            out.append(entry | {"result": json.loads(lines[-1])})
         except json.JSONDecodeError:
-            out.append({"bench": path.stem, "command": _rel(cmd), "error": f"last line is not JSON: {lines[-1][:80]}"})
+            out.append(entry | {"error": f"last line is not JSON: {lines[-1][:80]}"})
     return out
 
 
@@ -96,6 +99,23 @@ def quick_world(out: Path) -> Path:
                       splits=SplitConfig(train=1, val=0, test=1, heldout_test=1, frames=12, test_frames=12))
         generate(cfg, out, progress=False)
     return out
+
+
+def machine_now() -> dict:
+    """The CPU model, its current clock (MHz, mean over cores, from /proc/cpuinfo; the nominal
+    one where the kernel shows no live clock) and the load average, read just before a benchmark."""
+    cpu, mhz = platform.processor() or platform.machine(), []
+    try:
+        for ln in Path("/proc/cpuinfo").read_text().splitlines():
+            if ln.startswith("model name"):
+                cpu = ln.split(":", 1)[1].strip()
+            elif ln.startswith("cpu MHz"):
+                mhz.append(float(ln.split(":", 1)[1]))
+    except (OSError, ValueError):
+        pass
+    load = os.getloadavg()
+    return {"cpu": cpu, "cpu_mhz": round(sum(mhz) / len(mhz), 1) if mhz else None,
+            "load_avg_1m": round(load[0], 2), "load_avg_5m": round(load[1], 2)}
 
 
 def machine() -> dict:
@@ -129,6 +149,10 @@ def render_benchmarks(benches: list[dict], results: dict | None, info: dict, com
              f"- Python {info['python']}, numpy {info['numpy']}, torch {info['torch']} ({info['platform']})", "", "## Speed", ""]
     for b in benches:
         parts += [f"### {b['bench']}", "", f"`{b.get('command', '')}`", ""]
+        if b.get("machine"):
+            mc = b["machine"]
+            parts += [f"Before the run: {mc['cpu']}, clock {_fmt(mc['cpu_mhz'])} MHz, load average "
+                      f"{_fmt(mc['load_avg_1m'])} (1 min) / {_fmt(mc['load_avg_5m'])} (5 min).", ""]
         if "error" in b:
             parts += [f"failed: {b['error']}", ""]
             continue
