@@ -218,7 +218,7 @@ def test_map_server_yaml_semantics(tmp_path):
         ("image: m.png\nresolution: 1\norigin: [0, 0]\n", "origin"),
         ("image: m.png\nresolution: 1\norigin: [0, 0, 0]\ncrs_origin: [1, 2]\n", "without 'crs'"),
         ("image: m.png\nresolution: 1\norigin: [0, 0, 0]\ncrs: EPSG:26914\n", "crs_origin"),
-        ("image: m.png\nresolution: 1\norigin: [0, 0, 0]\ncrs: EPSG:4326\ncrs_origin: [1, 2]\n", "not a projected CRS"),
+        ("image: m.png\nresolution: 1\norigin: [0, 0, 0]\ncrs: NOT_A_CRS\ncrs_origin: [1, 2]\n", "cannot interpret"),
         ("image: gone.png\nresolution: 1\norigin: [0, 0, 0]\n", "image file not found"),
         ("- just a list\n", "expected a mapping"),
         ("image: [unclosed\n", "not valid YAML"),

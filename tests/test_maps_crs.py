@@ -161,6 +161,29 @@ def test_output_crs_and_initial_position_in_the_map_crs(scene, tmp_path):
     assert "EPSG:32617" in (out / "trajectory.tum").read_text().splitlines()[0]
 
 
+def test_an_in_memory_map_must_measure_true_metres():
+    img = np.zeros((100, 100, 3), np.uint8)
+    x, y = Transformer.from_crs("EPSG:4326", "EPSG:3857", always_xy=True).transform(-79.8, 39.7)
+    with pytest.raises(errors.MapError, match="not true to scale"):
+        AerialMap(img, 0.3, (x, y), "EPSG:3857")
+    AerialMap(img, 0.3, (585_000.0, 4_476_000.0), "EPSG:32617")  # UTM in its zone is
+
+
+def test_map_server_yaml_in_web_mercator_is_reprojected(tmp_path):
+    import cv2
+
+    rows, cols = np.mgrid[0:200, 0:300]
+    img = np.stack([cols % 256, rows % 256, np.full_like(rows, 90)], axis=-1).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "m.png"), img[:, :, ::-1])
+    x, y = Transformer.from_crs("EPSG:4326", "EPSG:3857", always_xy=True).transform(-79.8, 39.7)
+    (tmp_path / "m.yaml").write_text(f"image: m.png\nresolution: 0.4\norigin: [0, 0, 0]\ncrs: EPSG:3857\ncrs_origin: [{x}, {y}]\n")
+    m = load_map(tmp_path / "m.yaml")
+    assert m.reprojected and m.crs.to_epsg() == 32617 and m.native_crs.to_epsg() == 3857
+    # 0.4 Mercator metres are 0.4 cos(39.7 deg) = 0.308 ground metres
+    assert abs(m.resolution - 0.4 * np.cos(np.radians(39.7))) < 0.01
+    assert geodesic_check(m) < 2e-3
+
+
 # --- geotransforms and formats ---------------------------------------------------------------------
 def _write(path, img, transform, crs="EPSG:32617", nodata=None):
     with rasterio.open(path, "w", driver="GTiff", height=img.shape[0], width=img.shape[1], count=img.shape[2],

@@ -29,7 +29,7 @@ import numpy.typing as npt
 from pyproj import CRS
 
 from ..errors import DtypeError, EmptyInputError, InvalidValueError, MapError, ShapeError
-from .crs import PoseConverter, as_crs, is_metric, transformer
+from .crs import PoseConverter, as_crs, footprint_lonlat, is_metric, point_scale, transformer
 
 __all__ = ["AerialMap", "Georeferenced", "as_points"]
 
@@ -187,6 +187,27 @@ class Georeferenced:
         return f"x in [{x_min:.2f}, {x_max:.2f}] m, y in [{y_min:.2f}, {y_max:.2f}] m ({crs})"
 
 
+#: the largest |k - 1| an in-memory map's CRS may have (looser than the loader's
+#: ``SCALE_TOLERANCE``, so that synthetic maps at made-up UTM coordinates stay valid; Web Mercator
+#: beyond 8 degrees of latitude is refused)
+_CONSTRUCT_SCALE_TOLERANCE = 0.01
+
+
+def _require_true_scale(crs: CRS, res: float, tl: tuple[float, float], width: int, height: int) -> None:
+    """A map held in ``crs`` must measure (nearly) true metres: see ``_CONSTRUCT_SCALE_TOLERANCE``."""
+    from rasterio.transform import Affine
+
+    try:
+        lonlat = footprint_lonlat(crs, Affine(res, 0.0, tl[0], 0.0, -res, tl[1]), width, height)
+    except MapError:
+        return  # outside the CRS's area of use (a synthetic map at made-up coordinates)
+    k = point_scale(crs, lonlat[:, 0], lonlat[:, 1])
+    if np.all(np.isfinite(k)) and float(np.max(np.abs(k - 1.0))) > _CONSTRUCT_SCALE_TOLERANCE:
+        k = float(np.max(k))
+        raise MapError(f"crs: {crs.to_string()} is not true to scale over this map (point scale {k:.4f}: one of its "
+                       "metres is not a ground metre); load the file with bevloc.maps.load_map, which reprojects it")
+
+
 def _check_georeference(resolution: float, top_left: Any) -> tuple[float, tuple[float, float]]:
     res = float(resolution)
     if not (np.isfinite(res) and res > 0):
@@ -245,6 +266,8 @@ class AerialMap(Georeferenced):
             if valid.dtype != np.bool_:
                 raise DtypeError(f"valid: expected dtype bool, got {valid.dtype}")
         crs = _as_crs(self.crs)
+        if crs is not None:
+            _require_true_scale(crs, res, tl, img.shape[1], img.shape[0])
         native = None if self.native_crs is None else as_crs(self.native_crs, "native_crs")
         object.__setattr__(self, "image", _readonly(img))
         object.__setattr__(self, "resolution", res)

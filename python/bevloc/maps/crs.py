@@ -34,11 +34,12 @@ from pyproj import CRS, Proj, Transformer
 
 from ..errors import MapError
 
-__all__ = ["SCALE_TOLERANCE", "PoseConverter", "as_crs", "is_metric", "point_scale", "utm_crs_for", "working_crs"]
+__all__ = ["SCALE_TOLERANCE", "PoseConverter", "as_crs", "footprint_lonlat", "is_metric", "point_scale", "utm_crs_for", "working_crs"]
 
 #: the largest |k - 1| (point scale factor) of a CRS used without reprojection: UTM is within
 #: 0.0004-0.001 inside its zone; Web Mercator at 38 deg latitude is 0.27.
 SCALE_TOLERANCE = 2e-3
+_WGS84 = CRS.from_epsg(4326)
 
 
 def as_crs(crs: Any, what: str = "crs") -> CRS:
@@ -104,6 +105,20 @@ def enu_metres_per_degree(crs: CRS, lat: np.ndarray) -> tuple[np.ndarray, np.nda
     n = a / np.sqrt(1.0 - e2 * s2)
     m = a * (1.0 - e2) / (1.0 - e2 * s2) ** 1.5
     return np.radians(1.0) * n * np.cos(np.radians(lat)), np.radians(1.0) * m
+
+
+def footprint_lonlat(crs: CRS, transform: Any, width: int, height: int) -> np.ndarray:
+    """(25, 2) lon/lat degrees of a 5 x 5 lattice over a raster's footprint (``transform``: its
+    affine geotransform, pixel corner -> ``crs``)."""
+    f = np.linspace(0.0, 1.0, 5)
+    cols, rows = np.meshgrid(f * width, f * height)
+    x = transform.c + transform.a * cols + transform.b * rows
+    y = transform.f + transform.d * cols + transform.e * rows
+    lon, lat = transformer(crs, _WGS84).transform(x.ravel(), y.ravel())
+    out = np.column_stack([np.asarray(lon, np.float64), np.asarray(lat, np.float64)])
+    if not np.isfinite(out).all():
+        raise MapError(f"the raster's footprint has no longitude/latitude in {crs.to_string()}")
+    return out
 
 
 class PoseConverter:

@@ -99,10 +99,24 @@ def load_yaml_map(path: str | Path) -> AerialMap:
         valid = mask > 0
     nodata = doc.get("nodata")
     top_left = (x, y + image.shape[0] * res)
+    if crs is not None and _needs_reprojection(crs, res, top_left, image.shape[1], image.shape[0], path):
+        from .raster import reproject_array
+
+        return reproject_array(image, valid, res, top_left, crs, nodata, what=str(path))
     try:
         return AerialMap(image=image, resolution=res, top_left=top_left, crs=crs, nodata=nodata, valid=valid)
     except (MapError, ValueError, TypeError) as e:
         raise MapError(f"{path}: {e}") from e
+
+
+def _needs_reprojection(crs: Any, res: float, top_left: tuple[float, float], w: int, h: int, path: Path) -> bool:
+    """The sidecar's CRS does not measure true metres here (EPSG:3857, degrees, ...)."""
+    from rasterio.transform import Affine
+
+    from .crs import as_crs, footprint_lonlat, working_crs
+
+    c = as_crs(crs, f"{path}: crs")
+    return working_crs(c, footprint_lonlat(c, Affine(res, 0.0, top_left[0], 0.0, -res, top_left[1]), w, h)) is not None
 
 
 def _encode_png(img: np.ndarray, what: str) -> bytes:

@@ -29,26 +29,12 @@ from pyproj import CRS
 
 from ..errors import MapError, ShapeError
 from .aerial import Georeferenced
-from .crs import as_crs, is_metric, transformer, working_crs
+from .crs import as_crs, footprint_lonlat, is_metric, working_crs
 
-__all__ = ["RasterMap", "RasterSource"]
+__all__ = ["RasterMap", "RasterSource", "reproject_array"]
 
-_WGS84 = CRS.from_epsg(4326)
 #: GDAL's own raster block cache while bevloc reads (MB)
 GDAL_CACHE_MB = 64
-
-
-def _footprint_lonlat(crs: CRS, transform: Any, width: int, height: int) -> np.ndarray:
-    """(N, 2) lon/lat degrees of a 5 x 5 lattice over the raster's footprint."""
-    f = np.linspace(0.0, 1.0, 5)
-    cols, rows = np.meshgrid(f * width, f * height)
-    x = transform.c + transform.a * cols + transform.b * rows
-    y = transform.f + transform.d * cols + transform.e * rows
-    lon, lat = transformer(crs, _WGS84).transform(x.ravel(), y.ravel())
-    out = np.column_stack([np.asarray(lon, np.float64), np.asarray(lat, np.float64)])
-    if not np.isfinite(out).all():
-        raise MapError(f"the raster's footprint has no longitude/latitude in {crs.to_string()}")
-    return out
 
 
 def _north_up_square(t: Any) -> bool:
@@ -60,7 +46,7 @@ class RasterSource:
 
     def __init__(self, path: str | Path, channels: Sequence[int] | None = None) -> None:
         self.path = Path(path)
-        if not self.path.exists():
+        if not str(path).startswith("/vsimem/") and not self.path.exists():
             raise FileNotFoundError(f"map file not found: {self.path}")
         self._channels = None if channels is None else [int(c) for c in channels]
         self._lock = threading.Lock()
@@ -91,7 +77,7 @@ class RasterSource:
             idx = list(range(count)) if self._channels is None else self._channels
             if not idx or any(c < 0 or c >= count for c in idx):
                 raise MapError(f"channels: expected 0-based band indices in [0, {count}), got {list(idx)}")
-            work = working_crs(native, _footprint_lonlat(native, t, ds.width, ds.height))
+            work = working_crs(native, footprint_lonlat(native, t, ds.width, ds.height))
             if work is None and not _north_up_square(t):
                 work = native  # metric and true to scale, but rotated, sheared or non-square pixels
             self.native_crs = native
@@ -283,3 +269,33 @@ class RasterMap(Georeferenced):
     def close(self) -> None:
         self.source.close()
         self._cache.clear()
+
+
+def reproject_array(image: np.ndarray, valid: np.ndarray | None, resolution: float, top_left: tuple[float, float],
+                    crs: Any, nodata: float | None = None, what: str = "map") -> Any:
+    """An in-memory north-up raster in any ``crs`` (pixel size ``resolution`` in its units) as an
+    ``AerialMap`` in its working CRS, through the same warper as files (a GDAL in-memory GeoTIFF)."""
+    from rasterio.io import MemoryFile
+    from rasterio.transform import Affine
+
+    from .aerial import AerialMap
+
+    img = image if image.ndim == 3 else image[:, :, None]
+    h, w, c = img.shape
+    prof = {"driver": "GTiff", "height": h, "width": w, "count": c, "dtype": img.dtype.name, "nodata": nodata,
+            "crs": as_crs(crs).to_wkt(), "transform": Affine(resolution, 0.0, top_left[0], 0.0, -resolution, top_left[1])}
+    with MemoryFile() as mem:
+        with mem.open(**prof) as ds:
+            ds.write(np.moveaxis(img, -1, 0))
+            if valid is not None and not valid.all():
+                ds.write_mask(np.where(valid, 255, 0).astype(np.uint8))
+        src = RasterSource(mem.name)
+        try:
+            out, mask = src.read_all()
+        finally:
+            src.close()
+    try:
+        return AerialMap(out, src.resolution, src.top_left, src.crs, src.nodata, mask,
+                         native_crs=src.native_crs if src.native_crs != src.crs else None)
+    except MapError as e:
+        raise MapError(f"{what}: {e}") from e
