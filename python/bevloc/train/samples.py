@@ -77,7 +77,7 @@ def cut_chips(aerial_map, geometry: ChipGeometry, xy: np.ndarray, yaws: np.ndarr
     bx, by = geometry.center_body
     centers = xy + np.stack([c * bx - s * by, s * bx + c * by], axis=1)
     size = geometry.size_px if size_px is None else int(size_px)
-    scale = 1.0 / 255.0 if aerial_map.image.dtype == np.uint8 else 1.0
+    scale = 1.0 / 255.0 if aerial_map.dtype == np.uint8 else 1.0
     return to_chw(extract_chips(aerial_map, centers, yaws, size, chip_resolution=geometry.resolution).images, scale)
 
 
@@ -103,7 +103,7 @@ class TrainSamples(Dataset):
             raise ConfigError(f"SampleConfig.window: expected {frames} (GroundConfig.frames), got {window}")
         self.geometry = chip_geometry(self.model_cfg)
         self.map = self.base.map
-        self.scale = 1.0 / 255.0 if self.map.image.dtype == np.uint8 else 1.0
+        self.scale = 1.0 / 255.0 if self.map.dtype == np.uint8 else 1.0
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
