@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-import torch
+torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 
 from bevloc.errors import CheckpointError, ConfigError, ShapeError
 from bevloc.grid import GridSpec
@@ -122,13 +122,52 @@ def test_checkpoint_roundtrip_and_mismatch(tmp_path):
 
 
 def test_not_a_checkpoint(tmp_path):
+    from safetensors.torch import save_file
+
     p = tmp_path / "x.pt"
     torch.save({"hello": 1}, p)
-    with pytest.raises(CheckpointError, match="not a bevloc checkpoint"):
+    with pytest.raises(CheckpointError, match="pickled.*bevloc convert --trust-pickle"):
         load_checkpoint(p)
     p.write_bytes(b"garbage")
     with pytest.raises(CheckpointError, match="cannot read"):
         load_checkpoint(p)
+    save_file({"w": torch.zeros(2)}, str(p), metadata={"other": "x"})
+    with pytest.raises(CheckpointError, match="not a bevloc checkpoint"):
+        load_checkpoint(p)
+
+
+def test_training_state_roundtrips_without_pickle(tmp_path):
+    """Optimiser, scheduler and RNG states survive the safetensors + JSON format exactly."""
+    import random
+
+    from bevloc.train.config import TrainConfig
+    from bevloc.train.state import build_optimizer, build_scheduler, load_training, rng_state, save_training
+
+    torch.manual_seed(0)
+    model = BEVLocModel(tiny_config())
+    tc = TrainConfig(steps=5, warmup_steps=1)
+    opt, sched = build_optimizer(model, tc), build_scheduler(build_optimizer(model, tc), tc)
+    sum(p.sum() for p in model.parameters()).backward()
+    opt.step()
+    random.random(), np.random.random(), torch.rand(1)
+    want_rng = rng_state()
+    path = save_training(tmp_path / "t.safetensors", model, opt, sched, 3, tc, {"epoch": 1})
+    payload = load_training(path, model.cfg)
+    assert payload["step"] == 3 and payload["epoch"] == 1
+    got, ref = payload["optimizer"], opt.state_dict()
+    assert got["param_groups"] == [dict(g, betas=tuple(g["betas"])) for g in ref["param_groups"]]
+    assert set(got["state"]) == set(ref["state"]) and all(isinstance(k, int) for k in got["state"])
+    for k, st in ref["state"].items():
+        for name, t in st.items():
+            assert torch.equal(got["state"][k][name], t), (k, name)
+    assert payload["scheduler"] == sched.state_dict()
+    assert payload["rng"]["python"] == want_rng["python"]
+    assert torch.equal(payload["rng"]["torch"], want_rng["torch"])
+    np_got, np_want = payload["rng"]["numpy"], want_rng["numpy"]
+    assert np_got[0] == np_want[0] and np.array_equal(np_got[1], np_want[1]) and np_got[1].dtype == np_want[1].dtype
+    assert tuple(np_got[2:]) == tuple(np_want[2:])
+    opt2 = build_optimizer(BEVLocModel(tiny_config()), tc)
+    opt2.load_state_dict(payload["optimizer"])  # what --resume does
 
 
 def test_small_preset_is_consistent():

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 
 from bevloc import _core
 
@@ -252,7 +252,7 @@ def test_ddp_two_processes_keep_identical_replicas(world, tmp_path):
         else:  # BN statistics: DDP broadcasts rank 0's at every forward; only the last update is local
             torch.testing.assert_close(a[k], b[k], rtol=0.05, atol=0.05, msg=k)
     assert any(not torch.equal(a[k], fresh[k]) for k in a if a[k].is_floating_point())  # it did train
-    assert (tmp_path / "run" / "checkpoint.pt").is_file()
+    assert (tmp_path / "run" / "checkpoint.safetensors").is_file()
 
 
 @pytest.mark.slow  # fresh interpreters (spawn / subprocess): ~25-35 s on 2 busy cores

@@ -1,7 +1,7 @@
 """The training loop: exact resume after a crash, the NaN guard, per-network learning rates."""
 
 import pytest
-import torch
+torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 
 from bevloc import losses, mining
 from bevloc.models import AerialConfig, BackboneConfig, BEVLocModel, GroundConfig, ModelConfig
@@ -74,7 +74,7 @@ def test_nan_stops_with_step_and_keeps_a_checkpoint(tmp_path):
     model = tiny_model()
     with pytest.raises(NonFiniteLossError, match=r"step 3 \(epoch 1, batch 0\)"):
         Trainer(cfg(), model, tmp_path, make_loader, Objective(nan_at=4), progress=False).run()
-    assert (tmp_path / "checkpoint.pt").is_file()
+    assert (tmp_path / "checkpoint.safetensors").is_file()
 
 
 def test_separate_learning_rates(tmp_path):

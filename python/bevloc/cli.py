@@ -13,9 +13,10 @@ import sys
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "convert": ("bevloc.models.convert_cli", "convert an old pickled checkpoint you trust to the safetensors format (--trust-pickle)"),
     "demo": ("bevloc.demo", "lift a generated RGB-D frame to a BEV and write pictures of it"),
     "eval": ("bevloc.eval.cli", "evaluate methods side by side on a `bevloc synth` folder: recall@k, fine RMSE, APE/RPE, NEES (results.json/.md, plots)"),
-    "export": ("bevloc.train.export", "write a training run's weights and validation-calibrated temperature as an inference checkpoint"),
+    "export": ("bevloc.train.export", "write a training run's weights and validation-calibrated temperature as an inference checkpoint, and/or a model as ONNX (--onnx)"),
     "inspect": ("bevloc.io.cli", "list a bag's topics and the camera, extrinsics and topics bevloc reads from it"),
     "localize": ("bevloc.localize.cli", "localize a bag in an aerial map (writes trajectory.tum/.csv/.png, summary.json)"),
     "synth": ("bevloc.synth.cli", "generate a synthetic off-road world: bags, ground truth, aerial map and splits"),

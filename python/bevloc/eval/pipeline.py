@@ -152,8 +152,8 @@ def evaluate(data_dir: str | Path, out: str | Path, methods: list[Method], cfg: 
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    models = {m.name: BEVLocModel.from_checkpoint(str(m.checkpoint)).eval() for m in methods if m.learned}  # fail fast on a bad file
     found = read_worlds(data_dir, worlds, cfg.max_trajectories)
-    models = {m.name: BEVLocModel.from_checkpoint(str(m.checkpoint)).eval() for m in methods if m.learned}
     results: dict = {
         "data": str(data_dir), "settings": dict(cfg.settings),
         "methods": [{"name": m.name, "checkpoint": str(m.checkpoint) if m.checkpoint else None} for m in methods],

@@ -1,22 +1,24 @@
-"""Networks of BEVLoc: the ground encoder, the aerial coarse and fine encoders, checkpoints."""
+"""Networks of BEVLoc: the ground encoder, the aerial coarse and fine encoders, checkpoints.
+
+The configuration (``ModelConfig`` and its parts), the checkpoint header reader and the shipped
+model's paths import without torch; the networks (``BEVLocModel``, the encoders, the backbones)
+and the checkpoint reader/writer need it and are imported on first use.
+"""
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
+from typing import Any
 
-import torch
-from torch import nn
-
-from .aerial import AerialConfig, AerialEncoder
-from .backbones import BACKBONES, BackboneConfig, build_backbone
-from .checkpoint import FORMAT_VERSION, load_checkpoint, save_checkpoint
-from .config import ModelConfig
-from .ground import GroundConfig, GroundEncoder
+from .config import BACKBONES, AerialConfig, BackboneConfig, GroundConfig, ModelConfig
 
 __all__ = [
     "BACKBONES",
     "DEFAULT_CHECKPOINT",
+    "DEFAULT_ONNX",
     "default_checkpoint",
+    "default_onnx",
     "AerialConfig",
     "AerialEncoder",
     "BackboneConfig",
@@ -27,13 +29,34 @@ __all__ = [
     "ModelConfig",
     "build_backbone",
     "load_checkpoint",
+    "read_checkpoint_meta",
     "save_checkpoint",
 ]
 
+#: names served lazily (they import torch or safetensors), and their modules
+_LAZY = {
+    "AerialEncoder": ".aerial",
+    "GroundEncoder": ".ground",
+    "build_backbone": ".backbones",
+    "BEVLocModel": ".model",
+    "FORMAT_VERSION": ".checkpoint",
+    "load_checkpoint": ".checkpoint",
+    "read_checkpoint_meta": ".checkpoint",
+    "save_checkpoint": ".checkpoint",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 #: the shipped default model (the small configuration trained on the synthetic standard set;
-#: ``configs/small.yaml`` says how)
-DEFAULT_CHECKPOINT = Path(__file__).with_name("default-small.pt")
+#: ``configs/small.yaml`` says how): weights and calibration, safetensors (``checkpoint`` module doc)
+DEFAULT_CHECKPOINT = Path(__file__).with_name("default-small.safetensors")
+#: the same model exported to ONNX (``bevloc.models.onnx_export``), for the torch-free backend
+DEFAULT_ONNX = Path(__file__).with_name("default-small.onnx")
 
 
 def default_checkpoint() -> Path:
@@ -46,50 +69,11 @@ def default_checkpoint() -> Path:
     return DEFAULT_CHECKPOINT
 
 
-class BEVLocModel(nn.Module):
-    """The three networks together: ``ground`` (E_G), ``coarse`` (E_AC), ``fine`` (E_AF)."""
+def default_onnx() -> Path:
+    """The folder of the shipped default model's ONNX export; CheckpointError when missing."""
+    if not (DEFAULT_ONNX / "manifest.json").is_file():
+        from ..errors import CheckpointError
 
-    def __init__(self, cfg: ModelConfig) -> None:
-        super().__init__()
-        self.cfg = cfg
-        self.ground = GroundEncoder(cfg.ground)
-        self.coarse = AerialEncoder(cfg.coarse)
-        self.fine = AerialEncoder(cfg.fine)
-        #: inference calibration stored with the weights (e.g. {"temperature": T}); see
-        #: ``bevloc.matching.calibrate``
-        self.calibration: dict = {}
-
-    def forward(
-        self,
-        ground: tuple[torch.Tensor, ...] | None = None,
-        coarse: torch.Tensor | None = None,
-        fine: torch.Tensor | None = None,
-    ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
-        """All three encoders in one call (what DDP needs to synchronise their gradients).
-
-        ground: the ``GroundEncoder.forward`` arguments (images, depth, K, T_base_cam, poses);
-        coarse: map-aligned cells [M x 3 x S x S]; fine: robot-aligned chips [F x 3 x S x S]
-        -> (E_G [N x D], E_AC [M x D], E_AF [F x D]), None for an input that is None.
-        """
-        e_g = self.ground(*ground) if ground is not None else None
-        e_c = self.coarse(coarse) if coarse is not None else None
-        e_f = self.fine(fine) if fine is not None else None
-        return e_g, e_c, e_f
-
-    @classmethod
-    def from_checkpoint(cls, path: str, expected: ModelConfig | None = None) -> BEVLocModel:
-        """Build the model a checkpoint describes and load its weights."""
-        cfg, payload = load_checkpoint(path, expected)
-        model = cls(cfg)
-        missing, unexpected = model.load_state_dict(payload["model"], strict=False)
-        if missing or unexpected:
-            from ..errors import CheckpointError
-
-            raise CheckpointError(f"checkpoint: {path} weights do not fit: missing {missing[:5]}, unexpected {unexpected[:5]}")
-        model.calibration = dict(payload.get("calibration") or {})
-        return model
-
-    def save(self, path: str, **extra) -> None:
-        """Weights, config and calibration (no optimizer state) to ``path``, atomically."""
-        extra.setdefault("calibration", self.calibration)
-        save_checkpoint(path, self.cfg, self.state_dict(), **extra)
+        raise CheckpointError(f"the shipped ONNX model {DEFAULT_ONNX} is missing from this install; "
+                              "pass --checkpoint ONNX_DIR (from `bevloc export --onnx`) or --classical")
+    return DEFAULT_ONNX

@@ -7,30 +7,15 @@ loss they are trained with (paper §III-C). Inputs are chips in the BEV layout o
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import torch
 from torch import nn
 
-from ..errors import ConfigError, ShapeError
-from .backbones import BackboneConfig, build_backbone
+from ..errors import ShapeError
+from .backbones import build_backbone
+from .config import AerialConfig
 from .heads import EmbeddingHead
 
 __all__ = ["AerialConfig", "AerialEncoder"]
-
-
-@dataclass(frozen=True)
-class AerialConfig:
-    """An aerial encoder. Paper: coarse DINOv2 (G best) + linear; fine ResNet-101 or DINOv2-B."""
-
-    backbone: BackboneConfig = field(default_factory=lambda: BackboneConfig(name="dinov2_vitb14", out_channels=64))
-    embedding_dim: int = 256  #: D, must equal the ground embedding's
-    head_grid: int = 4  #: spatial cells kept by the embedding head
-    chip_px: int = 112  #: chip side fed to the network (pixels after resizing)
-
-    def __post_init__(self) -> None:
-        if self.embedding_dim < 1 or self.head_grid < 1 or self.chip_px < 8:
-            raise ConfigError(f"AerialConfig: embedding_dim, head_grid >= 1 and chip_px >= 8 required, got {self}")
 
 
 class AerialEncoder(nn.Module):

@@ -21,7 +21,6 @@ Names:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -29,40 +28,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..errors import CheckpointError, ConfigError
+from .config import BACKBONES, BackboneConfig
 
 __all__ = ["BackboneConfig", "build_backbone", "BACKBONES"]
 
-BACKBONES = (
-    "resnet-small",
-    "efficientnet-lite0",
-    "resnet18",
-    "resnet50",
-    "resnet101",
-    "dinov2_vits14",
-    "dinov2_vitb14",
-    "dinov2_vitl14",
-    "dinov2_vitg14",
-)
-
 _IMAGENET_MEAN = (0.485, 0.456, 0.406)
 _IMAGENET_STD = (0.229, 0.224, 0.225)
-
-
-@dataclass(frozen=True)
-class BackboneConfig:
-    """Which image backbone, and how wide its output is."""
-
-    name: str = "resnet-small"  #: one of BACKBONES
-    out_channels: int = 64  #: channels of the output feature map (the paper: 64)
-    weights_path: str | None = None  #: local state-dict file; None = random init (or the wheel's)
-    pretrained: bool = True  #: efficientnet-lite0 only: use the wheel's ImageNet weights if present
-    image_size: int = 224  #: DINOv2 only: the input size its position embedding is built for
-
-    def __post_init__(self) -> None:
-        if self.name not in BACKBONES:
-            raise ConfigError(f"BackboneConfig.name: unknown backbone {self.name!r}; choose one of {', '.join(BACKBONES)}")
-        if self.out_channels < 1:
-            raise ConfigError(f"BackboneConfig.out_channels: must be >= 1, got {self.out_channels}")
 
 
 class _Normalize(nn.Module):

@@ -1,4 +1,5 @@
-"""The whole model's configuration, its presets, and (de)serialisation to plain dicts."""
+"""The model's configuration (backbones, ground and aerial encoders, the whole model), its presets,
+and (de)serialisation to plain dicts. Importing this module does not import torch."""
 
 from __future__ import annotations
 
@@ -8,11 +9,79 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ConfigError
-from .aerial import AerialConfig
-from .backbones import BackboneConfig
-from .ground import GroundConfig
+from ..grid import GridSpec
 
-__all__ = ["ModelConfig", "to_dict", "from_dict", "diff_configs"]
+__all__ = ["BACKBONES", "AerialConfig", "BackboneConfig", "GroundConfig", "ModelConfig", "to_dict", "from_dict", "diff_configs"]
+
+BACKBONES = (
+    "resnet-small",
+    "efficientnet-lite0",
+    "resnet18",
+    "resnet50",
+    "resnet101",
+    "dinov2_vits14",
+    "dinov2_vitb14",
+    "dinov2_vitl14",
+    "dinov2_vitg14",
+)
+
+
+@dataclass(frozen=True)
+class BackboneConfig:
+    """Which image backbone, and how wide its output is."""
+
+    name: str = "resnet-small"  #: one of BACKBONES
+    out_channels: int = 64  #: channels of the output feature map (the paper: 64)
+    weights_path: str | None = None  #: local state-dict file; None = random init (or the wheel's)
+    pretrained: bool = True  #: efficientnet-lite0 only: use the wheel's ImageNet weights if present
+    image_size: int = 224  #: DINOv2 only: the input size its position embedding is built for
+
+    def __post_init__(self) -> None:
+        if self.name not in BACKBONES:
+            raise ConfigError(f"BackboneConfig.name: unknown backbone {self.name!r}; choose one of {', '.join(BACKBONES)}")
+        if self.out_channels < 1:
+            raise ConfigError(f"BackboneConfig.out_channels: must be >= 1, got {self.out_channels}")
+
+
+@dataclass(frozen=True)
+class AerialConfig:
+    """An aerial encoder. Paper: coarse DINOv2 (G best) + linear; fine ResNet-101 or DINOv2-B."""
+
+    backbone: BackboneConfig = field(default_factory=lambda: BackboneConfig(name="dinov2_vitb14", out_channels=64))
+    embedding_dim: int = 256  #: D, must equal the ground embedding's
+    head_grid: int = 4  #: spatial cells kept by the embedding head
+    chip_px: int = 112  #: chip side fed to the network (pixels after resizing)
+
+    def __post_init__(self) -> None:
+        if self.embedding_dim < 1 or self.head_grid < 1 or self.chip_px < 8:
+            raise ConfigError(f"AerialConfig: embedding_dim, head_grid >= 1 and chip_px >= 8 required, got {self}")
+
+
+@dataclass(frozen=True)
+class GroundConfig:
+    """The ground encoder. Defaults follow the paper: ResNet-101 layers 2-3 -> 64 channels."""
+
+    backbone: BackboneConfig = field(default_factory=lambda: BackboneConfig(name="resnet101", out_channels=64))
+    grid: GridSpec = field(default_factory=GridSpec)  #: the lifting voxel grid
+    frames: int = 8  #: B, frames stacked into BEV_G
+    min_depth: float = 0.0  #: m; shorter depths are ignored
+    max_depth: float = 40.0  #: m; longer depths are ignored (stereo is unreliable beyond)
+    bev_width: int = 64  #: channels of the BEV trunk's first stage
+    bev_out: int = 128  #: channels out of the BEV trunk
+    embedding_dim: int = 256  #: D of E_G
+    head_grid: int = 4  #: spatial cells kept by the embedding head
+    #: images are average-pooled by this integer factor before the backbone (1 = full resolution,
+    #: the paper); depth and K stay at full resolution and the lifting samples the depth at the
+    #: centre of each feature cell (stride = backbone stride x this factor)
+    image_downsample: int = 1
+
+    def __post_init__(self) -> None:
+        if self.frames < 1:
+            raise ConfigError(f"GroundConfig.frames: must be >= 1, got {self.frames}")
+        if self.image_downsample < 1:
+            raise ConfigError(f"GroundConfig.image_downsample: must be >= 1, got {self.image_downsample}")
+        if not 0.0 <= self.min_depth < self.max_depth:
+            raise ConfigError(f"GroundConfig: need 0 <= min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
 
 
 @dataclass(frozen=True)

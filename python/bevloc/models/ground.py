@@ -9,44 +9,16 @@ code detached the features, so its image encoder never trained.)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import torch
 from torch import nn
 
-from ..errors import ConfigError, ShapeError
-from ..grid import GridSpec
-from .backbones import BackboneConfig, build_backbone
+from ..errors import ShapeError
+from .backbones import build_backbone
+from .config import GroundConfig
 from .heads import BevEncoder, EmbeddingHead
 
 __all__ = ["GroundConfig", "GroundEncoder"]
-
-
-@dataclass(frozen=True)
-class GroundConfig:
-    """The ground encoder. Defaults follow the paper: ResNet-101 layers 2-3 -> 64 channels."""
-
-    backbone: BackboneConfig = field(default_factory=lambda: BackboneConfig(name="resnet101", out_channels=64))
-    grid: GridSpec = field(default_factory=GridSpec)  #: the lifting voxel grid
-    frames: int = 8  #: B, frames stacked into BEV_G
-    min_depth: float = 0.0  #: m; shorter depths are ignored
-    max_depth: float = 40.0  #: m; longer depths are ignored (stereo is unreliable beyond)
-    bev_width: int = 64  #: channels of the BEV trunk's first stage
-    bev_out: int = 128  #: channels out of the BEV trunk
-    embedding_dim: int = 256  #: D of E_G
-    head_grid: int = 4  #: spatial cells kept by the embedding head
-    #: images are average-pooled by this integer factor before the backbone (1 = full resolution,
-    #: the paper); depth and K stay at full resolution and the lifting samples the depth at the
-    #: centre of each feature cell (stride = backbone stride x this factor)
-    image_downsample: int = 1
-
-    def __post_init__(self) -> None:
-        if self.frames < 1:
-            raise ConfigError(f"GroundConfig.frames: must be >= 1, got {self.frames}")
-        if self.image_downsample < 1:
-            raise ConfigError(f"GroundConfig.image_downsample: must be >= 1, got {self.image_downsample}")
-        if not 0.0 <= self.min_depth < self.max_depth:
-            raise ConfigError(f"GroundConfig: need 0 <= min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
 
 
 class GroundEncoder(nn.Module):

@@ -2,7 +2,7 @@
 
 Single process: ``bevloc train world/ --out runs/a --steps 500``. Several processes (DDP, gloo on
 CPU, nccl on CUDA): ``torchrun --nproc_per_node 2 -m bevloc train world/ --out runs/a``.
-``--resume`` continues ``RUN_DIR/checkpoint.pt`` with ``RUN_DIR/config.json`` exactly.
+``--resume`` continues ``RUN_DIR/checkpoint.safetensors`` with ``RUN_DIR/config.json`` exactly.
 """
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ import argparse
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("data_dir", metavar="DATA_DIR", help="a `bevloc synth` folder (its splits.json: train and val trajectories)")
-    p.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder: config.json, log.csv, validation.jsonl, checkpoint.pt")
+    p.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder: config.json, log.csv, validation.jsonl, checkpoint.safetensors")
     p.add_argument("--config", metavar="FILE", default=None,
                    help="YAML/JSON overrides: {model: ModelConfig fields, train: TrainConfig fields, sample: SampleConfig "
                         "fields, cells_per_axis, mining, losses, validation}")
     p.add_argument("--preset", choices=("small", "paper"), default="small",
                    help="small: the CPU-trainable shipped model (default); paper: ResNet-101 ground + DINOv2-B aerial")
     p.add_argument("--steps", type=int, default=None, metavar="N", help="optimizer steps in total (TrainConfig.steps)")
-    p.add_argument("--resume", action="store_true", help="continue RUN_DIR/checkpoint.pt with RUN_DIR/config.json")
+    p.add_argument("--resume", action="store_true", help="continue RUN_DIR/checkpoint.safetensors with RUN_DIR/config.json")
     p.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: the config's, cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -32,7 +32,7 @@ class TrainConfig:
     val_every: int = 500  #: steps between validations (and at the end)
     val_queries: int = 200  #: validation windows per evaluation
     device: str = "cpu"  #: "cpu", "cuda" or "cuda:N"
-    #: a model checkpoint (``bevloc export`` output or a run's checkpoint.pt) whose weights start
+    #: a model checkpoint (``bevloc export`` output or a run's checkpoint.safetensors) whose weights start
     #: the run (fine-tuning); its model config must equal this run's. None: random initialisation
     init_from: str | None = None
 

@@ -1,4 +1,4 @@
-"""The training loop: steps, logging, validation, atomic checkpoints, exact resume, NaN guard, DDP.
+"""The training loop: steps, logging, validation, atomic checkpoints (``checkpoint.safetensors``), exact resume, NaN guard, DDP.
 
 The loop knows nothing about the data format: it is given ``make_loader(epoch)`` (an iterable of
 batches whose order depends only on the seed and the epoch), ``objective(model, batch) -> dict``
@@ -30,7 +30,22 @@ from ..models import BEVLocModel
 from .config import TrainConfig
 from .state import build_optimizer, build_scheduler, load_training, save_training, set_rng_state
 
-__all__ = ["Trainer", "NonFiniteLossError", "TrainResult"]
+__all__ = ["CHECKPOINT_NAME", "Trainer", "NonFiniteLossError", "TrainResult", "run_checkpoint"]
+
+
+#: the training checkpoint in a run folder (``bevloc.models.checkpoint`` format)
+CHECKPOINT_NAME = "checkpoint.safetensors"
+#: the pickled checkpoint of runs made before format version 2 (refused; ``bevloc convert``)
+LEGACY_CHECKPOINT_NAME = "checkpoint.pt"
+
+
+def run_checkpoint(run_dir: str | Path) -> Path:
+    """The checkpoint file of a run folder: ``checkpoint.safetensors``, or the legacy
+    ``checkpoint.pt`` when only that exists (loading it then refuses it with the conversion hint)."""
+    run_dir = Path(run_dir)
+    new = run_dir / CHECKPOINT_NAME
+    legacy = run_dir / LEGACY_CHECKPOINT_NAME
+    return legacy if not new.is_file() and legacy.is_file() else new
 
 
 class NonFiniteLossError(BevlocError, FloatingPointError):
@@ -83,11 +98,18 @@ class Trainer:
 
     @property
     def checkpoint_path(self) -> Path:
-        return self.run_dir / "checkpoint.pt"
+        return self.run_dir / CHECKPOINT_NAME
 
     def resume(self) -> bool:
-        """Load ``run_dir/checkpoint.pt`` if present; True when resumed."""
+        """Load ``run_dir/checkpoint.safetensors`` if present; True when resumed. A run folder with
+        only an old pickled ``checkpoint.pt`` raises CheckpointError (``bevloc convert``)."""
         if not self.checkpoint_path.is_file():
+            legacy = self.run_dir / LEGACY_CHECKPOINT_NAME
+            if legacy.is_file():
+                from ..errors import CheckpointError
+
+                raise CheckpointError(f"--resume: {legacy} is an old pickled checkpoint, which bevloc no longer loads (unpickling can "
+                                      f"run code); if you trust it: bevloc convert --trust-pickle {legacy} {self.checkpoint_path}")
             return False
         payload = load_training(self.checkpoint_path, self.model.cfg)
         self.model.load_state_dict(payload["model"])

@@ -172,9 +172,11 @@ def make_trainer(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, prog
 
 def train(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, resume: bool = False, progress: bool = True) -> TrainResult:
     """Train (or, with ``resume``, continue) a run; rank 0 writes ``config.json``, ``log.csv``,
-    ``validation.jsonl`` and ``checkpoint.pt`` into ``run_dir``."""
+    ``validation.jsonl`` and ``checkpoint.safetensors`` into ``run_dir``."""
     run_dir = Path(run_dir)
-    if not resume and (run_dir / "checkpoint.pt").is_file():
+    from .loop import run_checkpoint
+
+    if not resume and run_checkpoint(run_dir).is_file():
         raise ConfigError(f"--out: {run_dir} already holds a checkpoint; pass --resume to continue it or choose another folder")
     trainer, val_set = make_trainer(data_dir, run_dir, cfg, progress)
     resumed = resume and trainer.resume()
