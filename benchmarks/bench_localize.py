@@ -4,11 +4,13 @@ Generates a synthetic bag (small preset, 512 x 384 camera, ``--frames`` images; 
 ``--work``), then runs the same loop as the CLI — bag decoding, ``Localizer.step`` (fusion, lifting
 into the local BEV, registration) — and times each stage. The reference is the camera rate: a
 real-time factor > 1 means faster than the 10 Hz the frames were recorded at. Prints a table,
-then as the last line one JSON object (``fps_classical``, ``fps_learned`` with the shipped model,
-stage medians in ms, real-time factors, and the resident memory: the peak of the run and its growth
-per 1000 frames, extrapolated to a 10-minute bag).
+then as the last line one JSON object (``fps_classical``, ``fps_learned`` with the shipped model on
+the torch backend, the same as ``fps_learned_torch``, and ``fps_learned_onnx`` on the ONNX Runtime
+backend (``bevloc.backends``) over the same bag in the same process; stage medians in ms, real-time
+factors, and the resident memory of the torch learned run: the peak and its growth per 1000 frames,
+extrapolated to a 10-minute bag). Without torch installed only the onnx learned run is made.
 
-    python benchmarks/bench_localize.py [--frames N] [--work DIR] [--threads N] [--checkpoint CKPT]
+    python benchmarks/bench_localize.py [--frames N] [--work DIR] [--threads N] [--checkpoint CKPT] [--onnx DIR]
 """
 
 from __future__ import annotations
@@ -85,19 +87,27 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "bevloc-bench"))
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--checkpoint", default=None, help="model for the learned mode (default: the shipped one)")
+    ap.add_argument("--checkpoint", default=None, help="model for the torch learned run (default: the shipped one)")
+    ap.add_argument("--onnx", default=None, help="ONNX export for the onnx learned run (default: the shipped one)")
     args = ap.parse_args()
-    import torch
-
-    from bevloc.models import BEVLocModel, default_checkpoint
+    from bevloc.backends import torch_available
+    from bevloc.backends.onnx_backend import OnnxBackend
+    from bevloc.models import default_onnx
 
     bevloc.set_num_threads(args.threads)
-    torch.set_num_threads(args.threads)
     world = _world(Path(args.work), args.frames)
     bag = sorted(world.glob("*.bag"))[0]
     m = load_map(world / "map.tif")
-    model = BEVLocModel.from_checkpoint(str(args.checkpoint or default_checkpoint()))
-    res = {"classical": _run(bag, m, None), "learned": _run(bag, m, model)}
+    res = {"classical": _run(bag, m, None)}
+    if torch_available():
+        import torch
+
+        from bevloc.backends.torch_backend import TorchBackend
+        from bevloc.models import default_checkpoint
+
+        torch.set_num_threads(args.threads)
+        res["learned"] = _run(bag, m, TorchBackend.from_checkpoint(args.checkpoint or default_checkpoint()))
+    res["learned_onnx"] = _run(bag, m, OnnxBackend(args.onnx or default_onnx(), threads=args.threads))
     print(f"{args.frames} frames of {bag.name} (512 x 384), {args.threads} threads, load average {os.getloadavg()[0]:.1f}")
     for mode, r in res.items():
         print(f"-- {mode}: {r['fps']:.1f} frames/s (real-time factor {r['fps'] / 10.0:.2f} at 10 Hz), "
@@ -107,13 +117,20 @@ def main() -> None:
         for k, v in r["stages"].items():
             print(f"{k:<16}{v:>10.2f}")
         print(f"{'step (all)':<16}{r['step_ms']:>10.2f}")
-    c, lr = res["classical"], res["learned"]
+    c, on = res["classical"], res["learned_onnx"]
+    lr = res.get("learned", on)  # the memory figures: the torch run when there is one
     # a 10-minute bag at 10 Hz: the peak of this run plus the measured growth per frame
     mem10 = lr["peak_rss_mb"] + max(0.0, lr["rss_mb_per_1000_frames"]) * (6000 - lr["frames"]) / 1000.0
-    out = {"fps_classical": round(c["fps"], 2), "fps_learned": round(lr["fps"], 2),
-           "realtime_factor_classical": round(c["fps"] / 10.0, 3), "realtime_factor_learned": round(lr["fps"] / 10.0, 3),
+    fps_torch = round(res["learned"]["fps"], 2) if "learned" in res else None
+    out = {"fps_classical": round(c["fps"], 2), "fps_learned": fps_torch, "fps_learned_torch": fps_torch,
+           "fps_learned_onnx": round(on["fps"], 2),
+           "realtime_factor_classical": round(c["fps"] / 10.0, 3),
+           "realtime_factor_learned": round(fps_torch / 10.0, 3) if fps_torch is not None else None,
+           "realtime_factor_learned_onnx": round(on["fps"] / 10.0, 3),
            "frames": c["frames"], "decode_ms": round(c["decode_ms"], 3),
-           **{f"classical_{k}_ms": v for k, v in c["stages"].items()}, **{f"learned_{k}_ms": v for k, v in lr["stages"].items()},
+           **{f"classical_{k}_ms": v for k, v in c["stages"].items()},
+           **({f"learned_{k}_ms": v for k, v in res["learned"]["stages"].items()} if "learned" in res else {}),
+           **{f"learned_onnx_{k}_ms": v for k, v in on["stages"].items()},
            "peak_rss_mb": round(lr["peak_rss_mb"], 1), "rss_mb_per_1000_frames": round(lr["rss_mb_per_1000_frames"], 2),
            "est_rss_mb_10min_bag": round(mem10, 1)}
     print(json.dumps(out))

@@ -172,7 +172,8 @@ def headline(benches: list[dict], results: dict | None) -> str:
         if b["bench"] == "bench_localize" and "result" in b and "fps_classical" in b["result"]:
             r = b["result"]
             lines.append(f"- `bevloc localize`: {_fmt(r['fps_classical'])} frames/s classical, "
-                         f"{_fmt(r.get('fps_learned'))} frames/s learned (the shipped model)")
+                         f"{_fmt(r.get('fps_learned'))} frames/s learned (the shipped model; "
+                         f"{_fmt(r.get('fps_learned_onnx'))} on the onnx backend)")
         if b["bench"] == "bench_vo" and "result" in b:
             r = b["result"]
             lines.append(f"- built-in RGB-D visual odometry: APE {_fmt(r.get('vo_ape_rmse_mean'))} m, end error "
@@ -186,12 +187,12 @@ def headline(benches: list[dict], results: dict | None) -> str:
 
 def shipped_model_line() -> str | None:
     """The shipped model's training record (steps, validation recall before/after, temperature)."""
-    path = ROOT / "python" / "bevloc" / "models" / "default-small.pt"
+    path = ROOT / "python" / "bevloc" / "models" / "default-small.safetensors"
     if not path.is_file():
         return None
-    import torch
+    from bevloc.models.checkpoint import read_checkpoint_meta
 
-    payload = torch.load(path, map_location="cpu", weights_only=False)
+    _, payload = read_checkpoint_meta(path)  # the JSON header only, no tensors, no pickle
     rows = (payload.get("training") or {}).get("validation") or []
     cal = payload.get("calibration") or {}
     if len(rows) < 2:

@@ -23,7 +23,8 @@ if [ ! -f "$STAMP" ]; then
     echo "[env] warning: only $((FREE_KB / 1024)) MiB free under $VENV; the install needs about 7 GB" >&2
   fi
   "$VENV/bin/python" -m pip install -q --upgrade pip "maturin>=1.9,<2"
-  "$VENV/bin/python" -m pip install -q -e "$ROOT[test]"
+  # test + train: CI covers the torch backend, training and export as well as the onnx backend
+  "$VENV/bin/python" -m pip install -q -e "$ROOT[test,train]"
   rm -f "$VENV"/.bevloc-deps-*
   touch "$STAMP"
 fi

@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
+torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 
 from bevloc.errors import ConfigError
 from bevloc.train.augment import AugmentConfig, Jitter, apply_jitter, draw_jitter

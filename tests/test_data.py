@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 
 from bevloc import _core
 from bevloc.errors import ConfigError

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 from torch import nn
 
 from bevloc import _core

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
+torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 from geometry_cases import SMALL_GRID, optical_to_flu, random_depth, random_K
 
 from bevloc import GridSpec, _core, lift

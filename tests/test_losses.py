@@ -3,7 +3,7 @@
 import math
 
 import pytest
-import torch
+torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 
 from bevloc import losses
 from bevloc.errors import ShapeError

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-import torch
+torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 
 from bevloc import mining
 from bevloc.errors import ConfigError, ShapeError

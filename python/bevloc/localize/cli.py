@@ -14,9 +14,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--checkpoint", metavar="CKPT", default=None,
-                      help="a BEVLoc checkpoint (`bevloc train` output) for the learned mode (default: the shipped model)")
+                      help="learned mode: a safetensors checkpoint (`bevloc export` output; torch backend) or an ONNX export folder "
+                           "(`bevloc export --onnx`; onnx backend); default: the shipped model")
     mode.add_argument("--classical", action="store_true",
                       help="RGB local-map registration instead of the learned model (no model needed)")
+    p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
+                   help="learned mode: run the networks with torch or ONNX Runtime (CPU); auto = torch when it is installed, "
+                        "else onnx (an ONNX export given as --checkpoint always runs on onnx)")
     p.add_argument("--config", metavar="FILE", default=None,
                    help="YAML/JSON overrides of LocalizerConfig ({classical: ..., learned: ..., fusion: ...}); "
                         "the fusion flags below win over it")
@@ -51,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     summary = localize_bag(args.bag, args.map, args.out, cfg, model=model, topics=topics, gt=args.gt,
                            max_frames=args.max_frames, volumes=args.volumes, explicit_topics=explicit)
     print(f"localized {summary['frames']} frames in {summary['seconds']:.1f} s ({summary['frames_per_second']} frames/s, "
-          f"{summary['mode']} mode); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json")
+          f"{summary['mode']} mode{'' if model is None else ', ' + model.name + ' backend'}); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json")
     if "metrics_vs_ground_truth" in summary:
         mt = summary["metrics_vs_ground_truth"]
         print(f"APE RMSE: BEVLoc {mt['bevloc']['ape_rmse']:.2f} m, odometry only {mt['odometry']['ape_rmse']:.2f} m")

@@ -42,10 +42,9 @@ class LocalizerConfig:
 def load_localizer_config(path) -> LocalizerConfig:
     """A LocalizerConfig from a YAML/JSON file of partial overrides, nested like the dataclasses
     (``{learned: {top_k: 5}, fusion: {registration_rate_hz: 2}}``); unknown keys raise ConfigError."""
-    from ..models.config import from_dict, to_dict
-    from ..train.run import _merge, read_overrides
+    from ..models.config import from_dict, merge_overrides, read_overrides, to_dict
 
-    return from_dict(LocalizerConfig, _merge(to_dict(LocalizerConfig()), read_overrides(path)), "config")
+    return from_dict(LocalizerConfig, merge_overrides(to_dict(LocalizerConfig()), read_overrides(path)), "config")
 
 
 @dataclass(frozen=True)
@@ -61,7 +60,8 @@ class StepResult:
 
 class Localizer:
     """``Localizer(config, aerial_map, model=None)``; call ``step(frame)`` for each frame in time
-    order. ``model`` (a ``BEVLocModel``) selects the learned mode; None the classical mode."""
+    order. ``model`` (an ``EmbeddingBackend`` of ``bevloc.backends``, or a ``BEVLocModel``, run by
+    the torch backend) selects the learned mode; None the classical mode."""
 
     def __init__(self, config: LocalizerConfig, aerial_map: AerialMap, model=None) -> None:
         self.config = config
@@ -75,8 +75,11 @@ class Localizer:
         self.matcher: ClassicalMatcher | LearnedMatcher = ClassicalMatcher(aerial_map, config.classical)
         self.ground: LearnedGround | None = None
         if model is not None:
-            self.ground = LearnedGround(model)
-            self.matcher = LearnedMatcher(aerial_map, model, config.learned, temperature=getattr(model, "calibration", {}).get("temperature"))
+            from ..backends import as_backend
+
+            backend = as_backend(model)
+            self.ground = LearnedGround(backend)
+            self.matcher = LearnedMatcher(aerial_map, backend, config.learned, temperature=backend.calibration.get("temperature"))
         self._vo = None
         self._checked_start = False
         self._times: dict[str, list[float]] = {}
@@ -158,7 +161,7 @@ class Localizer:
             w = self.matcher.last_window
             if w is None:
                 return
-            chip = self.matcher._chips(w.center[None], w.yaws[:1], self.matcher.geometry.size_px)[0].cpu().numpy()
+            chip = self.matcher._chips(w.center[None], w.yaws[:1], self.matcher.geometry.size_px)[0]
             half = (w.scores.shape[1] - 1) / 2 * self.matcher.cfg.fine_step_m
             plot_fine_volume(path, chip, w.scores[0], half, title)
         elif self.matcher.last_volume is not None and len(self.bev):

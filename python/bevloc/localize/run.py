@@ -38,14 +38,13 @@ def _check_explicit_topics(bag: str, given: dict[str, str | None], reader) -> No
 
 
 def load_model_for(args: Any):
-    """The model ``bevloc localize`` runs: None with ``--classical``, the ``--checkpoint`` file, else
-    the shipped default model."""
+    """The embedding backend ``bevloc localize`` runs (``bevloc.backends``): None with
+    ``--classical``, the ``--checkpoint`` file, else the shipped default model, on ``--backend``."""
     if getattr(args, "classical", False):
         return None
-    from ..models import BEVLocModel, default_checkpoint
+    from ..backends import load_backend
 
-    path = args.checkpoint or default_checkpoint()
-    return BEVLocModel.from_checkpoint(str(path))
+    return load_backend(args.checkpoint, getattr(args, "backend", "auto"))
 
 
 def localize_bag(

@@ -76,13 +76,12 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 
+from ..backends import EmbeddingBackend, as_backend
 from ..errors import ConfigError
 from ..maps import AerialMap
 from ..maps.tiling import extract_cells
-from ..train.samples import chip_geometry, cut_chips, to_chw
+from .chips import chip_geometry, cut_chips, to_chw
 from ..types import Registration, wrap_angle
 from .volume import paper_weights
 
@@ -213,14 +212,23 @@ class LearnedConfig:
         return np.deg2rad(np.asarray(deg))
 
 
+def _np(x) -> np.ndarray:
+    """A numpy array of ``x`` (a torch tensor is detached and moved to the CPU; torch is never imported)."""
+    if hasattr(x, "detach"):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x)
+
+
 class LearnedGround:
     """The ground side online: one lifted BEV per frame (computed when the frame arrives), the
-    last ``GroundConfig.frames`` of them stacked into ``E_G`` on demand."""
+    last ``GroundConfig.frames`` of them stacked into ``E_G`` on demand.
 
-    def __init__(self, model, device: str = "cpu") -> None:
-        self.model = model
-        self.device = device
-        self._frames: deque[tuple[torch.Tensor, np.ndarray, torch.Tensor]] = deque(maxlen=model.cfg.ground.frames)
+    ``model``: an ``EmbeddingBackend`` (``bevloc.backends``) or a ``BEVLocModel`` (wrapped in the
+    torch backend)."""
+
+    def __init__(self, model: EmbeddingBackend | object) -> None:
+        self.backend = as_backend(model)
+        self._frames: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=self.backend.cfg.ground.frames)
 
     def __len__(self) -> int:
         return len(self._frames)
@@ -228,27 +236,23 @@ class LearnedGround:
     def ready(self) -> bool:
         return len(self._frames) == self._frames.maxlen
 
-    @torch.no_grad()
     def add(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray, odom: np.ndarray) -> None:
         """rgb (H, W, 3) uint8, depth (H, W) float32 m, K (3, 3), T_base_cam (4, 4), odom (3,)."""
-        img = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].to(self.device, torch.float32) / 255.0
-        d = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None]
-        bev, occ = self.model.ground.frame_bevs(img, d, torch.as_tensor(K)[None], torch.as_tensor(T_base_cam)[None])
-        self._frames.append((bev[0], np.asarray(odom, dtype=np.float64), occ[0]))
+        bev, occ = self.backend.frame_bev(rgb, depth, np.asarray(K), np.asarray(T_base_cam))
+        self._frames.append((bev, np.asarray(odom, dtype=np.float64), occ))
 
     def coverage(self) -> float:
         """Share of pillars with data in any frame of the window (each in its own frame)."""
         if not self._frames:
             return 0.0
-        occ = torch.stack([o for _, _, o in self._frames]).any(dim=0)
-        return float(occ.float().mean())
+        occ = np.stack([o for _, _, o in self._frames]).any(axis=0)
+        return float(occ.mean())
 
-    @torch.no_grad()
-    def embedding(self) -> torch.Tensor:
-        """E_G [D] of the current window (needs ``ready()``)."""
-        bevs = torch.stack([b for b, _, _ in self._frames])[None]
-        poses = torch.from_numpy(np.stack([p for _, p, _ in self._frames]))[None]
-        return self.model.ground.encode(bevs, poses)[0]
+    def embedding(self) -> np.ndarray:
+        """E_G [D] float32 of the current window (needs ``ready()``)."""
+        bevs = np.stack([b for b, _, _ in self._frames])[None]
+        poses = np.stack([p for _, p, _ in self._frames])[None]
+        return self.backend.encode_ground(bevs, poses)[0]
 
 
 @dataclass
@@ -265,15 +269,15 @@ class FineWindow:
 class LearnedMatcher:
     """Registers ``E_G`` against the aerial map around a prior with the coarse and fine networks."""
 
-    def __init__(self, aerial_map: AerialMap, model, cfg: LearnedConfig | None = None, temperature: float | None = None,
-                 device: str = "cpu") -> None:
+    def __init__(self, aerial_map: AerialMap, model: EmbeddingBackend | object, cfg: LearnedConfig | None = None,
+                 temperature: float | None = None) -> None:
         self.map = aerial_map
-        self.model = model.eval()
+        self.backend = as_backend(model)
         self.cfg = cfg or LearnedConfig()
-        self.device = device
         self.temperature = float(self.cfg.temperature or temperature or DEFAULT_TEMPERATURE)
-        self.geometry = chip_geometry(model.cfg)
-        g = model.cfg.ground.grid
+        mcfg = self.backend.cfg
+        self.geometry = chip_geometry(mcfg)
+        g = mcfg.ground.grid
         self.cell_m = max(g.shape[0] * g.voxel_size[0], g.shape[1] * g.voxel_size[1])
         self.cell_px = max(1, round(self.cell_m / aerial_map.resolution))
         self.scale = 1.0 / 255.0 if aerial_map.image.dtype == np.uint8 else 1.0
@@ -282,29 +286,28 @@ class LearnedMatcher:
         self._cache: OrderedDict | None = OrderedDict() if self.cfg.chip_cache > 0 and self.cfg.fine_mode == "chips" else None
         self._yaw_bin = math.radians(self.cfg.cache_yaw_bin_deg)
         self.cache_hits = self.cache_misses = 0  #: chip embeddings served from / added to the cache
-        fine = model.fine
-        self._stride = int(fine.backbone.stride)
-        grid = int(fine.head.grid)
         s = self.geometry.size_px
-        self._dense_ok = s % (self._stride * grid) == 0
-        self._block = s // self._stride // grid if self._dense_ok else 0
+        if self.cfg.fine_mode == "dense":
+            self._stride = int(self.backend.fine_stride)
+            grid = int(mcfg.fine.head_grid)
+            self._dense_ok = s % (self._stride * grid) == 0
+            self._block = s // self._stride // grid if self._dense_ok else 0
         if self.cfg.fine_mode == "dense" and not self._dense_ok:
             raise ConfigError(f"LearnedConfig.fine_mode: 'dense' needs the chip size {s} to be a multiple of the fine backbone "
                               f"stride x head grid ({self._stride} x {grid}); use fine_mode='chips'")
 
     # -- pieces ---------------------------------------------------------------------------------
-    def _chips(self, centers_xy: np.ndarray, yaws: np.ndarray, size_px: int) -> torch.Tensor:
-        """Robot-aligned chips [N x 3 x S x S] in [0, 1] for robot positions (N, 2) and yaws (N,)."""
-        return cut_chips(self.map, self.geometry, centers_xy, yaws, size_px).to(self.device)
+    def _chips(self, centers_xy: np.ndarray, yaws: np.ndarray, size_px: int) -> np.ndarray:
+        """Robot-aligned chips [N x 3 x S x S] float32 in [0, 1] for robot positions (N, 2) and yaws (N,)."""
+        return cut_chips(self.map, self.geometry, centers_xy, yaws, size_px)
 
-    @torch.no_grad()
-    def coarse(self, e_g: torch.Tensor, prior_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def coarse(self, e_g: np.ndarray, prior_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cell centres (M, 2) m and scores (M,) ``E_AC . E_G`` of the crop around ``prior_xy``;
         cells mostly off the map score -inf."""
         n = self.cfg.cells_per_axis
         cells = extract_cells(self.map, prior_xy, n * self.cell_px, self.cell_px)
         x = to_chw(cells.images, self.scale)
-        scores = (self.model.coarse(x.to(self.device)) @ e_g).cpu().numpy().astype(np.float64)
+        scores = (self.backend.encode_coarse(x) @ _np(e_g)).astype(np.float64)
         scores[cells.valid.reshape(len(scores), -1).mean(axis=1) < 0.5] = -np.inf
         return cells.centers, scores
 
@@ -312,8 +315,7 @@ class LearnedMatcher:
         k = int(math.floor(radius / self.cfg.fine_step_m + 1e-9))
         return np.arange(-k, k + 1) * self.cfg.fine_step_m
 
-    @torch.no_grad()
-    def fine_window(self, e_g: torch.Tensor, center: np.ndarray, yaw: float, radius: float, weight: float = 1.0) -> FineWindow:
+    def fine_window(self, e_g: np.ndarray, center: np.ndarray, yaw: float, radius: float, weight: float = 1.0) -> FineWindow:
         """Fine scores on the ``fine_step_m`` lattice within ``radius`` of ``center`` (world m), at
         every scanned yaw around ``yaw`` (rad)."""
         yaws = wrap_angle(yaw + self.cfg.yaw_offsets())
@@ -374,16 +376,14 @@ class LearnedMatcher:
         n_bins = int(round(2 * math.pi / self._yaw_bin))
         return list(zip((kb.astype(np.int64) % n_bins).tolist(), ku.astype(np.int64).tolist(), kv.astype(np.int64).tolist()))
 
-    @torch.no_grad()
-    def _encode(self, flat: np.ndarray, fy: np.ndarray) -> torch.Tensor:
+    def _encode(self, flat: np.ndarray, fy: np.ndarray) -> np.ndarray:
         out = []
         for i in range(0, len(flat), self.cfg.chip_batch):
             chips = self._chips(flat[i : i + self.cfg.chip_batch], fy[i : i + self.cfg.chip_batch], self.geometry.size_px)
-            out.append(self.model.fine(chips))
-        return torch.cat(out) if out else torch.zeros(0, self.model.cfg.fine.embedding_dim)
+            out.append(self.backend.encode_fine(chips))
+        return np.concatenate(out) if out else np.zeros((0, self.backend.cfg.fine.embedding_dim), dtype=np.float32)
 
-    @torch.no_grad()
-    def _fine_chips(self, e_g: torch.Tensor, pts: np.ndarray, yaws: np.ndarray) -> np.ndarray:
+    def _fine_chips(self, e_g: np.ndarray, pts: np.ndarray, yaws: np.ndarray) -> np.ndarray:
         r, u, v, _ = pts.shape
         flat = pts.reshape(-1, 2)
         fy = np.repeat(yaws, u * v)
@@ -398,36 +398,27 @@ class LearnedMatcher:
             if miss:
                 new = self._encode(flat[miss], fy[miss])
                 for i, e in zip(miss, new):
-                    cache[keys[i]] = e.clone()
-            emb = torch.stack([cache[k] for k in keys])
+                    cache[keys[i]] = e.copy()
+            emb = np.stack([cache[k] for k in keys])
             for k in keys:
                 cache.move_to_end(k)
             while len(cache) > self.cfg.chip_cache:
                 cache.popitem(last=False)
-        return (emb @ e_g).cpu().numpy().reshape(r, u, v).astype(np.float64)
+        return (emb @ _np(e_g)).reshape(r, u, v).astype(np.float64)
 
-    def _fine_dense(self, e_g: torch.Tensor, center: np.ndarray, yaws: np.ndarray, a: np.ndarray) -> np.ndarray:
-        fine, st, blk = self.model.fine, self._stride, self._block
-        grid = fine.head.grid
+    def _fine_dense(self, e_g: np.ndarray, center: np.ndarray, yaws: np.ndarray, a: np.ndarray) -> np.ndarray:
+        st = self._stride
         step_m = st * self.geometry.resolution  # metres between feature-lattice offsets
         m = int(math.ceil(abs(a).max() / step_m - 1e-9)) if len(a) else 0
         size = self.geometry.size_px + 2 * m * st
         crops = self._chips(np.repeat(np.asarray(center, dtype=np.float64)[None], len(yaws), axis=0), yaws, size)
-        fmap = fine.backbone(crops)  # (R, C, size/st, size/st)
-        pooled = F.avg_pool2d(fmap, blk, stride=1)
-        lin = fine.head.linear
-        kernel = lin.weight.reshape(lin.out_features, fmap.shape[1], grid, grid)
-        raw = F.conv2d(pooled, kernel, lin.bias, dilation=blk)  # (R, D, 2m+1, 2m+1): un-normalised embeddings
         # interpolate to the metric lattice: offset o metres is feature-lattice index m + o / step_m
-        idx = torch.from_numpy(a / step_m / max(m, 1e-9)).to(raw.dtype) if m > 0 else torch.zeros(len(a), dtype=raw.dtype)
-        gu, gv = torch.meshgrid(idx, idx, indexing="ij")
-        sample = torch.stack([gv, gu], dim=-1)[None].expand(len(yaws), -1, -1, -1)  # grid_sample: x = last axis
-        emb = F.grid_sample(raw, sample.to(raw.device), mode="bilinear", align_corners=True)
-        emb = F.normalize(emb, dim=1)
-        return torch.einsum("rduv,d->ruv", emb, e_g).cpu().numpy().astype(np.float64)
+        idx = (a / step_m / max(m, 1e-9)).astype(np.float32) if m > 0 else np.zeros(len(a), dtype=np.float32)
+        emb = self.backend.fine_dense(crops, self._block, idx)  # (R, D, U, V), L2-normalised
+        return np.einsum("rduv,d->ruv", emb, _np(e_g)).astype(np.float64)
 
     # -- registration ---------------------------------------------------------------------------
-    def windows(self, e_g: torch.Tensor, prior_xy: np.ndarray, prior_yaw: float, prior_sigma: float | None) -> tuple[list[FineWindow], str]:
+    def windows(self, e_g: np.ndarray, prior_xy: np.ndarray, prior_yaw: float, prior_sigma: float | None) -> tuple[list[FineWindow], str]:
         """The fine windows to scan for this prior, and "tracking" or "coarse"."""
         cfg = self.cfg
         if cfg.coarse == "tracking" and prior_sigma is not None and prior_sigma <= cfg.track_sigma_m:
@@ -474,7 +465,7 @@ class LearnedMatcher:
             cov = (vec * lam) @ vec.T
         return mu, cov + self.floor(float(wins[0].yaws[0])), unobserved
 
-    def register(self, stamp: float, e_g: torch.Tensor, coverage: float, prior_xy: np.ndarray, prior_yaw: float,
+    def register(self, stamp: float, e_g: np.ndarray, coverage: float, prior_xy: np.ndarray, prior_yaw: float,
                  prior_cov: np.ndarray | None = None) -> Registration:
         """Match ``E_G`` [D] around the prior (world m, rad; covariance (2, 2) m^2 or None = lost)."""
         cfg = self.cfg

@@ -4,14 +4,17 @@ and (de)serialisation to plain dicts. Importing this module does not import torc
 from __future__ import annotations
 
 import dataclasses
+import json
 import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
 from ..grid import GridSpec
 
-__all__ = ["BACKBONES", "AerialConfig", "BackboneConfig", "GroundConfig", "ModelConfig", "to_dict", "from_dict", "diff_configs"]
+__all__ = ["BACKBONES", "AerialConfig", "BackboneConfig", "GroundConfig", "ModelConfig", "to_dict", "from_dict", "diff_configs",
+           "merge_overrides", "read_overrides"]
 
 BACKBONES = (
     "resnet-small",
@@ -155,3 +158,27 @@ def diff_configs(a: Any, b: Any, path: str = "") -> list[str]:
             out += diff_configs(a.get(k), b.get(k), f"{path}.{k}" if path else k)
         return out
     return [] if a == b else [f"{path}: {a!r} != {b!r}"]
+
+
+def merge_overrides(base: dict[str, Any], over: dict[str, Any], path: str = "") -> dict[str, Any]:
+    """``base`` (a ``to_dict`` tree) with the nested partial ``over`` applied; an unknown key
+    raises ConfigError naming it."""
+    out = dict(base)
+    for k, v in over.items():
+        if k not in base:
+            raise ConfigError(f"config: unknown field {path + k!r}; known: {sorted(base)}")
+        out[k] = merge_overrides(base[k], v, f"{path}{k}.") if isinstance(v, dict) and isinstance(base[k], dict) and base[k] else v
+    return out
+
+
+def read_overrides(path: str | Path) -> dict[str, Any]:
+    """A YAML or JSON file of config overrides -> dict."""
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"--config: no such file {p}")
+    doc = json.loads(p.read_text()) if p.suffix == ".json" else yaml.safe_load(p.read_text())
+    if not isinstance(doc, dict):
+        raise ConfigError(f"--config: {p} must hold a mapping, got {type(doc).__name__}")
+    return doc

@@ -33,7 +33,8 @@ from ..errors import ConfigError
 from ..losses import LossConfig
 from ..mining import MiningConfig
 from ..models import BEVLocModel, ModelConfig
-from ..models.config import from_dict, to_dict
+from ..models.config import from_dict, read_overrides, to_dict
+from ..models.config import merge_overrides as _merge
 from .augment import AugmentConfig
 from .config import TrainConfig
 from .loop import Trainer, TrainResult
@@ -68,15 +69,6 @@ class RunConfig:
         return SampleConfig(**{**base, **self.sample})
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any], path: str = "") -> dict[str, Any]:
-    out = dict(base)
-    for k, v in over.items():
-        if k not in base:
-            raise ConfigError(f"config: unknown field {path + k!r}; known: {sorted(base)}")
-        out[k] = _merge(base[k], v, f"{path}{k}.") if isinstance(v, dict) and isinstance(base[k], dict) and base[k] else v
-    return out
-
-
 def build_config(preset: str = "small", overrides: dict[str, Any] | None = None) -> RunConfig:
     """A RunConfig from a preset (``small`` = ModelConfig.small(), ``paper`` = ModelConfig())
     and nested partial overrides."""
@@ -84,19 +76,6 @@ def build_config(preset: str = "small", overrides: dict[str, Any] | None = None)
         raise ConfigError(f"preset: expected 'small' or 'paper', got {preset!r}")
     base = RunConfig(model=ModelConfig.small() if preset == "small" else ModelConfig())
     return from_dict(RunConfig, _merge(to_dict(base), overrides or {}), "config") if overrides else base
-
-
-def read_overrides(path: str | Path) -> dict[str, Any]:
-    """A YAML or JSON file of config overrides -> dict."""
-    import yaml
-
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"--config: no such file {p}")
-    doc = json.loads(p.read_text()) if p.suffix == ".json" else yaml.safe_load(p.read_text())
-    if not isinstance(doc, dict):
-        raise ConfigError(f"--config: {p} must hold a mapping, got {type(doc).__name__}")
-    return doc
 
 
 def write_config(cfg: RunConfig, path: Path) -> None:

@@ -14,13 +14,7 @@ workers:
 * ``batch_chips`` [B x 3 x S x S] and ``batch_xy`` [B x 2] (m, map CRS): the chip at every window
   frame's ground-truth pose and that position (the within-batch loss).
 
-Chip geometry. A fine chip must show the ground the ground BEV shows: its footprint is the
-``GroundConfig.grid``'s x-y extent (``nx * vx`` by ``ny * vy`` metres; the paper's 107 x 0.3 m =
-32.1 m) and its centre is the grid's centre expressed in the map (the robot position when the
-grid is centred on the robot). It is cut with ``AerialConfig.chip_px`` pixels across at
-``extent / chip_px`` metres per pixel, so the fine encoder sees exactly the resolution it is fed
-(no resize). The BEV layout of chips (axis 1 forward, axis 2 left) is the BEV's. Non-square grids
-use the larger extent (chips are square). Chips are float32 RGB in [0, 1], channels first.
+Chip geometry: ``bevloc.matching.chips``.
 
 Determinism: each sample's RNG is ``numpy.random.default_rng((seed, epoch, index))``, so a sample
 depends only on those three numbers, not on the worker, the process or what came before — a
@@ -38,6 +32,8 @@ import torch
 from torch.utils.data import Dataset
 
 from ..data import BagMapDataset
+from ..matching import chips as _chips
+from ..matching.chips import ChipGeometry, chip_geometry
 from ..errors import ConfigError, OutOfBoundsError
 from ..mining import MiningConfig, sample_far_offsets, sample_offsets, sample_rotations
 from ..models.config import ModelConfig
@@ -46,44 +42,14 @@ from .augment import AugmentConfig, apply_jitter, draw_jitter
 __all__ = ["ChipGeometry", "TrainSamples", "batch_to", "chip_geometry", "collate", "cut_chips", "to_chw"]
 
 
-@dataclass(frozen=True)
-class ChipGeometry:
-    """Where and how fine chips are cut relative to a robot pose."""
-
-    size_px: int  #: chip side in pixels (= AerialConfig.chip_px of the fine encoder)
-    resolution: float  #: metres per chip pixel (= grid extent / size_px)
-    center_body: tuple[float, float] = (0.0, 0.0)  #: grid centre in the body frame (FLU), m
-
-
-def chip_geometry(model_cfg: ModelConfig) -> ChipGeometry:
-    """The fine-chip geometry matching the ground BEV footprint of ``model_cfg`` (module doc)."""
-    g = model_cfg.ground.grid
-    extent = max(g.shape[0] * g.voxel_size[0], g.shape[1] * g.voxel_size[1])
-    cx = g.origin[0] + 0.5 * g.shape[0] * g.voxel_size[0]
-    cy = g.origin[1] + 0.5 * g.shape[1] * g.voxel_size[1]
-    px = model_cfg.fine.chip_px
-    return ChipGeometry(size_px=px, resolution=extent / px, center_body=(cx, cy))
-
-
 def cut_chips(aerial_map, geometry: ChipGeometry, xy: np.ndarray, yaws: np.ndarray, size_px: int | None = None) -> torch.Tensor:
-    """Robot-aligned chips for robot poses xy [N x 2] m, yaws [N] rad at ``geometry`` (its centre
-    offset and resolution; ``size_px`` pixels across, default ``geometry.size_px``) ->
-    [N x 3 x size x size] float32 in [0, 1]."""
-    from ..maps.tiling import extract_chips
-
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    yaws = np.asarray(yaws, dtype=np.float64).reshape(-1)
-    c, s = np.cos(yaws), np.sin(yaws)
-    bx, by = geometry.center_body
-    centers = xy + np.stack([c * bx - s * by, s * bx + c * by], axis=1)
-    size = geometry.size_px if size_px is None else int(size_px)
-    scale = 1.0 / 255.0 if aerial_map.image.dtype == np.uint8 else 1.0
-    return to_chw(extract_chips(aerial_map, centers, yaws, size, chip_resolution=geometry.resolution).images, scale)
+    """``bevloc.matching.chips.cut_chips`` as a tensor [N x 3 x size x size] float32 in [0, 1]."""
+    return torch.from_numpy(_chips.cut_chips(aerial_map, geometry, xy, yaws, size_px))
 
 
 def to_chw(images: np.ndarray, scale: float) -> torch.Tensor:
-    """(N, S, S, C) map samples -> (N, 3, S, S) float32 in [0, 1] (first three channels)."""
-    return torch.from_numpy(np.ascontiguousarray(images[..., :3].transpose(0, 3, 1, 2) * scale, dtype=np.float32))
+    """(N, S, S, C) map samples -> (N, 3, S, S) float32 tensor in [0, 1] (first three channels)."""
+    return torch.from_numpy(_chips.to_chw(images, scale))
 
 
 @dataclass
