@@ -1,11 +1,18 @@
 #!/usr/bin/env bash
-# Set up the environment (idempotent) and run the main job: generate a small synthetic world (400 m)
+# Install bevloc without torch (idempotent) and run the main job: generate a small synthetic world (400 m)
 # with one 30 s bag (once, about a minute), then localize that bag in its aerial map with GPS only at the start, with the shipped model.
 # Outputs go to out/quickstart/ (trajectory.tum/.csv/.png, summary.json, volumes/).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-bash "$ROOT/scripts/env.sh"
-VENV="${BEVLOC_VENV:-$ROOT/.venv}"
+# The light install: `pip install .` (no torch; the learned mode runs on ONNX Runtime) into its own
+# venv. A re-run rebuilds the wheel (cargo is incremental) and reinstalls bevloc only.
+VENV="${BEVLOC_LIGHT_VENV:-$ROOT/.venv-light}"
+command -v cargo >/dev/null || { echo "error: cargo not found (install Rust with rustup)" >&2; exit 1; }
+if [ ! -x "$VENV/bin/python" ]; then
+  "${PYTHON:-$(command -v python3.11 || command -v python3)}" -m venv "$VENV"
+fi
+echo "[quickstart] pip install $ROOT into $VENV (no torch; first run: a few minutes)"
+CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}" "$VENV/bin/python" -m pip install -q "$ROOT"
 OUT="$ROOT/out/quickstart"
 WORLD="$OUT/world"
 if [ ! -f "$WORLD/splits.json" ]; then
