@@ -103,7 +103,7 @@ def test_shipped_model_peaks_at_the_true_chip():
     m = _map(1)
     centre = np.array([90.0, 90.0])
     with torch.no_grad():
-        e_g = net.fine(LearnedMatcher(m, net)._chips(centre[None], np.array([0.3]), net.cfg.fine.chip_px))[0]
+        e_g = net.fine(torch.from_numpy(LearnedMatcher(m, net)._chips(centre[None], np.array([0.3]), net.cfg.fine.chip_px)))[0]
     w = LearnedMatcher(m, net, LearnedConfig(yaw_range_deg=0.0)).fine_window(e_g, centre, 0.3, 5.0)
     assert np.unravel_index(np.argmax(w.scores[0]), w.scores[0].shape) == (5, 5)
 
