@@ -158,12 +158,12 @@ def world(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
-    import torch
+    torch = pytest.importorskip("torch")  # the learned methods of bevloc eval need bevloc[train]
 
     from bevloc.models import BEVLocModel, ModelConfig
 
     torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("ckpt") / "random.pt"
+    path = tmp_path_factory.mktemp("ckpt") / "random.safetensors"
     BEVLocModel(ModelConfig.small()).save(str(path))
     return path
 

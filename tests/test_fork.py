@@ -14,6 +14,8 @@ import textwrap
 
 import pytest
 
+pytest.importorskip("torch")  # the workers are torch DataLoader workers; skipped without bevloc[train]
+
 SCRIPT = textwrap.dedent(
     """
     import json, os, sys

@@ -149,6 +149,15 @@ def test_localization_modules_do_not_import_torch():
     assert r.returncode == 0, r.stderr
 
 
+def test_commands_that_need_torch_say_so(tmp_path):
+    code = _NO_TORCH + ("from bevloc.cli import main\n"
+                        "from bevloc.models import DEFAULT_CHECKPOINT\n"
+                        f"assert main(['export', '--checkpoint', str(DEFAULT_CHECKPOINT), '--onnx', {str(tmp_path / 'x')!r}]) == 2\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "pip install 'bevloc[train]'" in r.stderr and "Traceback" not in r.stderr
+
+
 @needs_renderer
 def test_localize_without_torch(tiny_world, tmp_path):
     """With torch unimportable, ``bevloc localize`` (auto) runs the learned mode on ONNX Runtime;
