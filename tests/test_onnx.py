@@ -134,6 +134,17 @@ def test_backend_choice_errors(tmp_path):
         load_backend(DEFAULT_ONNX, "torch")
 
 
+def test_dense_fine_mode_needs_torch():
+    from bevloc.backends import load_backend
+    from bevloc.errors import ConfigError
+    from bevloc.maps import AerialMap
+    from bevloc.matching.learned import LearnedConfig, LearnedMatcher
+
+    m = AerialMap(image=np.zeros((300, 300, 3), np.uint8), resolution=0.3, top_left=(0.0, 90.0))
+    with pytest.raises(ConfigError, match="dense.*torch backend"):
+        LearnedMatcher(m, load_backend(None, "onnx"), LearnedConfig(fine_mode="dense"))
+
+
 _NO_TORCH = "import sys; sys.modules['torch'] = None  # import torch now raises ImportError\n"
 
 

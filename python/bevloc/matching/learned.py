@@ -288,6 +288,8 @@ class LearnedMatcher:
         self.cache_hits = self.cache_misses = 0  #: chip embeddings served from / added to the cache
         s = self.geometry.size_px
         if self.cfg.fine_mode == "dense":
+            if type(self.backend).fine_dense is EmbeddingBackend.fine_dense:
+                raise ConfigError(f"LearnedConfig.fine_mode: 'dense' needs the torch backend, not {self.backend.name}; use fine_mode='chips'")
             self._stride = int(self.backend.fine_stride)
             grid = int(mcfg.fine.head_grid)
             self._dense_ok = s % (self._stride * grid) == 0
