@@ -2,7 +2,7 @@
 # one colour jitter for the ground frames of a window, an independent one for its aerial side) and
 # far offset negatives:
 #   bevloc train data/standard --out runs/augment --preset small --config configs/augment.yaml
-#   bevloc export runs/augment --out runs/augment.pt --data data/standard
+#   bevloc export runs/augment --out runs/augment.safetensors --data data/standard
 # Measured (2026-12-13, 2500 steps, 40 min on 2 CPU cores): validation recall@1/5/10 0.16/0.36/0.65
 # (shipped 0.04/0.45/0.63), fine error 2.43 m (shipped 2.25), calibrated temperature 0.005 (the
 # grid's smallest). On the development set (configs/dev/ridge05_yawf.yaml) GPS-first APE pooled
@@ -15,7 +15,7 @@ train:
   val_every: 1000
   val_queries: 100
   log_every: 10
-  init_from: python/bevloc/models/default-small.pt
+  init_from: python/bevloc/models/default-small.safetensors
 mining:
   n_offsets: 8
   n_rot: 6

@@ -1,7 +1,7 @@
 # An experiment, not the shipped model: fine-tuning the shipped model with far offset negatives
 # (MiningConfig.far_offsets, TrainConfig.init_from):
 #   bevloc train data/standard --out runs/finetune --preset small --config configs/finetune.yaml
-#   bevloc export runs/finetune --out runs/finetune.pt --data data/standard
+#   bevloc export runs/finetune --out runs/finetune.safetensors --data data/standard
 # It starts from the shipped weights (configs/small.yaml, 1000 steps) and adds 8 chips per sample
 # 4.2-9 m from the truth, all negatives, so that the fine volume falls off across a tracking window.
 # Measured (2026-12-13): validation recall@1/5/10 0.13/0.56/0.76 (shipped 0.04/0.45/0.63), but on
@@ -18,7 +18,7 @@ train:
   val_every: 250
   val_queries: 100
   log_every: 10
-  init_from: python/bevloc/models/default-small.pt
+  init_from: python/bevloc/models/default-small.safetensors
 mining:
   n_offsets: 8
   n_rot: 6

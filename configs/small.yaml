@@ -1,4 +1,4 @@
-# The run that trained the shipped default model (python/bevloc/models/default-small.pt, model weights only):
+# The run that trained the shipped default model (python/bevloc/models/default-small.safetensors, model weights only):
 #   bevloc synth data/standard --preset standard --seed 0
 #   bevloc train data/standard --out runs/small --preset small --config configs/small.yaml
 # Overrides of the `small` preset, sized for about 45 minutes on 2 CPU cores (2-3 s per step).
