@@ -138,8 +138,11 @@ def _fail(tmp: str) -> None:
 def run(args: argparse.Namespace) -> int:
     from .errors import ConfigError
 
+    from ._paths import output_dir
+
     if args.frames < 1:
         raise ConfigError(f"--frames: expected >= 1, got {args.frames}")
+    output_dir(args.out)
     for p in run_demo(args.out, args.frames):
         print(f"wrote {p}")
     return 0

@@ -57,9 +57,12 @@ def build_methods(checkpoints: list[str], default_model: bool = True, classical:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
+    from .._paths import output_dir
     from .config import EvalConfig
     from .pipeline import evaluate
     from .report import error_table, recall_table
+
+    output_dir(args.out)
 
     methods, notes = build_methods(args.checkpoint, not args.no_default_model, not args.no_classical)
     over = {k: v for k, v in {"max_frames": args.max_frames, "max_trajectories": args.max_trajectories,

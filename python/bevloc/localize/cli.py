@@ -34,11 +34,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .._paths import output_dir
     from ..fusion.args import config_from_args
     from ..io import TopicConfig
     from .localizer import LocalizerConfig, load_localizer_config
     from .run import localize_bag, load_model_for
 
+    output_dir(args.out)  # before the model loads: a bad --out is a one-line error
     topics = TopicConfig().with_overrides(image=args.rgb_topic, depth=args.depth_topic, camera_info=args.camera_info_topic,
                                           odometry=args.odom_topic, gps=args.gps_topic)
     if args.odom_topic == "none":

@@ -25,8 +25,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
 
+    from .._paths import output_dir
     from .config import preset
     from .pipeline import generate
+
+    output_dir(args.out_dir, "OUT_DIR")
 
     cfg = preset(args.preset, seed=args.seed, ros2=args.ros2)
     if args.world_size is not None:

@@ -31,10 +31,12 @@ def run(args: argparse.Namespace) -> int:
 
     import torch.distributed as dist
 
+    from .._paths import output_dir
     from ..errors import ConfigError
     from ..models.config import from_dict
     from .run import RunConfig, build_config, read_overrides, train
 
+    output_dir(args.out)  # a file there is a one-line error, before any work
     saved = Path(args.out) / "config.json"
     if args.resume and saved.is_file():
         if args.config is not None:

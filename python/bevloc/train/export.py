@@ -23,11 +23,13 @@ def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
+    from .._paths import output_file
     from ..errors import ConfigError
     from ..models import BEVLocModel
     from ..models.config import from_dict
     from .run import RunConfig, _samples
 
+    output_file(args.out)
     run_dir = Path(args.run_dir)
     ckpt, cfg_path = run_dir / "checkpoint.pt", run_dir / "config.json"
     if not ckpt.is_file() or not cfg_path.is_file():
