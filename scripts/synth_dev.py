@@ -20,8 +20,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
+from bevloc._progress import progress
 from bevloc.synth.config import preset
 from bevloc.synth.export import atomic_write_text, write_trajectory
 from bevloc.synth.splits import PlannedTrajectory, plan_trajectories
@@ -56,7 +56,7 @@ def main() -> None:
     if png.exists() and not (args.out / "map.png").exists():
         (args.out / "map.png").symlink_to(png.resolve())
     info = {}
-    with tqdm(total=args.frames * len(plans), unit="frame", desc="dev set") as bar:
+    with progress(total=args.frames * len(plans), unit="frame", desc="dev set") as bar:
         for k, plan in enumerate(plans):
             res = write_trajectory(world, scene, plan, args.out, DEV_INDEX0 + k, bar.update)
             step = np.hypot(*np.diff(plan.traj.xy, axis=0).T)

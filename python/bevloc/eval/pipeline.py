@@ -53,7 +53,7 @@ def _cached(path: Path, key: dict, compute) -> dict:
 
 
 def _world(world: World, methods: list[Method], models: dict, cfg: EvalConfig, out: Path, progress: bool, log) -> dict:
-    from tqdm import tqdm
+    from .._progress import progress as progress_bar
 
     from ..fusion import FusionConfig
     from ..localize.outputs import read_tum
@@ -63,7 +63,7 @@ def _world(world: World, methods: list[Method], models: dict, cfg: EvalConfig, o
     floor = FusionConfig().registration_sigma_floor_m
     runs: dict = {}
     computed = reused = 0
-    bar = tqdm(world.trajectories, desc=f"eval {world.name}", unit="traj", file=sys.stderr, disable=not progress)
+    bar = progress_bar(world.trajectories, desc=f"eval {world.name}", unit="traj", file=sys.stderr, disable=not progress)
     for traj in bar:
         gt = read_tum(traj.gt)
         per = runs.setdefault(traj.name, {})

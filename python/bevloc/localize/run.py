@@ -67,8 +67,8 @@ def localize_bag(
     ``model``: a ``BEVLocModel`` (learned mode) or None (classical mode). ``gt``: a TUM file in the
     map CRS for the metrics. ``explicit_topics``: role -> topic the user named (must exist).
     """
-    from tqdm import tqdm
-
+    from .._paths import output_dir
+    from .._progress import progress as progress_bar
     from ..errors import ConfigError
     from ..eval.metrics import trajectory_errors
     from ..io import BagReader, TopicConfig
@@ -77,8 +77,7 @@ def localize_bag(
     from .outputs import TrajectoryWriter, finalize_registrations, read_tum, write_json_atomic, write_tum
     from .plots import plot_trajectory
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(out, "out")
     m = load_map(map_path)
     cfg = config or LocalizerConfig()
     reader = BagReader(bag, topics=topics or TopicConfig())
@@ -91,7 +90,7 @@ def localize_bag(
     n_ok = 0  # registrations that became factors when tried (the progress bar's count)
     t0 = time.time()
     n = 0
-    bar = tqdm(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
+    bar = progress_bar(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
     try:
         for frame in reader.frames():
             if max_frames is not None and n >= max_frames:

@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from tqdm import tqdm
+from .._progress import progress as progress_bar
 
 from .config import SynthConfig
 from .export import atomic_write_text, write_map, write_trajectory
@@ -17,7 +18,7 @@ from .world import build_world, make_scene
 __all__ = ["generate"]
 
 
-def _world(cfg: SynthConfig, out: Path, counts: dict[str, int], index0: int, bar: tqdm | None) -> dict:
+def _world(cfg: SynthConfig, out: Path, counts: dict[str, int], index0: int, bar: Any) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
     world = build_world(cfg)
@@ -54,7 +55,7 @@ def generate(cfg: SynthConfig, out_dir: str | Path, progress: bool = True) -> Pa
     sp = cfg.splits
     t0 = time.perf_counter()
     total = sp.frames * (sp.train + sp.val) + sp.frames_of("test") * (sp.test + sp.heldout_test)
-    bar = tqdm(total=total, unit="frame", desc="bevloc synth", disable=not progress)
+    bar = progress_bar(total=total, unit="frame", desc="bevloc synth", disable=not progress)
     doc: dict = {"format": "bevloc-synth/1", "seed": cfg.seed, "ros2": cfg.ros2,
                  "frames_per_trajectory": sp.frames, "frames_per_test_trajectory": sp.frames_of("test"), "camera_rate_hz": cfg.drive.camera_rate,
                  "image_size": [cfg.camera.width, cfg.camera.height]}

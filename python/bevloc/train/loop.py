@@ -128,13 +128,13 @@ class Trainer:
         return metrics
 
     def run(self) -> TrainResult:
-        from tqdm import tqdm
+        from .._progress import progress
 
         self.run_dir.mkdir(parents=True, exist_ok=True)
         t0 = time.time()
         last: dict[str, float] = {}
         val: dict[str, float] = {}
-        bar = tqdm(total=self.cfg.steps, initial=self.step, disable=not self.progress, unit="step", file=sys.stderr)
+        bar = progress(total=self.cfg.steps, initial=self.step, disable=not self.progress, unit="step", desc="train", file=sys.stderr)
         self.model.train()
         samples = 0
         while self.step < self.cfg.steps:
