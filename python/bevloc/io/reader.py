@@ -7,13 +7,21 @@ the depth images that may still be one (``stats.max_pending`` reports the most i
 Each colour image is paired with the depth image of nearest stamp within ``sync_tolerance``;
 colour images without one are dropped and counted. Stamps are header stamps, seconds (the
 record time for images whose header stamp is zero).
+
+Exact duplicates are dropped and counted (``stats.duplicates_dropped``): a colour or depth message
+with the same topic, the same stamp and the same payload (header frame, encoding/format, size and
+data bytes) as one already read, as in two merged copies of a bag. Two different images with one
+stamp are not duplicates: both are delivered, and the localizer refuses the second ("frames must
+come in increasing time order"). Odometry and GPS are indexed by stamp and interpolated, so exact
+copies there change nothing and are kept.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -47,6 +55,7 @@ class ReaderStats:
     no_odometry: int = 0  #: frames yielded with ``odom=None``
     no_gps: int = 0  #: frames yielded with ``gps=None``
     max_pending: int = 0  #: most images the sync window held at once
+    duplicates_dropped: int = 0  #: colour + depth messages dropped as exact copies (same topic, stamp, payload)
     errors: list[str] = field(default_factory=list)  #: damage recorded in lenient mode
 
 
@@ -73,6 +82,17 @@ def camera_model(msg: Any, topic: str, use_projection: bool) -> CameraModel:
     if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1.0:
         raise InvalidValueError(f"topic {topic}: camera matrix is not a calibrated K (fx, fy > 0, K[2,2] = 1): {K.tolist()}")
     return CameraModel(K, D, int(msg.width), int(msg.height), str(msg.header.frame_id), use_projection)
+
+
+def _payload_digest(msg: Any) -> bytes:
+    """Digest of an Image / CompressedImage payload: frame, encoding or format, size, data bytes."""
+    h = hashlib.blake2b(digest_size=16)
+    meta = (getattr(msg.header, "frame_id", ""), getattr(msg, "encoding", None), getattr(msg, "format", None),
+            getattr(msg, "height", None), getattr(msg, "width", None), getattr(msg, "step", None))
+    h.update(repr(meta).encode())
+    data = getattr(msg, "data", b"")
+    h.update(memoryview(np.ascontiguousarray(data)) if isinstance(data, np.ndarray) else bytes(data))
+    return h.digest()
 
 
 def _same_aspect(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
@@ -211,8 +231,21 @@ class BagReader:
         depths: deque[tuple[float, RawMessage]] = deque(maxlen=self.max_pending)
         last_depth = last_color = -math.inf
         wanted = [image] + ([depth_topic] if depth_topic else [])
+        seen: OrderedDict[tuple[str, float], set[bytes]] = OrderedDict()  # recent (topic, stamp) -> payload digests
         for m in self.source.messages(wanted):
             t = stamp_of(m.msg) or m.timestamp * 1e-9  # drivers that leave the header unstamped
+            digests = seen.setdefault((m.topic, t), set())
+            digest = _payload_digest(m.msg)
+            if digest in digests:
+                if st.duplicates_dropped == 0:
+                    log.warning("%s: dropping exact duplicate image messages (first: %s at t=%.9f; merged bags?)",
+                                self.source.name, m.topic, t)
+                st.duplicates_dropped += 1
+                continue
+            digests.add(digest)
+            seen.move_to_end((m.topic, t))
+            while len(seen) > 4 * self.max_pending:  # copies arrive together (record-time order)
+                seen.popitem(last=False)
             if m.topic == image:
                 st.color_images += 1
                 pending.append((t, m))

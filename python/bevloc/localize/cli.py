@@ -54,6 +54,10 @@ def run(args: argparse.Namespace) -> int:
                            max_frames=args.max_frames, volumes=args.volumes, explicit_topics=explicit)
     print(f"localized {summary['frames']} frames in {summary['seconds']:.1f} s ({summary['frames_per_second']} frames/s, "
           f"{summary['mode']} mode); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json")
+    dup = summary.get("reader", {}).get("duplicates_dropped", 0)
+    if dup:
+        print(f"dropped {dup} exact duplicate image/depth messages (same topic, stamp and data: merged bags?); "
+              "counted in summary.json reader.duplicates_dropped")
     if "metrics_vs_ground_truth" in summary:
         mt = summary["metrics_vs_ground_truth"]
         print(f"APE RMSE: BEVLoc {mt['bevloc']['ape_rmse']:.2f} m, odometry only {mt['odometry']['ape_rmse']:.2f} m")
