@@ -18,6 +18,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=None, metavar="N", help="images per train/val trajectory")
     p.add_argument("--test-frames", type=int, default=None, metavar="N",
                    help="images per test trajectory (0 = as --frames; standard preset: 600)")
+    p.add_argument("--landcover", metavar="DIR", default=None,
+                   help="real land cover for the ground and map albedo: a folder of NAIP GeoTIFF tiles "
+                        "(m_<quad>_<YYYYMMDD>.tif, R G B NIR; crown statistics from ../elevation/hag.tif when "
+                        "present), a folder holding naip/, or 'procedural'. Default: $BEVLOC_LANDCOVER, else "
+                        "the project's ../shared/data next to a source checkout, else procedural")
     p.add_argument("--ros2", action="store_true", help="write ROS2 mcap bags instead of ROS1 .bag")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -29,9 +34,12 @@ def run(args: argparse.Namespace) -> int:
     from .config import preset
     from .pipeline import generate
 
-    output_dir(args.out_dir, "OUT_DIR")
+    from .landcover import resolve_landcover
 
+    output_dir(args.out_dir, "OUT_DIR")
     cfg = preset(args.preset, seed=args.seed, ros2=args.ros2)
+    print(f"bevloc synth: {resolve_landcover(args.landcover).describe()}", flush=True)  # a bad --landcover fails here
+    cfg = replace(cfg, world=replace(cfg.world, landcover=args.landcover))
     if args.world_size is not None:
         cfg = replace(cfg, world=replace(cfg.world, size=args.world_size))
     if args.trajectories is not None or args.frames is not None or args.test_frames is not None:

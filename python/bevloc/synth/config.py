@@ -36,6 +36,10 @@ class WorldConfig:
     shadow_res: float = 0.5  #: cast-shadow raster resolution, m/px
     relief: float = 9.0  #: peak-to-peak amplitude of the gentle terrain, m
     naip_year: int = 2016  #: NAIP year whose colours/land cover drive the ground-day albedo
+    #: where the NAIP land cover comes from: a folder of tiles (or one holding ``naip/``),
+    #: ``"procedural"``, or None: ``$BEVLOC_LANDCOVER``, else the project's shared data, else
+    #: procedural (``bevloc.synth.landcover``)
+    landcover: str | None = None
     forest_fraction: float = 0.55  #: fraction of the land covered by forest patches
     tree_density_scale: float = 10.0  #: forest stem density / crown-top density of the real canopy (a residential one, ~10/ha)
     bush_density: float = 120.0  #: bushes per hectare of forest edge / open land

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import gaussian_filter, maximum_filter, uniform_filter
@@ -37,11 +38,14 @@ class TreeStats:
     source: str  #: "hag.tif" or "default"
 
 
-def tree_statistics() -> TreeStats:
-    """Measure crowns on ``<shared data>/elevation/hag.tif`` (documented defaults without it)."""
-    path = shared_data_dir() / "elevation" / "hag.tif"
-    if not path.is_file():
-        log.warning("%s not found: using default crown statistics", path)
+def tree_statistics(path: Path | None | str = "auto") -> TreeStats:
+    """Measure crowns on the height-above-ground raster ``path`` (``"auto"``:
+    ``<shared data>/elevation/hag.tif``); documented defaults when it is None or absent."""
+    if isinstance(path, str):
+        path = shared_data_dir() / "elevation" / "hag.tif" if path == "auto" else Path(path)
+    if path is None or not path.is_file():
+        if path is not None:
+            log.warning("%s not found: using default crown statistics", path)
         rng = np.random.default_rng(0)
         h = np.clip(rng.normal(13.0, 4.5, 400), 4.0, 28.0)
         return TreeStats(h, 0.25 * h + rng.normal(1.0, 0.6, 400).clip(0.2), 7.0, 0.012, "default")

@@ -12,6 +12,7 @@ from .._progress import progress as progress_bar
 
 from .config import SynthConfig
 from .export import atomic_write_text, write_map, write_trajectory
+from .landcover import resolve_landcover
 from .splits import overlap_fraction, plan_trajectories
 from .world import build_world, make_scene
 
@@ -58,7 +59,8 @@ def generate(cfg: SynthConfig, out_dir: str | Path, progress: bool = True) -> Pa
     bar = progress_bar(total=total, unit="frame", desc="bevloc synth", disable=not progress)
     doc: dict = {"format": "bevloc-synth/1", "seed": cfg.seed, "ros2": cfg.ros2,
                  "frames_per_trajectory": sp.frames, "frames_per_test_trajectory": sp.frames_of("test"), "camera_rate_hz": cfg.drive.camera_rate,
-                 "image_size": [cfg.camera.width, cfg.camera.height]}
+                 "image_size": [cfg.camera.width, cfg.camera.height],
+                 "landcover": resolve_landcover(cfg.world.landcover).record()}
     doc["world"] = {"dir": ".", **_world(cfg, out, {"train": sp.train, "val": sp.val, "test": sp.test}, 0, bar)}
     if sp.heldout_test > 0:
         held = cfg.heldout()

@@ -1,18 +1,20 @@
 """Ground albedo driven by real NAIP aerial imagery, one raster per "day".
 
-The USDA NAIP tiles in ``<repo>/../shared/data/naip/`` show one place in ten different years.
+The USDA NAIP tiles of the land-cover folder (``bevloc synth --landcover DIR``, ``$BEVLOC_LANDCOVER``,
+else the project's ``../shared/data/naip/``; see ``landcover``) show one place in different years.
 A world takes a window of that place (chosen by its seed) and, for each day, that year's colours
 and land cover: water where the near-infrared band is dark, vegetation vigour from NDVI. Two
 different years for the ground day and the map day give a real seasonal/land-cover gap; on top
 the map day gets a configurable seasonal hue shift. Trails, roads, forest floor, mud and
-procedural detail are painted over the NAIP colours. Without the NAIP data a procedural land
-cover is used instead (logged).
+procedural detail are painted over the NAIP colours. Without NAIP data a procedural land
+cover is used instead (``bevloc synth`` says which it used).
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,10 +58,37 @@ class NaipWindow:
     source: str  #: file name, or "procedural"
 
 
-def _naip_path(year: int) -> Path | None:
-    d = shared_data_dir() / "naip"
-    hits = sorted(d.glob(f"m_*_{year}*.tif")) if d.is_dir() else []
-    return hits[0] if hits else None
+_AUTO = "auto"
+
+
+def _year_of(p: Path) -> int | None:
+    m = re.search(r"_((?:19|20)\d{2})\d{4}\.tif$", p.name)
+    return int(m.group(1)) if m else None
+
+
+def _naip_path(year: int, d: Path | None) -> Path | None:
+    """The tile of ``year`` in folder ``d`` (None: no folder); a year missing there takes the
+    nearest year present (the first tile when no name carries a year)."""
+    from .landcover import naip_tiles
+
+    if d is None:
+        return None
+    hits = sorted(d.glob(f"m_*_{year}*.tif"))
+    if hits:
+        return hits[0]
+    tiles = naip_tiles(d)
+    if not tiles:
+        return None
+    dated = [(abs(y - year), y, p) for p in tiles if (y := _year_of(p)) is not None]
+    best = min(dated)[2] if dated else tiles[0]
+    log.info("NAIP year %s not in %s: using %s", year, d, best.name)
+    return best
+
+
+def _default_naip_dir() -> Path | None:
+    from .landcover import resolve_landcover
+
+    return resolve_landcover(None).naip_dir
 
 
 def _read(path: Path) -> np.ndarray:
@@ -78,17 +107,22 @@ def _tile(a: np.ndarray, n: int) -> np.ndarray:
     return a
 
 
-def load_naip_window(year: int, size_m: float, seed: int, layout_year: int | None = None) -> NaipWindow:
+def load_naip_window(year: int, size_m: float, seed: int, layout_year: int | None = None,
+                     naip_dir: Path | None | str = _AUTO) -> NaipWindow:
     """The ``size_m`` square window (same place for every year given ``seed``) of NAIP ``year``,
     chosen among random windows for little nodata and little open water (the robot drives
     there); worlds larger than the tile are mirrored. Procedural when the data is absent.
     The window is chosen on ``layout_year``'s image (default ``year``), so two years loaded with
-    the same ``seed`` and ``layout_year`` show the same place."""
-    path = _naip_path(year)
+    the same ``seed`` and ``layout_year`` show the same place. ``naip_dir``: the folder of tiles,
+    None for procedural land cover, ``"auto"`` for ``landcover.resolve_landcover()``'s choice."""
+    if isinstance(naip_dir, str):
+        naip_dir = _default_naip_dir() if naip_dir == _AUTO else Path(naip_dir)
+    path = _naip_path(year, naip_dir)
     rng = np.random.default_rng(seed + 7)
     n = max(4, int(round(size_m / 5.0)))
     if path is None:
-        log.warning("NAIP year %s not found under %s: using procedural land cover", year, shared_data_dir())
+        if naip_dir is not None:
+            log.warning("no NAIP tile in %s: using procedural land cover", naip_dir)
         r2 = np.random.default_rng(seed * 31 + year)
         veg = fbm(r2, (n, n), scale_px=max(4.0, n / 3))
         wet = fbm(r2, (n, n), scale_px=max(4.0, n / 4))
@@ -96,7 +130,7 @@ def load_naip_window(year: int, size_m: float, seed: int, layout_year: int | Non
         return NaipWindow(rgb.astype(np.float32), np.clip((wet - 0.75) * 6, 0, 1).astype(np.float32),
                           (0.4 + 0.3 * veg).astype(np.float32), "procedural")
     a = _tile(_read(path), n)
-    lay_path = _naip_path(layout_year) if layout_year is not None else None
+    lay_path = _naip_path(layout_year, naip_dir) if layout_year is not None else None
     lay = _tile(_read(lay_path), n) if lay_path is not None else a
     H, W = min(a.shape[1], lay.shape[1]), min(a.shape[2], lay.shape[2])
     a, lay = a[:, :H, :W], lay[:, :H, :W]

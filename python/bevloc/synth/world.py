@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from .config import SynthConfig
+from .landcover import LandCover, resolve_landcover
 from .objects import ELLIPSOID, TREE, TreeStats, place_objects, tree_statistics
 from .shadows import cast_shadow, sun_vector
 from .terrain import fbm, make_height, raster_shape
@@ -47,15 +49,16 @@ class World:
     ground: Day
     map_day: Day
     tree_stats: TreeStats
+    landcover: LandCover | None = None  #: where the NAIP land cover and crown statistics came from
 
     @property
     def size(self) -> float:
         return self.config.world.size
 
 
-@functools.lru_cache(maxsize=1)
-def _stats() -> TreeStats:
-    return tree_statistics()
+@functools.lru_cache(maxsize=4)
+def _stats(hag: Path | None) -> TreeStats:
+    return tree_statistics(hag)
 
 
 def _blend_naip(a: NaipWindow, b: NaipWindow, t: float) -> NaipWindow:
@@ -102,14 +105,17 @@ def build_world(cfg: SynthConfig) -> World:
     net = make_trails(rng[1], w.size, w.trail_nodes_per_km2, w.trail_width, w.road_width)
     n_alb = raster_shape(w.size, w.albedo_res)[0]
     tdist, tkind = trail_distance(net, w.size, w.albedo_res)
-    naip_g = load_naip_window(w.naip_year, w.size, cfg.seed)
-    naip_m = _blend_naip(naip_g, load_naip_window(g.naip_year, w.size, cfg.seed, layout_year=w.naip_year), g.strength)
+    lc = resolve_landcover(w.landcover)
+    naip_g = load_naip_window(w.naip_year, w.size, cfg.seed, naip_dir=lc.naip_dir)
+    naip_m = _blend_naip(naip_g, load_naip_window(g.naip_year, w.size, cfg.seed, layout_year=w.naip_year, naip_dir=lc.naip_dir),
+                         g.strength)
+    stats = _stats(lc.hag)
     forest = _forest(rng[2], w.size, w.forest_fraction, naip_g.water)
     water = cv2.resize(naip_g.water, forest.shape[::-1], interpolation=cv2.INTER_LINEAR)
     roads = [p for p, k in zip(net.polylines, net.kind) if k == ROAD]
     road_xy = np.concatenate(roads) if roads else np.zeros((0, 2))
     n_build = int(round(w.buildings * (w.size / 1000.0) ** 2))
-    obj_g = place_objects(rng[3], _stats(), w.size, forest, water, tdist, w.albedo_res, height,
+    obj_g = place_objects(rng[3], stats, w.size, forest, water, tdist, w.albedo_res, height,
                           w.height_res, w.tree_density_scale, w.bush_density, w.rock_density,
                           n_build, road_xy)
     obj_m = _map_objects(rng[4], obj_g, cfg)
@@ -123,7 +129,7 @@ def build_world(cfg: SynthConfig) -> World:
                          season=g.season_shift * g.strength)
     ground = Day(alb_g, obj_g, sun_g, cast_shadow(obj_g, w.size, w.shadow_res, sun_g), naip_g.source)
     mday = Day(alb_m, obj_m, sun_m, cast_shadow(obj_m, w.size, w.shadow_res, sun_m), naip_m.source)
-    return World(cfg, height, net, ground, mday, _stats())
+    return World(cfg, height, net, ground, mday, stats, lc)
 
 
 def make_scene(world: World, day: Day):
