@@ -20,7 +20,8 @@ def tiny_world(tmp_path_factory):
     def make(frames: int) -> Path:
         if frames not in made:
             cfg = preset("small")
-            cfg = replace(cfg, camera=replace(cfg.camera, width=160, height=120), splits=replace(cfg.splits, frames=frames))
+            cfg = replace(cfg, camera=replace(cfg.camera, width=160, height=120),
+                          splits=replace(cfg.splits, frames=frames, val=0, test=0))  # one (train) bag: fast
             out = tmp_path_factory.mktemp(f"tiny{frames}") / "w"
             generate(cfg, out, progress=False)
             made[frames] = out

@@ -280,7 +280,7 @@ def test_splits_overlap_below_five_percent():
 def _tiny():
     """The small preset with a 160 x 120 camera and 20 frames (fast tests)."""
     cfg = preset("small")
-    return replace(cfg, camera=replace(cfg.camera, width=160, height=120), splits=replace(cfg.splits, frames=20))
+    return replace(cfg, camera=replace(cfg.camera, width=160, height=120), splits=replace(cfg.splits, frames=20, val=0, test=0))
 
 
 @pytest.fixture(scope="module")

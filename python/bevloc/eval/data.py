@@ -54,7 +54,8 @@ def read_worlds(root: str | Path, names: tuple[str, ...] | None = None, max_traj
         base = root / wd.get("dir", ".")
         tests = list(wd.get("test", []))[: max_trajectories or None]
         if not tests:
-            raise ConfigError(f"--splits: the {key!r} world of {root} has no test trajectories")
+            raise ConfigError(f"--splits: the {key!r} world of {root} has no test trajectories (`bevloc synth OUT` "
+                              "writes one test trajectory with the small preset, three with --preset standard)")
         trajs = tuple(Trajectory(n, base / wd["trajectories"][n]["bag"], base / wd["trajectories"][n]["gt"]) for n in tests)
         for t in trajs:
             for p in (t.bag, t.gt):

@@ -9,8 +9,9 @@ from dataclasses import replace
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("out_dir", metavar="OUT_DIR", help="output folder (created)")
     p.add_argument("--preset", choices=("small", "standard"), default="small",
-                   help="small: one short trajectory in a 200 m world (seconds); standard: the "
-                        "benchmark set (1 km world, 15/2/3 trajectories + a held-out world)")
+                   help="small: one short train, validation and test trajectory (30 images each) in a 200 m "
+                        "world (seconds); standard: the benchmark set (1 km world, 15/2/3 trajectories + a "
+                        "held-out world)")
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     p.add_argument("--world-size", type=float, default=None, metavar="M", help="world edge length, m")
     p.add_argument("--trajectories", type=int, default=None, metavar="N",

@@ -197,9 +197,11 @@ class SynthConfig:
 
 
 def _small() -> SynthConfig:
+    """One short trajectory per split (train, val, test: every command accepts the world) in a
+    200 m world; the dense trail network gives each split's zone (``splits``) trails to drive."""
     return SynthConfig(
-        world=WorldConfig(size=200.0, trail_nodes_per_km2=150.0, buildings=25),
-        splits=SplitConfig(train=1, val=0, test=0, heldout_test=0, frames=30, test_frames=0),
+        world=WorldConfig(size=200.0, trail_nodes_per_km2=600.0, buildings=25),
+        splits=SplitConfig(train=1, val=1, test=1, heldout_test=0, frames=30, test_frames=0),
     )
 
 
