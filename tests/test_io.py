@@ -9,7 +9,7 @@ import math
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from _io_bags import BACKENDS, D, H, K, T0, T_BASE_CAM, W, bag_path, smooth_rgb, write_standard
@@ -206,6 +206,10 @@ def test_odometry_interpolation_gaps_and_span(tmp_path):
 
 @settings(max_examples=60, deadline=None)
 @given(y0=st.floats(-math.pi, math.pi), dy=st.floats(-3.1, 3.1), a=st.floats(0.0, 1.0))
+@example(y0=-math.pi, dy=0.0, a=0.0)  # once flaky: the exact hit returned the stored -pi unwrapped
+@example(y0=math.pi, dy=0.0, a=0.0)
+@example(y0=-math.pi, dy=0.0, a=0.5)
+@example(y0=3.0, dy=0.5, a=1.0)
 def test_se2_yaw_interpolation_property(y0, dy, a):
     """The interpolated yaw lies on the shortest arc, a fraction ``a`` of the way."""
     from bevloc.io._se3 import matrix_to_quat, se2_to_matrix
@@ -217,7 +221,17 @@ def test_se2_yaw_interpolation_property(y0, dy, a):
     assert abs(_wrap(xy[2] - (y0 + a * dy))) < 1e-9
     assert abs(_wrap(math.atan2(pose[1, 0], pose[0, 0]) - (y0 + a * dy))) < 1e-7  # slerp agrees
     np.testing.assert_allclose(xy[:2], [a, 2 * a], atol=1e-12)
-    assert -math.pi <= xy[2] <= math.pi and float(wrap_angle(xy[2])) == pytest.approx(xy[2], abs=1e-12)
+    assert -math.pi < xy[2] <= math.pi and float(wrap_angle(xy[2])) == xy[2]  # (-pi, pi], rust/src/lib.rs
+
+
+def test_yaw_of_a_rotation_due_west_is_plus_pi():
+    """atan2 gives -pi for a heading due west with a tiny negative sine; bevloc reports (-pi, pi]."""
+    from bevloc.io._se3 import se2_to_matrix, yaw_of
+    from bevloc.vo import se2_from_se3
+
+    for yaw in (-math.pi, math.pi):
+        T = se2_to_matrix(1.0, 2.0, yaw)
+        assert yaw_of(T[:3, :3]) == math.pi and se2_from_se3(T)[2] == math.pi
 
 
 def test_slerp_3d_midpoint():

@@ -244,3 +244,17 @@ def test_offset_centres_and_default_canvas():
     assert ci[0] == 5.0 and ci.shape == (10,)
     with pytest.raises(errors.ShapeError, match="target_shape"):
         offset_centres((5, 20), (7, 7))
+
+
+def test_one_angle_convention_at_the_seam():
+    """(-pi, pi] everywhere (rust/src/lib.rs): Python, the reference and the Rust yaw mean agree at +-pi."""
+    from bevloc.types import wrap_angle
+
+    seam = np.array([-np.pi, np.pi, 3 * np.pi, -3 * np.pi, np.nextafter(-np.pi, -np.inf), np.nextafter(np.pi, np.inf)])
+    for w in (wrap_angle(seam), ref.wrap(seam)):
+        assert np.all((w > -np.pi) & (w <= np.pi)), w
+    assert wrap_angle(-np.pi) == np.pi and ref.wrap(-np.pi) == np.pi
+    np.testing.assert_array_equal(ref.wrap(seam), wrap_angle(seam))
+    # a volume whose only yaw is -pi: its circular mean is reported as +pi by the kernel
+    st_ = volume_stats(np.zeros((1, 2, 2), F), np.array([0.0, 1.0]), np.array([0.0, 1.0]), np.array([-np.pi]), 1.0, 1)
+    assert st_.yaw_mean == np.pi

@@ -60,7 +60,7 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if a.shape[1] != 8:
         raise ConfigError(f"{path}: expected 8 columns (stamp x y z qx qy qz qw), got {a.shape[1]}")
     R = Rotation.from_quat(a[:, 4:8]).as_matrix()
-    return a[:, 0], np.column_stack([a[:, 1], a[:, 2], np.arctan2(R[:, 1, 0], R[:, 0, 0])])
+    return a[:, 0], np.column_stack([a[:, 1], a[:, 2], wrap_angle(np.arctan2(R[:, 1, 0], R[:, 0, 0]))])
 
 
 class FrameCache:

@@ -1,7 +1,8 @@
 """Values that cross module boundaries: registrations from matching and estimates from fusion.
 
 World frame: the aerial map's projected CRS (e.g. UTM easting/northing), ENU, metres, float64;
-yaw counter-clockwise from east, radians in (-pi, pi].
+yaw counter-clockwise from east, radians in (-pi, pi] (the convention of ``rust/src/lib.rs``:
+-pi is reported as +pi; every yaw bevloc returns goes through ``wrap_angle``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ __all__ = ["Registration", "Estimate", "wrap_angle"]
 
 
 def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
-    """Wrap an angle (rad) into (-pi, pi]."""
+    """Wrap an angle (rad) into (-pi, pi]: -pi (and anything that rounds onto it) maps to +pi,
+    like the Rust ``geometry::wrap_angle``. NaN stays NaN."""
     w = np.mod(np.asarray(a, dtype=np.float64) + np.pi, 2.0 * np.pi) - np.pi
     w = np.where(w == -np.pi, np.pi, w)
     return float(w) if np.ndim(w) == 0 else w

@@ -94,7 +94,7 @@ class VoStep:
 
 def se2_from_se3(T: np.ndarray) -> np.ndarray:
     """``[x, y, yaw]`` of a 4x4 SE(3) transform: its translation's x, y and the yaw of its rotation."""
-    return np.array([T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0])])
+    return np.array([T[0, 3], T[1, 3], float(wrap_angle(math.atan2(T[1, 0], T[0, 0])))])
 
 
 def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:

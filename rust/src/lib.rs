@@ -6,6 +6,10 @@
 //!
 //! # Conventions (defined here once; every module follows them)
 //! * Units are SI: metres, radians, seconds.
+//! * Angles (yaw, yaw differences) are wrapped into the half-open interval (−π, π]: −π is
+//!   reported as +π, the value `atan2` gives for a heading due west. One function does it,
+//!   `geometry::wrap_angle` (Python: `bevloc.types.wrap_angle`, the same arithmetic); every yaw
+//!   bevloc returns (poses, registrations, estimates, interpolated odometry) passes through it.
 //! * Map/world frame: ENU — x east, y north, z up; yaw is counter-clockwise from east.
 //! * Robot body frame (`base`): FLU — x forward, y left, z up (REP 103).
 //! * Camera optical frame (`cam`): x right, y down, z forward (REP 103 `_optical` suffix).

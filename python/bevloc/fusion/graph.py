@@ -31,7 +31,7 @@ import gtsam
 import numpy as np
 
 from ..errors import ConfigError, InvalidValueError, ShapeError
-from ..types import Estimate, Registration
+from ..types import Estimate, Registration, wrap_angle
 from .config import FusionConfig
 from .factors import (
     as_covariance,
@@ -281,7 +281,7 @@ class FusionGraph:
             raise InvalidValueError(f"key: expected 0 <= key < {len(self._stamps)}, got {key}")
         pose = self._latest_pose if k == len(self._stamps) - 1 else self._isam.calculateEstimatePose2(k)
         cov = body_to_world_covariance(self._isam.marginalCovariance(k), pose.theta())
-        return Estimate(self._stamps[k], pose.x(), pose.y(), pose.theta(), cov)
+        return Estimate(self._stamps[k], pose.x(), pose.y(), float(wrap_angle(pose.theta())), cov)
 
     def trajectory(self) -> np.ndarray:
         """(N, 4) online estimate of every keyframe: ``[stamp s, x m, y m, yaw rad]``."""
@@ -322,7 +322,7 @@ class FusionGraph:
         for k, stamp in enumerate(self._stamps):
             p = result.atPose2(k)
             cov = body_to_world_covariance(marginals.marginalCovariance(k), p.theta()) if marginals else np.full((3, 3), np.nan)
-            out.append(Estimate(stamp, p.x(), p.y(), p.theta(), cov))
+            out.append(Estimate(stamp, p.x(), p.y(), float(wrap_angle(p.theta())), cov))
         return out
 
     # ----------------------------------------------------------------------------- internals
@@ -439,5 +439,5 @@ class FusionGraph:
         out = np.empty((len(self._stamps), 4))
         for k, stamp in enumerate(self._stamps):
             p = values.atPose2(k)
-            out[k] = (stamp, p.x(), p.y(), p.theta())
+            out[k] = (stamp, p.x(), p.y(), float(wrap_angle(p.theta())))
         return out

@@ -73,8 +73,10 @@ def invert(T: np.ndarray) -> np.ndarray:
 
 
 def yaw_of(R: np.ndarray) -> float:
-    """Heading (rad, CCW about +z) of a rotation matrix: atan2(R[1, 0], R[0, 0])."""
-    return float(np.arctan2(R[1, 0], R[0, 0]))
+    """Heading (rad, CCW about +z, in (-pi, pi]) of a rotation matrix: atan2(R[1, 0], R[0, 0])."""
+    from ..types import wrap_angle
+
+    return float(wrap_angle(np.arctan2(R[1, 0], R[0, 0])))  # atan2(-0.0, -1) is -pi
 
 
 def se2_to_matrix(x: float, y: float, yaw: float) -> np.ndarray:

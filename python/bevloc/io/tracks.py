@@ -55,6 +55,11 @@ class OdometryTrack:
     def __len__(self) -> int:
         return int(self.stamps.size)
 
+    def _at(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        xy = self.xyyaw[i].copy()
+        xy[2] = wrap_angle(xy[2])  # a track built by hand may hold -pi; bevloc reports (-pi, pi]
+        return xy, self.poses[i].copy(), self.covariance[i].copy()
+
     def interpolate(self, t: float, max_gap: float, tolerance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """``(xyyaw (3,), T (4, 4), cov (3, 3))`` at ``t``, or None outside the span / across a gap.
 
@@ -66,11 +71,11 @@ class OdometryTrack:
             return None
         i = int(np.searchsorted(s, t))
         if i < s.size and s[i] == t:
-            return self.xyyaw[i].copy(), self.poses[i].copy(), self.covariance[i].copy()
+            return self._at(i)
         if i == 0 or i == s.size:
             j = 0 if i == 0 else s.size - 1
             if abs(s[j] - t) <= tolerance:
-                return self.xyyaw[j].copy(), self.poses[j].copy(), self.covariance[j].copy()
+                return self._at(j)
             return None
         t0, t1 = s[i - 1], s[i]
         if t1 - t0 > max_gap:

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .._atomic import write_bytes_atomic
+from ..types import wrap_angle
 from ..errors import InvalidValueError
 
 __all__ = ["TrajectoryWriter", "write_tum", "write_json_atomic", "read_tum", "finalize_registrations", "UNCONFIRMED"]
@@ -54,7 +55,7 @@ def read_tum(path: str | Path) -> np.ndarray:
     """TUM file -> (N, 4) [stamp, x, y, yaw] (yaw from the quaternion about z)."""
     a = np.loadtxt(path, comments="#", ndmin=2)
     qx, qy, qz, qw = a[:, 4], a[:, 5], a[:, 6], a[:, 7]
-    yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
+    yaw = wrap_angle(np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2)))
     return np.column_stack([a[:, 0], a[:, 1], a[:, 2], yaw])
 
 

@@ -20,11 +20,13 @@ __all__ = ["localize_bag", "load_model_for", "odom_in_world"]
 
 def odom_in_world(odom: np.ndarray, first_est: np.ndarray, first_odom: np.ndarray) -> np.ndarray:
     """Odometry (N, 3) re-expressed in the world frame, anchored at the first estimate."""
+    from ..types import wrap_angle
+
     dyaw = first_est[2] - first_odom[2]
     c, s = math.cos(dyaw), math.sin(dyaw)
     d = odom[:, :2] - first_odom[:2]
     xy = first_est[:2] + np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]])
-    return np.column_stack([xy, odom[:, 2] + dyaw])
+    return np.column_stack([xy, wrap_angle(odom[:, 2] + dyaw)])
 
 
 def _check_explicit_topics(bag: str, given: dict[str, str | None], reader) -> None:

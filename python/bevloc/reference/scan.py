@@ -99,7 +99,9 @@ def chip_scores(ground: np.ndarray, chips: np.ndarray) -> np.ndarray:
 
 
 def wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+    """Into (-pi, pi], the package's convention (``bevloc.types.wrap_angle``)."""
+    w = (np.asarray(a, dtype=np.float64) + np.pi) % (2 * np.pi) - np.pi
+    return np.where(w <= -np.pi, np.pi, w)
 
 
 def volume_stats(scores, xs, ys, yaws, temperature, top_k, nms_radius=1) -> dict:

@@ -55,7 +55,8 @@ impl Rigid3 {
     }
 }
 
-/// Wrap an angle (rad) into (−π, π].
+/// Wrap an angle (rad) into (−π, π] (the crate's convention, `lib.rs`): −π maps to +π, and so
+/// does anything that rounds onto it (e.g. `−π − 1e-16`). NaN stays NaN.
 #[inline]
 pub fn wrap_angle(a: f64) -> f64 {
     let w = (a + PI).rem_euclid(2.0 * PI) - PI;
@@ -128,6 +129,16 @@ mod tests {
         assert_relative_eq!(wrap_angle(3.0 * PI / 2.0), -PI / 2.0, epsilon = 1e-12);
         assert_relative_eq!(wrap_angle(-7.0), -7.0 + 2.0 * PI, epsilon = 1e-12);
         assert_eq!(wrap_angle(0.0), 0.0);
+        // exactly at the seam, and values that round onto it from either side
+        assert_eq!(wrap_angle(-PI), PI);
+        for k in -50..=50 {
+            let a = PI + 2.0 * PI * k as f64;
+            for x in [a, f64::from_bits(a.to_bits() + 1), f64::from_bits(a.to_bits() - 1), -a] {
+                let w = wrap_angle(x);
+                assert!(w > -PI && w <= PI, "wrap_angle({x:e}) = {w:e}");
+            }
+        }
+        assert!(wrap_angle(f64::NAN).is_nan());
     }
 
     #[test]

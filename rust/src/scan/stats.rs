@@ -11,6 +11,8 @@
 use rayon::prelude::*;
 
 use crate::error::{BevlocError, Result};
+// the crate's one angle wrap, into (−π, π] (the conventions in `lib.rs`)
+use crate::geometry::wrap_angle as wrap;
 
 /// One local maximum of the volume.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,16 +45,6 @@ pub struct VolumeStats {
     pub xy_marginal: Vec<f64>,
     /// Best first; at most `top_k`.
     pub peaks: Vec<Peak>,
-}
-
-fn wrap(a: f64) -> f64 {
-    use std::f64::consts::PI;
-    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if w == -PI {
-        PI
-    } else {
-        w
-    }
 }
 
 /// Statistics of `scores (R, X, Y)`. Peaks: the per-position maximum over yaw, then greedy
