@@ -1,17 +1,39 @@
 #!/usr/bin/env bash
-# Set up the environment (idempotent) and run the main job: generate a small synthetic world (400 m)
-# with one 30 s bag (once, about a minute), then localize that bag in its aerial map with GPS only at the start, with the shipped model.
-# Outputs go to out/quickstart/ (trajectory.tum/.csv/.png, summary.json, volumes/).
+# Set up the environment (idempotent) and run the main job: generate a small synthetic world
+# (400 m, procedural land cover: nothing outside the repository is read) with a 60 s, ~150 m
+# test drive (once, a few minutes), localize that drive in its aerial map with GPS only at the
+# start, and print the estimate's and odometry-only APE.
+# Outputs go to out/quickstart/ (world/, localize/: trajectory.tum/.csv/.png, summary.json, volumes/).
+# BEVLOC_LANDCOVER=DIR generates the world with real NAIP land cover instead (e.g. ../shared/data;
+# see `bevloc synth --help`); BEVLOC_QUICKSTART_MODE=classical|learned picks the localization mode.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/env.sh"
 VENV="${BEVLOC_VENV:-$ROOT/.venv}"
 OUT="$ROOT/out/quickstart"
 WORLD="$OUT/world"
-if [ ! -f "$WORLD/splits.json" ]; then
-  "$VENV/bin/bevloc" synth "$WORLD" --preset small --seed 0 --frames 300 --world-size 400
+LANDCOVER="${BEVLOC_LANDCOVER:-procedural}"
+MODE="${BEVLOC_QUICKSTART_MODE:-learned}"
+BAG="$WORLD/test_00.bag"
+if [ ! -f "$WORLD/splits.json" ] || [ ! -e "$BAG" ]; then
+  rm -rf "$WORLD"  # an older quick start's world (one 30 s train bag) is replaced
+  "$VENV/bin/bevloc" synth "$WORLD" --preset small --seed 0 --world-size 400 --frames 30 --test-frames 600 \
+    --landcover "$LANDCOVER"
 fi
-BAG="$(ls "$WORLD"/*.bag | head -n 1)"
+case "$MODE" in
+  learned) MODE_ARGS=() ;;
+  classical) MODE_ARGS=(--classical) ;;
+  *) echo "error: BEVLOC_QUICKSTART_MODE must be learned or classical, got '$MODE'" >&2; exit 2 ;;
+esac
 "$VENV/bin/bevloc" localize "$BAG" --map "$WORLD/map.tif" --out "$OUT/localize" \
-  --gt "${BAG%.bag}.gt.tum" --gps first
+  --gt "$WORLD/test_00.gt.tum" --gps first ${MODE_ARGS[@]+"${MODE_ARGS[@]}"}
+"$VENV/bin/python" - "$WORLD/splits.json" "$OUT/localize/summary.json" <<'PY'
+import json, sys
+splits, summary = (json.load(open(p)) for p in sys.argv[1:3])
+drive = splits["world"]["trajectories"]["test_00"]
+m = summary["metrics_vs_ground_truth"]
+print(f"[quickstart] {summary['frames']} frames, {drive['length_m']:.0f} m in {drive['duration_s']:.0f} s "
+      f"({splits['landcover']['kind']} land cover), GPS at the start only: APE RMSE {summary['mode']} "
+      f"{m['bevloc']['ape_rmse']:.2f} m, odometry only {m['odometry']['ape_rmse']:.2f} m")
+PY
 echo "[quickstart] open $OUT/localize/trajectory.png"

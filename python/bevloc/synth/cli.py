@@ -28,18 +28,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def run(args: argparse.Namespace) -> int:
-    import json
-
-    from .._paths import output_dir
+def config_from_args(args: argparse.Namespace):
+    """The ``SynthConfig`` the parsed ``bevloc synth`` arguments ask for."""
     from .config import preset
-    from .pipeline import generate
 
-    from .landcover import resolve_landcover
-
-    output_dir(args.out_dir, "OUT_DIR")
     cfg = preset(args.preset, seed=args.seed, ros2=args.ros2)
-    print(f"bevloc synth: {resolve_landcover(args.landcover).describe()}", flush=True)  # a bad --landcover fails here
     cfg = replace(cfg, world=replace(cfg.world, landcover=args.landcover))
     if args.world_size is not None:
         cfg = replace(cfg, world=replace(cfg.world, size=args.world_size))
@@ -48,6 +41,19 @@ def run(args: argparse.Namespace) -> int:
         cfg = replace(cfg, splits=replace(sp, train=sp.train if args.trajectories is None else args.trajectories,
                                           frames=sp.frames if args.frames is None else args.frames,
                                           test_frames=sp.test_frames if args.test_frames is None else args.test_frames))
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from .._paths import output_dir
+    from .landcover import resolve_landcover
+    from .pipeline import generate
+
+    output_dir(args.out_dir, "OUT_DIR")
+    cfg = config_from_args(args)
+    print(f"bevloc synth: {resolve_landcover(args.landcover).describe()}", flush=True)  # a bad --landcover fails here
     path = generate(cfg, args.out_dir, progress=not args.no_progress)
     doc = json.loads(path.read_text())
     worlds = [doc["world"]] + ([doc["heldout"]] if "heldout" in doc else [])
