@@ -6,6 +6,10 @@
 //!
 //! # Conventions (defined here once; every module follows them)
 //! * Units are SI: metres, radians, seconds.
+//! * Angles (yaw, yaw differences) are wrapped into the half-open interval (−π, π]: −π is
+//!   reported as +π, the value `atan2` gives for a heading due west. One function does it,
+//!   `geometry::wrap_angle` (Python: `bevloc.types.wrap_angle`, the same arithmetic); every yaw
+//!   bevloc returns (poses, registrations, estimates, interpolated odometry) passes through it.
 //! * Map/world frame: ENU — x east, y north, z up; yaw is counter-clockwise from east. On the Python
 //!   side this is the map's working CRS, metric and true to scale (`python/bevloc/maps/crs.py`).
 //! * Robot body frame (`base`): FLU — x forward, y left, z up (REP 103).

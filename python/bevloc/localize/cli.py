@@ -42,11 +42,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .._paths import output_dir
     from ..fusion.args import config_from_args
     from ..io import TopicConfig
     from .localizer import LocalizerConfig, load_localizer_config
     from .run import localize_bag, load_model_for
 
+    output_dir(args.out)  # before the model loads: a bad --out is a one-line error
     topics = TopicConfig().with_overrides(image=args.rgb_topic, depth=args.depth_topic, camera_info=args.camera_info_topic,
                                           odometry=args.odom_topic, gps=args.gps_topic)
     if args.odom_topic == "none":
@@ -61,6 +63,10 @@ def run(args: argparse.Namespace) -> int:
                            output_crs=args.output_crs, gt_crs=args.gt_crs)
     print(f"localized {summary['frames']} frames in {summary['seconds']:.1f} s ({summary['frames_per_second']} frames/s, "
           f"{summary['mode']} mode{'' if model is None else ', ' + model.name + ' backend'}); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json")
+    dup = summary.get("reader", {}).get("duplicates_dropped", 0)
+    if dup:
+        print(f"dropped {dup} exact duplicate image/depth messages (same topic, stamp and data: merged bags?); "
+              "counted in summary.json reader.duplicates_dropped")
     if "metrics_vs_ground_truth" in summary:
         mt = summary["metrics_vs_ground_truth"]
         print(f"APE RMSE: BEVLoc {mt['bevloc']['ape_rmse']:.2f} m, odometry only {mt['odometry']['ape_rmse']:.2f} m")

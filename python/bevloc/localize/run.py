@@ -20,11 +20,13 @@ __all__ = ["localize_bag", "load_model_for", "odom_in_world"]
 
 def odom_in_world(odom: np.ndarray, first_est: np.ndarray, first_odom: np.ndarray) -> np.ndarray:
     """Odometry (N, 3) re-expressed in the world frame, anchored at the first estimate."""
+    from ..types import wrap_angle
+
     dyaw = first_est[2] - first_odom[2]
     c, s = math.cos(dyaw), math.sin(dyaw)
     d = odom[:, :2] - first_odom[:2]
     xy = first_est[:2] + np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]])
-    return np.column_stack([xy, odom[:, 2] + dyaw])
+    return np.column_stack([xy, wrap_angle(odom[:, 2] + dyaw)])
 
 
 def _check_explicit_topics(bag: str, given: dict[str, str | None], reader) -> None:
@@ -120,8 +122,8 @@ def localize_bag(
     (default: the map file's CRS).
     Metrics are in working-frame metres.
     """
-    from tqdm import tqdm
-
+    from .._paths import output_dir
+    from .._progress import progress as progress_bar
     from ..errors import ConfigError
     from ..eval.metrics import trajectory_errors
     from ..io import BagReader, TopicConfig
@@ -130,8 +132,7 @@ def localize_bag(
     from .outputs import TrajectoryWriter, convert_rows, finalize_registrations, read_tum, write_json_atomic, write_tum
     from .plots import plot_trajectory
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(out, "out")
     m = load_map(map_path)
     cfg = _initial_pose_in_working_crs(config or LocalizerConfig(), m)
     to_out = m.to_crs(output_crs)
@@ -146,7 +147,7 @@ def localize_bag(
     n_ok = 0  # registrations that became factors when tried (the progress bar's count)
     t0 = time.time()
     n = 0
-    bar = tqdm(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
+    bar = progress_bar(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
     try:
         for frame in reader.frames():
             if max_frames is not None and n >= max_frames:

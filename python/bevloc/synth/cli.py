@@ -9,8 +9,9 @@ from dataclasses import replace
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("out_dir", metavar="OUT_DIR", help="output folder (created)")
     p.add_argument("--preset", choices=("small", "standard"), default="small",
-                   help="small: one short trajectory in a 200 m world (seconds); standard: the "
-                        "benchmark set (1 km world, 15/2/3 trajectories + a held-out world)")
+                   help="small: one short train, validation and test trajectory (30 images each) in a 200 m "
+                        "world (seconds); standard: the benchmark set (1 km world, 15/2/3 trajectories + a "
+                        "held-out world)")
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     p.add_argument("--world-size", type=float, default=None, metavar="M", help="world edge length, m")
     p.add_argument("--trajectories", type=int, default=None, metavar="N",
@@ -18,17 +19,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=None, metavar="N", help="images per train/val trajectory")
     p.add_argument("--test-frames", type=int, default=None, metavar="N",
                    help="images per test trajectory (0 = as --frames; standard preset: 600)")
+    p.add_argument("--landcover", metavar="DIR", default=None,
+                   help="real land cover for the ground and map albedo: a folder of NAIP GeoTIFF tiles "
+                        "(m_<quad>_<YYYYMMDD>.tif, R G B NIR; crown statistics from ../elevation/hag.tif when "
+                        "present), a folder holding naip/, or 'procedural'. Default: $BEVLOC_LANDCOVER, else "
+                        "the project's ../shared/data next to a source checkout, else procedural")
     p.add_argument("--ros2", action="store_true", help="write ROS2 mcap bags instead of ROS1 .bag")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def run(args: argparse.Namespace) -> int:
-    import json
-
+def config_from_args(args: argparse.Namespace):
+    """The ``SynthConfig`` the parsed ``bevloc synth`` arguments ask for."""
     from .config import preset
-    from .pipeline import generate
 
     cfg = preset(args.preset, seed=args.seed, ros2=args.ros2)
+    cfg = replace(cfg, world=replace(cfg.world, landcover=args.landcover))
     if args.world_size is not None:
         cfg = replace(cfg, world=replace(cfg.world, size=args.world_size))
     if args.trajectories is not None or args.frames is not None or args.test_frames is not None:
@@ -36,6 +41,19 @@ def run(args: argparse.Namespace) -> int:
         cfg = replace(cfg, splits=replace(sp, train=sp.train if args.trajectories is None else args.trajectories,
                                           frames=sp.frames if args.frames is None else args.frames,
                                           test_frames=sp.test_frames if args.test_frames is None else args.test_frames))
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from .._paths import output_dir
+    from .landcover import resolve_landcover
+    from .pipeline import generate
+
+    output_dir(args.out_dir, "OUT_DIR")
+    cfg = config_from_args(args)
+    print(f"bevloc synth: {resolve_landcover(args.landcover).describe()}", flush=True)  # a bad --landcover fails here
     path = generate(cfg, args.out_dir, progress=not args.no_progress)
     doc = json.loads(path.read_text())
     worlds = [doc["world"]] + ([doc["heldout"]] if "heldout" in doc else [])

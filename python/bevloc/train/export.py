@@ -34,6 +34,7 @@ def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
+    from .._paths import output_file
     from ..errors import ConfigError
     from ..models import BEVLocModel
     from ..models.config import from_dict
@@ -48,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.out is None:
         raise ConfigError("export RUN_DIR: --out MODEL is required")
+    output_file(args.out)
     from .loop import run_checkpoint
 
     run_dir = Path(args.run_dir)
