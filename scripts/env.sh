@@ -23,7 +23,7 @@ if [ ! -f "$STAMP" ]; then
     echo "[env] warning: only $((FREE_KB / 1024)) MiB free under $VENV; the install needs about 7 GB" >&2
   fi
   "$VENV/bin/python" -m pip install -q --upgrade pip "maturin>=1.9,<2"
-  "$VENV/bin/python" -m pip install -q -e "$ROOT[test]"
+  "$VENV/bin/python" -m pip install -q -e "$ROOT[test,viz]"
   rm -f "$VENV"/.bevloc-deps-*
   touch "$STAMP"
 fi

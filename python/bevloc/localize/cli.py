@@ -28,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gt", help="ground-truth trajectory (TUM, map CRS) for the metrics summary")
     p.add_argument("--max-frames", type=int, help="stop after this many frames")
     p.add_argument("--volumes", type=int, default=4, help="correlation-volume pictures to write (default 4)")
+    p.add_argument("--rerun", metavar="RUN.rrd", default=None,
+                   help="also write a rerun recording of the run (camera, BEV, aerial crop, correlation volume, trajectories "
+                        "over the map, scores) with its layout; open it with `bevloc view RUN.rrd` (needs bevloc[viz])")
     from ..fusion.args import add_arguments as fusion_args
 
     fusion_args(p)
@@ -49,9 +52,10 @@ def run(args: argparse.Namespace) -> int:
     explicit = {"image": args.rgb_topic, "depth": args.depth_topic, "camera_info": args.camera_info_topic,
                 "odometry": None if args.odom_topic == "none" else args.odom_topic, "gps": args.gps_topic}
     summary = localize_bag(args.bag, args.map, args.out, cfg, model=model, topics=topics, gt=args.gt,
-                           max_frames=args.max_frames, volumes=args.volumes, explicit_topics=explicit)
+                           max_frames=args.max_frames, volumes=args.volumes, explicit_topics=explicit, rerun=args.rerun)
     print(f"localized {summary['frames']} frames in {summary['seconds']:.1f} s ({summary['frames_per_second']} frames/s, "
-          f"{summary['mode']} mode); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json")
+          f"{summary['mode']} mode); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json"
+          + (f"; recording {args.rerun}" if args.rerun else ""))
     if "metrics_vs_ground_truth" in summary:
         mt = summary["metrics_vs_ground_truth"]
         print(f"APE RMSE: BEVLoc {mt['bevloc']['ape_rmse']:.2f} m, odometry only {mt['odometry']['ape_rmse']:.2f} m")

@@ -60,12 +60,14 @@ def localize_bag(
     volumes: int = 4,
     explicit_topics: dict[str, str | None] | None = None,
     progress: bool = True,
+    rerun: str | Path | None = None,
 ) -> dict:
     """Localize ``bag`` in the map at ``map_path``; writes ``out``/trajectory.tum, trajectory_online.tum,
     trajectory.csv, trajectory.png, volumes/ and summary.json, and returns the summary.
 
     ``model``: a ``BEVLocModel`` (learned mode) or None (classical mode). ``gt``: a TUM file in the
     map CRS for the metrics. ``explicit_topics``: role -> topic the user named (must exist).
+    ``rerun``: also write a rerun recording of the run there (``recording``; None: nothing, no import).
     """
     from tqdm import tqdm
 
@@ -76,6 +78,7 @@ def localize_bag(
     from .localizer import Localizer, LocalizerConfig
     from .outputs import TrajectoryWriter, finalize_registrations, read_tum, write_json_atomic, write_tum
     from .plots import plot_trajectory
+    from .recording import open_recorder
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -85,6 +88,7 @@ def localize_bag(
     if explicit_topics:
         _check_explicit_topics(str(bag), explicit_topics, reader)
     loc = Localizer(cfg, m, model)
+    recorder = open_recorder(rerun, m, loc.mode, gt=gt, bag=bag)
     writer = TrajectoryWriter(out)
     (out / "volumes").mkdir(exist_ok=True)
     odoms, est_rows, gps_xy, first = [], [], [], None
@@ -98,6 +102,7 @@ def localize_bag(
                 break
             n += 1
             r = loc.step(frame)
+            recorder.frame(frame, r, loc)
             bar.update(1)
             if frame.gps is not None and frame.gps.status >= 0:
                 try:
@@ -121,6 +126,7 @@ def localize_bag(
     finally:
         bar.close()
         writer.close()
+        recorder.close()
     elapsed = time.time() - t0
     if not est_rows:
         raise ConfigError(
