@@ -6,14 +6,18 @@ into the local BEV, registration) — and times each stage. The reference is the
 real-time factor > 1 means faster than the 10 Hz the frames were recorded at. Prints a table,
 then as the last line one JSON object (``fps_classical``, ``fps_learned`` with the shipped model,
 stage medians in ms, real-time factors, and the resident memory: the peak of the run and its growth
-per 1000 frames, extrapolated to a 10-minute bag).
+per 1000 frames, extrapolated to a 10-minute bag). With the rerun SDK installed (``bevloc[viz]``)
+each mode is also run a second time writing a ``--rerun`` recording (``bevloc.localize.recording``,
+closed inside the timed pass): ``fps_*_rerun``, the overhead in per cent of the frame rate and the
+recording's size per frame (``--no-rerun`` skips it).
 
-    python benchmarks/bench_localize.py [--frames N] [--work DIR] [--threads N] [--checkpoint CKPT]
+    python benchmarks/bench_localize.py [--frames N] [--work DIR] [--threads N] [--checkpoint CKPT] [--no-rerun]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import tempfile
@@ -42,12 +46,17 @@ def _world(work: Path, frames: int) -> Path:
     return out
 
 
-def _run(bag: Path, m, model) -> dict:
-    """One pass over the bag with a fresh Localizer; frames/s, stage medians and memory."""
+def _run(bag: Path, m, model, rerun: Path | None = None) -> dict:
+    """One pass over the bag with a fresh Localizer; frames/s, stage medians and memory. ``rerun``:
+    also record the run there, as ``bevloc localize --rerun`` does (the recorder is closed, i.e. the
+    file finished, inside the timed pass)."""
     import resource
 
+    from bevloc.localize.recording import open_recorder
+
     loc = Localizer(LocalizerConfig(), m, model)
-    decode, step, rss = [], [], []
+    recorder = open_recorder(rerun, m, loc.mode)
+    decode, step, record, rss = [], [], [], []
     t_all = time.perf_counter()
     it = iter(BagReader(bag).frames())
     n = 0
@@ -57,19 +66,26 @@ def _run(bag: Path, m, model) -> dict:
         if frame is None:
             break
         t1 = time.perf_counter()
-        loc.step(frame)
+        r = loc.step(frame)
         t2 = time.perf_counter()
+        recorder.frame(frame, r, loc)
+        record.append(1e3 * (time.perf_counter() - t2))
         decode.append(1e3 * (t1 - t0))
         step.append(1e3 * (t2 - t1))
         n += 1
         if n % 25 == 0:
             rss.append((n, _rss_mb()))
+    t_close = time.perf_counter()
+    recorder.close()
+    close_ms = 1e3 * (time.perf_counter() - t_close)
     wall = time.perf_counter() - t_all
     slope = float(np.polyfit([a for a, _ in rss], [b for _, b in rss], 1)[0]) if len(rss) >= 3 else 0.0
     return {"fps": n / wall, "frames": n, "decode_ms": float(np.median(decode)), "step_ms": float(np.median(step)),
             "stages": loc.timings(), "registrations": len(loc.graph.registrations),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "rss_mb_per_1000_frames": 1000.0 * slope}
+            "rss_mb_per_1000_frames": 1000.0 * slope, "rrd_mb": rerun.stat().st_size / 1e6 if rerun is not None else None,
+            "record_ms_mean": float(np.mean(record)) if record else 0.0, "record_ms_median": float(np.median(record)) if record else 0.0,
+            "close_ms": close_ms, "record_share": (sum(record) / 1e3 + close_ms / 1e3) / wall if record else 0.0}
 
 
 def _rss_mb() -> float:
@@ -86,6 +102,7 @@ def main() -> None:
     ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "bevloc-bench"))
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--checkpoint", default=None, help="model for the learned mode (default: the shipped one)")
+    ap.add_argument("--no-rerun", action="store_true", help="skip the passes that write a rerun recording")
     args = ap.parse_args()
     import torch
 
@@ -98,6 +115,10 @@ def main() -> None:
     m = load_map(world / "map.tif")
     model = BEVLocModel.from_checkpoint(str(args.checkpoint or default_checkpoint()))
     res = {"classical": _run(bag, m, None), "learned": _run(bag, m, model)}
+    rec: dict = {}
+    if not args.no_rerun and importlib.util.find_spec("rerun") is not None:
+        with tempfile.TemporaryDirectory() as tmp:
+            rec = {"classical": _run(bag, m, None, Path(tmp) / "c.rrd"), "learned": _run(bag, m, model, Path(tmp) / "l.rrd")}
     print(f"{args.frames} frames of {bag.name} (512 x 384), {args.threads} threads, load average {os.getloadavg()[0]:.1f}")
     for mode, r in res.items():
         print(f"-- {mode}: {r['fps']:.1f} frames/s (real-time factor {r['fps'] / 10.0:.2f} at 10 Hz), "
@@ -107,6 +128,12 @@ def main() -> None:
         for k, v in r["stages"].items():
             print(f"{k:<16}{v:>10.2f}")
         print(f"{'step (all)':<16}{r['step_ms']:>10.2f}")
+        if mode in rec:
+            q = rec[mode]
+            print(f"-- {mode} + --rerun: {q['fps']:.1f} frames/s ({100.0 * (1.0 - q['fps'] / r['fps']):.1f} % fewer than without), "
+                  f"recording {q['record_ms_mean']:.2f} ms per frame (mean; median {q['record_ms_median']:.2f}; "
+                  f"{100.0 * q['record_share']:.1f} % of the pass with the closing), "
+                  f"closing {q['close_ms']:.0f} ms, file {q['rrd_mb']:.1f} MB ({1e3 * q['rrd_mb'] / q['frames']:.0f} kB/frame)")
     c, lr = res["classical"], res["learned"]
     # a 10-minute bag at 10 Hz: the peak of this run plus the measured growth per frame
     mem10 = lr["peak_rss_mb"] + max(0.0, lr["rss_mb_per_1000_frames"]) * (6000 - lr["frames"]) / 1000.0
@@ -116,6 +143,12 @@ def main() -> None:
            **{f"classical_{k}_ms": v for k, v in c["stages"].items()}, **{f"learned_{k}_ms": v for k, v in lr["stages"].items()},
            "peak_rss_mb": round(lr["peak_rss_mb"], 1), "rss_mb_per_1000_frames": round(lr["rss_mb_per_1000_frames"], 2),
            "est_rss_mb_10min_bag": round(mem10, 1)}
+    for mode, q in rec.items():
+        out[f"fps_{mode}_rerun"] = round(q["fps"], 2)
+        out[f"rerun_overhead_{mode}_pct"] = round(100.0 * (1.0 - q["fps"] / res[mode]["fps"]), 1)
+        out[f"rerun_record_ms_mean_{mode}"] = round(q["record_ms_mean"], 3)
+        out[f"rerun_record_share_{mode}_pct"] = round(100.0 * q["record_share"], 1)
+        out[f"rerun_kb_per_frame_{mode}"] = round(1e3 * q["rrd_mb"] / q["frames"], 1)
     print(json.dumps(out))
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -56,7 +57,10 @@ def viewer_command(recording: str | Path, web: bool = False, port: int = 9090, g
 def run(args: argparse.Namespace) -> int:
     cmd = viewer_command(args.recording, web=args.web, port=args.port, grpc_port=args.grpc_port)
     if args.web:
-        print(f"serving {args.recording} at http://127.0.0.1:{args.port} (Ctrl-C to stop)", file=sys.stderr)
+        print(f"serving {args.recording}: open http://127.0.0.1:{args.port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{args.grpc_port}%2Fproxy "
+              "(Ctrl-C to stop)", file=sys.stderr)
+    # SIGTERM ends this process by SystemExit, and subprocess.call then kills the viewer it started
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     rc = subprocess.call(cmd)
     if rc != 0 and not args.web:
         from .errors import ConfigError

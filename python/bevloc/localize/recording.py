@@ -26,15 +26,16 @@ in seconds) and ``frame`` (the 0-based index of the frame in the run). Entities:
   decimetres of UTM coordinates): the aerial map (static, textured quad), the online estimate
   (``map/estimate``: a segment per frame, the pose arrow and its 2-sigma ellipse), the odometry
   anchored at the first estimate (``map/odometry``), the GPS fixes (``map/gps``), the ground truth
-  (``map/ground_truth``, static, with ``--gt``) and the registrations (``map/registrations``);
+  (``map/ground_truth``, static, with ``--gt``) and the registrations (``map/registrations``; green
+  accepted, magenta refused);
 * ``plots/...``: registration score, sigma (largest std-dev) and accepted (1/0) per registration;
   the estimate's largest position std-dev per frame and, with ``--gt``, its error; ``log`` the
   registration outcome (``ok`` or the reason it was refused) as text.
 
 The file is written to a temporary name next to ``path`` and renamed when the run ends, however it
 ends (an interrupted run leaves the frames it processed; rerun flushes its buffers every 200 ms, so
-a killed process leaves a readable ``.partial`` file without the footer). A default blueprint (the
-layout) is sent with the recording.
+a killed process leaves a readable ``.partial`` file without the footer). The default blueprint (the
+layout) is sent with the recording at the first estimate, so that the map view starts over it.
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ CROP_HALF_M = 40.0
 DEPTH_STRIDE = 2
 #: JPEG quality of the camera image and the aerial crop
 JPEG_QUALITY = 85
+#: height of the map view's eye over the estimate it follows, m
+EYE_HEIGHT_M = 120.0
 #: a stamp above this is a Unix time (the ``stamp`` timeline is then a timestamp)
 UNIX_STAMP_MIN = 1e8
 #: the entity paths that get one row per registration with a new volume, and per frame
@@ -97,9 +100,10 @@ def _import_rerun():
     return rr
 
 
-def blueprint(mode: str, with_gt: bool):
-    """The default layout: camera and depth, the map from above, what the registration matched,
-    and the plots with the outcome log."""
+def blueprint(mode: str, with_gt: bool, start: np.ndarray | None = None):
+    """The default layout: camera and depth, the map from above (following the estimate from
+    ``EYE_HEIGHT_M`` over ``start``, map coordinates of the first estimate), what the
+    registration matched, and the plots with the outcome log."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -107,6 +111,11 @@ def blueprint(mode: str, with_gt: bool):
     trails = {p: [trail] for p in ("/map/estimate", "/map/odometry", "/map/gps", "/map/registrations")}
     bev_name = "colour BEV (forward up)" if mode == "classical" else "BEV features, PCA (forward up)"
     vol_name = "max NCC over yaw (north up)" if mode == "classical" else "fine scores at the window yaw (forward up)"
+    eye = None
+    if start is not None:
+        x, y = float(start[0]), float(start[1])
+        eye = rrb.archetypes.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[x, y - 1.0, EYE_HEIGHT_M], look_target=[x, y, 0.0],
+                                           eye_up=[0.0, 0.0, 1.0], tracking_entity="/map/estimate/pose")
     plots = [rrb.TimeSeriesView(origin="/plots", contents=["/plots/score"], name="registration score"),
              rrb.TimeSeriesView(origin="/plots", contents=["/plots/sigma_m", "/plots/estimate_sigma_m"], name="sigma (m)"),
              rrb.TimeSeriesView(origin="/plots", contents=["/plots/accepted"], name="accepted")]
@@ -117,13 +126,14 @@ def blueprint(mode: str, with_gt: bool):
             rrb.Vertical(rrb.Spatial2DView(origin="/camera/rgb", name="camera"),
                          rrb.Spatial2DView(origin="/camera/depth", name="depth")),
             rrb.Spatial3DView(origin="/map", name="map (x east, y north, m from map/origin)", overrides=trails,
-                              line_grid=rrb.archetypes.LineGrid3D(visible=False)),
+                              line_grid=rrb.archetypes.LineGrid3D(visible=False), eye_controls=eye),
             rrb.Vertical(rrb.Spatial2DView(origin="/bev", name=bev_name),
-                         rrb.Spatial2DView(origin="/aerial", name="aerial crop, registration and 1-3 sigma (north up)"),
+                         rrb.Spatial2DView(origin="/aerial", name="aerial, registration, 1-3 sigma (north up)"),
                          rrb.Spatial2DView(origin="/volume", name=vol_name)),
             rrb.Vertical(*plots, rrb.TextLogView(origin="/log", name="registrations")),
             column_shares=[1.0, 2.0, 1.0, 1.2],
         ),
+        rrb.TimePanel(timeline="stamp"),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
     )
@@ -168,14 +178,15 @@ class Recorder:
             from .outputs import read_tum
 
             self.gt = read_tum(gt)
-        self.rec.save(self.tmp, default_blueprint=blueprint(mode, self.gt is not None))
+        self.rec.save(self.tmp)  # the layout follows at the first estimate (the map view looks at it), else at close
+        self._blueprint_sent = False
         h, w = aerial_map.height, aerial_map.width
         res = aerial_map.resolution
         self.origin = np.array([aerial_map.top_left[0], aerial_map.top_left[1] - h * res])  # lower-left corner
         self._timeline: str | None = None
         self._prev: dict[str, np.ndarray] = {}
         self._first: tuple[np.ndarray, np.ndarray] | None = None
-        self._volume_id: int | None = None
+        self._volume: np.ndarray | None = None  # the matcher's latest volume already recorded
         self._pca: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._n_reg = 0
         self.closed = False
@@ -256,6 +267,7 @@ class Recorder:
         odom = np.asarray(result.odom, dtype=np.float64)
         if self._first is None:
             self._first = (np.array([e.x, e.y, e.yaw]), odom)
+            self._send_blueprint(self._xyz(xy)[0])
         o = odom_in_world(odom[None], *self._first)[0]
         self._segment("map/odometry", o[:2], [255, 165, 0], 0.3, 0.2)
         self._segment("map/estimate", xy, [230, 30, 30], 0.35, 0.3)
@@ -287,13 +299,13 @@ class Recorder:
             rec.log("plots/score", rr.Scalars(float(reg.score)))
         if sigma is not None and math.isfinite(sigma):
             rec.log("plots/sigma_m", rr.Scalars(float(sigma)))
-        colour = [40, 220, 90] if accepted else [255, 60, 60]
+        colour = [40, 220, 90] if accepted else [230, 60, 230]  # green / magenta
         rxy = np.array([reg.x, reg.y])
         rec.log("map/registrations", rr.Points3D(self._xyz(rxy, 0.5), colors=[colour], radii=[0.8]))
         vol = loc.last_volume
-        if vol is None or id(vol) == self._volume_id:
+        if vol is None or vol is self._volume:
             return  # refused before any scan (coverage, off the map): nothing new was matched
-        self._volume_id = id(vol)
+        self._volume = vol
         self._log_bev(loc)
         self._log_volume(loc)
         self._log_aerial(reg, e, colour)
@@ -381,15 +393,22 @@ class Recorder:
         rec.log("aerial/registration", rr.Points2D(px(rxy), colors=[colour], radii=[2.5]))
         peak = reg.extras.get("peak_xyyaw") or reg.extras.get("peak_xy")
         if peak is not None:
-            rec.log("aerial/peak", rr.Points2D(px(np.asarray(peak[:2])), colors=[[255, 255, 0]], radii=[2.0], labels=["peak"]))
-        rec.log("aerial/estimate", rr.Points2D(px(np.array([e.x, e.y])), colors=[[230, 30, 30]], radii=[2.0], labels=["estimate"]))
+            rec.log("aerial/peak", rr.Points2D(px(np.asarray(peak[:2])), colors=[[255, 255, 0]], radii=[2.0]))
+        rec.log("aerial/estimate", rr.Points2D(px(np.array([e.x, e.y])), colors=[[230, 30, 30]], radii=[2.0]))
+
+    def _send_blueprint(self, start: np.ndarray | None) -> None:
+        if not self._blueprint_sent:
+            self._blueprint_sent = True
+            self.rec.send_blueprint(blueprint(self.mode, self.gt is not None, start), make_active=True, make_default=True)
 
     # -- end ------------------------------------------------------------------------------------
     def close(self) -> None:
-        """Flush, write the footer and move the file to its name (idempotent)."""
+        """Send the layout if no estimate did, flush, write the footer and move the file to its name
+        (idempotent)."""
         if self.closed:
             return
         self.closed = True
+        self._send_blueprint(None)
         self.rec.flush()
         self.rec.disconnect()
         os.replace(self.tmp, self.path)
