@@ -78,6 +78,8 @@ class Localizer:
             self.ground = LearnedGround(model)
             self.matcher = LearnedMatcher(aerial_map, model, config.learned, temperature=getattr(model, "calibration", {}).get("temperature"))
         self._vo = None
+        #: classical mode: the (colour, weight) BEV the latest registration matched (for recordings)
+        self.last_bev: tuple[np.ndarray, np.ndarray] | None = None
         self._checked_start = False
         self._times: dict[str, list[float]] = {}
 
@@ -144,7 +146,7 @@ class Localizer:
                 reg = self._timed("register", self.matcher.register, frame.stamp, e_g, self.ground.coverage(), xy, prior.yaw,
                                   prior.covariance[:2, :2])
             else:
-                colour, weight = self.bev.render()
+                colour, weight = self.last_bev = self.bev.render()
                 radius, yaw_range = self.matcher.search_window(prior.covariance[:2, :2], float(prior.covariance[2, 2]))
                 reg = self._timed("register", self.matcher.register, frame.stamp, colour, weight, xy, prior.yaw, radius, yaw_range)
             status = self.graph.add_registration(reg).reason

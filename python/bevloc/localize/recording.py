@@ -33,8 +33,10 @@ in seconds) and ``frame`` (the 0-based index of the frame in the run). Entities:
   registration outcome (``ok`` or the reason it was refused) as text.
 
 The file is written to a temporary name next to ``path`` and renamed when the run ends, however it
-ends (an interrupted run leaves the frames it processed; rerun flushes its buffers every 200 ms, so
-a killed process leaves a readable ``.partial`` file without the footer). The default blueprint (the
+ends: Ctrl-C leaves a complete recording of the frames processed. A killed process (SIGKILL, power
+loss) leaves ``RUN.partial.rrd``: rerun flushes its buffers every 200 ms, so it holds the frames up to
+then but no footer; the viewer opens it and ``rerun.chunk.RrdReader(path).stream()`` reads it (with a
+warning; ``.store()`` needs the footer). The default blueprint (the
 layout) is sent with the recording at the first estimate, so that the map view starts over it.
 """
 
@@ -169,7 +171,7 @@ class Recorder:
         self.rr = rr
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = self.path.with_name(f".{self.path.name}.partial")
+        self.tmp = self.path.with_name(f"{self.path.stem}.partial{self.path.suffix or '.rrd'}")
         self.map = aerial_map
         self.mode = mode
         self.rec = rr.RecordingStream("bevloc", recording_id=f"localize-{os.getpid()}-{id(self):x}")
@@ -312,7 +314,7 @@ class Recorder:
 
     def _log_bev(self, loc) -> None:
         if loc.ground is None:
-            colour, weight = loc.bev.render()
+            colour, weight = loc.last_bev if loc.last_bev is not None else loc.bev.render()
             img = np.clip(colour.transpose(1, 2, 0), 0.0, 1.0) * (weight[..., None] > 0)
         else:
             img = self._pca_bev(loc)
