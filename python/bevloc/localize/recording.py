@@ -35,8 +35,9 @@ in seconds) and ``frame`` (the 0-based index of the frame in the run). Entities:
 The file is written to a temporary name next to ``path`` and renamed when the run ends, however it
 ends: Ctrl-C leaves a complete recording of the frames processed. A killed process (SIGKILL, power
 loss) leaves ``RUN.partial.rrd``: rerun flushes its buffers every 200 ms, so it holds the frames up to
-then but no footer; the viewer opens it and ``rerun.chunk.RrdReader(path).stream()`` reads it (with a
-warning; ``.store()`` needs the footer). The default blueprint (the
+then but no footer: ``rerun rrd verify`` refuses it, ``rerun.chunk.RrdReader(path).stream()`` reads it
+(with a warning; ``.store()`` needs the footer), and ``rerun rrd optimize RUN.partial.rrd -o RUN.rrd``
+writes a complete file (measured: 64 frames of a run killed with SIGKILL, verified after). The default blueprint (the
 layout) is sent with the recording at the first estimate, so that the map view starts over it.
 """
 
