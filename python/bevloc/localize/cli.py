@@ -36,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "the localizer itself works in true metres, see README 'Maps')")
     p.add_argument("--max-frames", type=int, help="stop after this many frames")
     p.add_argument("--volumes", type=int, default=4, help="correlation-volume pictures to write (default 4)")
+    p.add_argument("--rerun", metavar="RUN.rrd", default=None,
+                   help="also write a rerun recording of the run (camera, BEV, aerial crop, correlation volume, trajectories "
+                        "over the map, scores) with its layout; open it with `bevloc view RUN.rrd` (needs bevloc[viz])")
     from ..fusion.args import add_arguments as fusion_args
 
     fusion_args(p)
@@ -60,9 +63,10 @@ def run(args: argparse.Namespace) -> int:
                 "odometry": None if args.odom_topic == "none" else args.odom_topic, "gps": args.gps_topic}
     summary = localize_bag(args.bag, args.map, args.out, cfg, model=model, topics=topics, gt=args.gt,
                            max_frames=args.max_frames, volumes=args.volumes, explicit_topics=explicit,
-                           output_crs=args.output_crs, gt_crs=args.gt_crs)
+                           output_crs=args.output_crs, gt_crs=args.gt_crs, rerun=args.rerun)
     print(f"localized {summary['frames']} frames in {summary['seconds']:.1f} s ({summary['frames_per_second']} frames/s, "
-          f"{summary['mode']} mode{'' if model is None else ', ' + model.name + ' backend'}); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json")
+          f"{summary['mode']} mode{'' if model is None else ', ' + model.name + ' backend'}); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json"
+          + (f"; recording {args.rerun}" if args.rerun else ""))
     dup = summary.get("reader", {}).get("duplicates_dropped", 0)
     if dup:
         print(f"dropped {dup} exact duplicate image/depth messages (same topic, stamp and data: merged bags?); "

@@ -110,6 +110,7 @@ def localize_bag(
     progress: bool = True,
     output_crs: Any = None,
     gt_crs: Any = None,
+    rerun: str | Path | None = None,
 ) -> dict:
     """Localize ``bag`` in the map at ``map_path``; writes ``out``/trajectory.tum, trajectory_online.tum,
     trajectory.csv, trajectory.png, volumes/ and summary.json, and returns the summary.
@@ -121,6 +122,7 @@ def localize_bag(
     CRS), ``config``'s initial position/heading in the map file's CRS, and ``gt`` in ``gt_crs``
     (default: the map file's CRS).
     Metrics are in working-frame metres.
+    ``rerun``: also write a rerun recording of the run there (``recording``; None: nothing, no import).
     """
     from .._paths import output_dir
     from .._progress import progress as progress_bar
@@ -131,6 +133,7 @@ def localize_bag(
     from .localizer import Localizer, LocalizerConfig
     from .outputs import TrajectoryWriter, convert_rows, finalize_registrations, read_tum, write_json_atomic, write_tum
     from .plots import plot_trajectory
+    from .recording import open_recorder
 
     out = output_dir(out, "out")
     m = load_map(map_path)
@@ -141,6 +144,7 @@ def localize_bag(
     if explicit_topics:
         _check_explicit_topics(str(bag), explicit_topics, reader)
     loc = Localizer(cfg, m, model)
+    recorder = open_recorder(rerun, m, loc.mode, gt=g, bag=bag)
     writer = TrajectoryWriter(out, to_out)
     (out / "volumes").mkdir(exist_ok=True)
     odoms, est_rows, gps_xy, first = [], [], [], None
@@ -154,6 +158,7 @@ def localize_bag(
                 break
             n += 1
             r = loc.step(frame)
+            recorder.frame(frame, r, loc)
             bar.update(1)
             if frame.gps is not None and frame.gps.status >= 0:
                 try:
@@ -177,6 +182,7 @@ def localize_bag(
     finally:
         bar.close()
         writer.close()
+        recorder.close()
     elapsed = time.time() - t0
     if not est_rows:
         raise ConfigError(
