@@ -327,14 +327,14 @@ class Recorder:
     def _pca_bev(self, loc) -> np.ndarray:
         """(nx, ny, 3) in [0, 1]: the window's ground BEV features (warped into the newest frame,
         averaged over the frames with data) projected on three principal components."""
-        import torch
+        from .. import geometry
 
         frames = list(loc.ground._frames)
-        with torch.no_grad():
-            bevs = torch.stack([b for b, _, _ in frames])[None]
-            poses = torch.from_numpy(np.stack([p for _, p, _ in frames]))[None]
-            stacked = loc.model.ground.stack(bevs, poses)[0]  # (B*C, nx, ny)
-        f = stacked.reshape(len(frames), -1, *stacked.shape[1:]).cpu().numpy().astype(np.float64)  # (B, C, nx, ny)
+        bevs = np.ascontiguousarray(np.stack([b for b, _, _ in frames]), dtype=np.float32)
+        poses = np.stack([p for _, p, _ in frames]).astype(np.float64)
+        # the Rust temporal stack, as the ONNX backend runs it (no torch needed): (B*C, nx, ny)
+        stacked = geometry.temporal_stack(bevs, poses, loc.ground.backend.cfg.ground.grid)
+        f = stacked.reshape(len(frames), -1, *stacked.shape[1:]).astype(np.float64)  # (B, C, nx, ny)
         has = np.abs(f).sum(axis=1) > 0  # (B, nx, ny)
         cnt = has.sum(axis=0)
         mean = f.sum(axis=0) / np.maximum(cnt, 1)[None]  # (C, nx, ny)
