@@ -47,8 +47,8 @@ log = logging.getLogger(__name__)
 class ReaderStats:
     """Counters of one pass over the bag (reset by each iteration)."""
 
-    color_images: int = 0  #: colour messages read
-    depth_images: int = 0  #: depth messages read
+    color_images: int = 0  #: colour messages read (exact duplicates not counted: ``duplicates_dropped``)
+    depth_images: int = 0  #: depth messages read (likewise)
     frames: int = 0  #: frames yielded
     dropped_no_depth: int = 0  #: colour images without a depth image within the tolerance
     dropped_corrupt: int = 0  #: colour images skipped in lenient mode because a payload was bad
