@@ -381,7 +381,7 @@ def test_cli_maps_options_to_the_config(tmp_path: Path, capsys, monkeypatch):
     def fake_generate(cfg, out_dir, progress=True):  # records the config; the pipeline is tested above
         seen["cfg"], seen["progress"] = cfg, progress
         out = Path(out_dir)
-        out.mkdir(parents=True)
+        out.mkdir(parents=True, exist_ok=True)  # the CLI made OUT_DIR before generating
         doc = {"generation_s": 1.0, "disk_bytes": 10, "world": {"trajectories": {"train_00": {}}, "overlap": {}}}
         (out / "splits.json").write_text(json.dumps(doc))
         return out / "splits.json"
