@@ -241,7 +241,9 @@ class Scene:
     Raises:
         ShapeError, DtypeError: wrong array shapes/dtypes (the message names the argument).
         InvalidValueError: resolution <= 0, NaN heights, a bad object row (the message gives the
-            row and column), shadow outside [0, 1], a non-unit ``sun_dir``.
+            row and column), shadow outside [0, 1], a non-unit ``sun_dir``, ``ground_detail``
+            outside [0, 1] (the amplitude of the procedural ground grain and colour shift added to
+            the albedo: 1 for the procedural world, less for a real orthophoto).
         EmptyInputError: an empty height/albedo/shadow raster.
     """
 
@@ -258,6 +260,7 @@ class Scene:
         shadow: npt.NDArray[np.float32] | None = None,
         shadow_res: float | None = None,
         haze: float = 0.006,
+        ground_detail: float = 1.0,
     ) -> None: ...
     @property
     def num_objects(self) -> int:

@@ -21,6 +21,7 @@ __all__ = [
     "GpsConfig",
     "SplitConfig",
     "SynthConfig",
+    "RealConfig",
     "PRESETS",
     "preset",
 ]
@@ -190,6 +191,72 @@ class SynthConfig:
                         tree_density_scale=self.world.tree_density_scale * 0.8, bush_density=160.0)
         gap = replace(self.gap, naip_year=2015, sun_azimuth_deg=235.0)
         return replace(self, seed=self.seed + 1000, world=world, gap=gap)
+
+
+@dataclass(frozen=True)
+class RealConfig:
+    """Worlds built from real orthophotos (``bevloc synth --orthophotos`` / ``--preset real``);
+    see ``bevloc.synth.realworld`` for what each setting does."""
+
+    work_res: float = 0.1  #: finest ground-albedo resolution, m/px (finer photos are resampled to it)
+    map_resolution: float = 0.3  #: resolution of every written map.tif, m/px (one for all places)
+    class_res: float = 0.3  #: vegetation classifier / crown packing resolution (coarsest of this and the photo's)
+    pad_m: float = 60.0  #: mirrored margin around the image (what the camera sees beyond it), m
+    edge_margin_m: float = 10.0  #: the robot stays this far inside valid imagery (training chips reach 9 m)
+    trunk_clearance_m: float = 1.0  #: free distance kept around a trunk (robot half-width + margin), m
+    low_crown_m: float = 2.2  #: a crown whose base is lower than this blocks the robot entirely, m
+    height_res: float = 2.0  #: terrain raster, m/px
+    relief: float = 1.0  #: gentle terrain relief, m peak to peak (the photos carry no elevation)
+    shadow_res: float = 0.5  #: cast-shadow raster, m/px
+    sun_azimuth_deg: float = 160.0  #: the photos carry their own shadows: a high sun adds shade under crowns
+    sun_elevation_deg: float = 65.0
+    ambient: float = 0.35
+    ground_detail: float = 0.3  #: renderer's procedural ground grain (1 = the procedural world's); the photo has its own texture
+    ndvi_threshold: float = 0.12  #: vegetation where NDVI exceeds this (4-band photos)
+    water_nir: float = 0.12  #: water: NIR below this (0..1) and NDVI < 0
+    exg_threshold: float = 0.06  #: vegetation where the excess-green index exceeds this (RGB photos)
+    texture_window_m: float = 3.0  #: window of the luminance standard deviation, m
+    texture_threshold: float = 0.03  #: vegetation this textured is a crown (lawns/fields are smooth)
+    dark_fraction: float = 0.75  #: ...or darker than this fraction of the place's median vegetation
+    min_water_area_m2: float = 200.0  #: RGB photos: smaller bluish smooth patches are not water
+    tree_open_m: float = 0.9  #: morphological opening radius of the tree mask, m
+    min_crown_area_m2: float = 6.0  #: smaller tree blobs are dropped
+    min_crown_radius_m: float = 1.2
+    max_crown_radius_m: float = 7.0
+    crown_candidate_step_m: float = 1.0  #: crown-centre candidates on a jittered grid of this step
+    crown_overlap: float = 0.75  #: a crown blocks candidates within this fraction of its radius
+    height_neighbours: int = 12  #: height drawn among the real crowns of the nearest radii
+    under_crown_mix: float = 0.45  #: ground under a crown mixed this far towards forest floor
+    nav_res: float = 0.5  #: drivable-cell grid, m
+    max_nav_cells: int = 700  #: coarser grid for big places
+    gap_strength: tuple[float, float] = (0.35, 1.0)  #: single-date places: uniform appearance-change strength
+    gap_season: float = 0.45  #: season shift at strength 1
+    gap_white_balance: float = 0.08  #: per-channel gain std at strength 1
+    gap_blur_m: float = 0.45  #: blur sigma at strength 1, m (resolution loss)
+    gap_tree_removal: float = 0.15  #: fraction of crowns painted out of the map at strength 1
+    gap_tree_added: float = 0.08  #: crowns copied onto other ground of the map at strength 1
+    frames_train: int = 60  #: images per train/val trajectory (6 s)
+    frames_dev: int = 200  #: images per development trajectory (20 s)
+    frames_min: int = 30  #: a place too cramped for the full drive gets a shorter one, down to this (else it fails)
+    area_per_trajectory_m2: float = 15000.0  #: one trajectory per this much drivable ground (1..max)
+    max_trajectories: int = 3
+    val_fraction: float = 0.1  #: of the places of each group (city / ortho)
+    dev_fraction: float = 0.2
+    route_smoothing_m: float = 2.5  #: Gaussian smoothing of a planned route (corner cutting), m
+    route_clearance_m: float = 1.0  #: routes are planned this far inside the drivable cells (smoothing cuts corners)
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("work_res", self.work_res > 0), ("map_resolution", self.map_resolution > 0),
+            ("pad_m", self.pad_m >= 0), ("edge_margin_m", self.edge_margin_m >= 0),
+            ("frames_train", self.frames_train >= 2), ("frames_dev", self.frames_dev >= 2),
+            ("max_trajectories", self.max_trajectories >= 1),
+            ("val_fraction/dev_fraction", 0 <= self.val_fraction and 0 <= self.dev_fraction and self.val_fraction + self.dev_fraction < 1),
+            ("gap_strength", 0 <= self.gap_strength[0] <= self.gap_strength[1] <= 1),
+        ]
+        for name, ok in checks:
+            if not ok:
+                raise ConfigError(f"RealConfig.{name}: invalid value")
 
 
 def _small() -> SynthConfig:

@@ -103,14 +103,16 @@ def _resample(poly: np.ndarray, ds: float) -> np.ndarray:
     return np.stack([np.interp(q, s, poly[:, 0]), np.interp(q, s, poly[:, 1])], 1)
 
 
-def drive(rng: np.random.Generator, route: np.ndarray, cfg: DriveConfig, duration: float,
-          height: np.ndarray, height_res: float) -> Trajectory:
-    """Drive ``route`` for ``duration`` seconds (raises ConfigError when the route is too short)."""
+def drive(rng: np.random.Generator, route: np.ndarray, cfg: DriveConfig, duration: float | None,
+          height: np.ndarray, height_res: float, smooth_m: float = 8.0) -> Trajectory:
+    """Drive ``route`` for ``duration`` seconds (raises ConfigError when the route is too short);
+    ``duration=None`` drives the whole route (to its last full sample). ``smooth_m``: the
+    Gaussian smoothing of the route (how much the driver cuts corners), m."""
     ds = 0.25
     p = _resample(route, ds)
     if len(p) < 40:
         raise ConfigError(f"drive: route too short ({len(p) * ds:.0f} m)")
-    p = np.stack([gaussian_filter1d(p[:, k], 8.0 / ds, mode="nearest") for k in range(2)], 1)
+    p = np.stack([gaussian_filter1d(p[:, k], smooth_m / ds, mode="nearest") for k in range(2)], 1)
     p = _resample(p, ds)
     tang = np.gradient(p, axis=0)
     tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-9)
@@ -131,6 +133,8 @@ def drive(rng: np.random.Generator, route: np.ndarray, cfg: DriveConfig, duratio
     for i in range(len(v) - 2, -1, -1):
         v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * cfg.accel * ds))
     t_s = np.r_[0.0, np.cumsum(2 * ds / (v[1:] + v[:-1]))]
+    if duration is None:
+        duration = np.floor(t_s[-1] * cfg.sim_rate) / cfg.sim_rate
     if t_s[-1] < duration:
         raise ConfigError(f"drive: route lasts {t_s[-1]:.0f} s < {duration:.0f} s")
     t = np.arange(int(round(duration * cfg.sim_rate)) + 1) / cfg.sim_rate

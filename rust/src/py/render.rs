@@ -34,7 +34,7 @@ pub struct PyScene {
 #[pymethods]
 impl PyScene {
     #[new]
-    #[pyo3(signature = (height, height_res, albedo, albedo_res, objects, sky=None, sun_dir=None, ambient=0.35, shadow=None, shadow_res=None, haze=0.006))]
+    #[pyo3(signature = (height, height_res, albedo, albedo_res, objects, sky=None, sun_dir=None, ambient=0.35, shadow=None, shadow_res=None, haze=0.006, ground_detail=1.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -49,11 +49,14 @@ impl PyScene {
         shadow: Option<&Bound<'_, PyAny>>,
         shadow_res: Option<f64>,
         haze: f32,
+        ground_detail: f32,
     ) -> PyResult<Self> {
         let defaults = Lighting::default();
         let sky = vec3(sky, "sky", defaults.sky.map(f64::from))?;
         let sun = vec3(sun_dir, "sun_dir", defaults.sun)?;
-        let light = Lighting::new(sky.map(|v| v as f32), sun, ambient, haze).map_err(to_py_err)?;
+        let light = Lighting::new(sky.map(|v| v as f32), sun, ambient, haze)
+            .and_then(|l| l.with_ground_detail(ground_detail))
+            .map_err(to_py_err)?;
         let h = borrow::<f32, Ix2>(height, "height", "(Hh, Wh)")?;
         let a = borrow::<u8, Ix3>(albedo, "albedo", "(Ha, Wa, 3)")?;
         check_shape("albedo", a.shape(), &[None, None, Some(3)], "(Ha, Wa, 3)")?;

@@ -329,13 +329,17 @@ pub struct Lighting {
     pub ambient: f32,
     /// Haze extinction, 1/m (`1 − exp(−haze·d)` of the sky colour is mixed in at distance `d`).
     pub haze: f32,
+    /// Amplitude of the procedural ground detail (brightness grain and green/brown shift) added
+    /// on top of the albedo: 1 for the procedural world's coarse land cover, less for a real
+    /// orthophoto that carries its own texture.
+    pub ground_detail: f32,
 }
 
 impl Default for Lighting {
     fn default() -> Self {
         let s = [0.35f64, -0.45, 0.82];
         let n = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
-        Self { sky: [0.62, 0.72, 0.86], sun: [s[0] / n, s[1] / n, s[2] / n], ambient: 0.35, haze: 0.006 }
+        Self { sky: [0.62, 0.72, 0.86], sun: [s[0] / n, s[1] / n, s[2] / n], ambient: 0.35, haze: 0.006, ground_detail: 1.0 }
     }
 }
 
@@ -355,7 +359,16 @@ impl Lighting {
         if !haze.is_finite() || haze < 0.0 {
             return Err(BevlocError::value("haze", format!("must be finite and >= 0, got {haze}")));
         }
-        Ok(Self { sky, sun: [sun[0] / n, sun[1] / n, sun[2] / n], ambient, haze })
+        Ok(Self { sky, sun: [sun[0] / n, sun[1] / n, sun[2] / n], ambient, haze, ground_detail: 1.0 })
+    }
+
+    /// The same lighting with ground detail amplitude `amp` (in `[0, 1]`).
+    pub fn with_ground_detail(mut self, amp: f32) -> Result<Self> {
+        if !amp.is_finite() || !(0.0..=1.0).contains(&amp) {
+            return Err(BevlocError::value("ground_detail", format!("must lie in [0, 1], got {amp}")));
+        }
+        self.ground_detail = amp;
+        Ok(self)
     }
 }
 

@@ -118,8 +118,9 @@ pub fn surface(scene: &Scene, hit: &Hit, p: [f64; 3], footprint: f64, cast_shado
             // and a slight green/brown shift; all fade out where a pixel covers them.
             let broad = fbm2(p[0], p[1], 2.4, 3, footprint, 11);
             let grain = fbm2(p[0], p[1], 0.3, 3, footprint, 13);
-            let m = 1.0 + 0.28 * broad + 0.45 * grain;
-            let g = 0.12 * fbm2(p[0], p[1], 0.8, 1, footprint, 12);
+            let k = light.ground_detail;
+            let m = 1.0 + k * (0.28 * broad + 0.45 * grain);
+            let g = k * 0.12 * fbm2(p[0], p[1], 0.8, 1, footprint, 12);
             let c = [base[0] * m * (1.0 - 0.5 * g), base[1] * m * (1.0 + g), base[2] * m * (1.0 - 0.3 * g)];
             scale(c, light_factor(light, n, scene.shadow_at(p[0], p[1])))
         }
