@@ -8,9 +8,15 @@ from dataclasses import replace
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("out_dir", metavar="OUT_DIR", help="output folder (created)")
-    p.add_argument("--preset", choices=("small", "standard"), default="small",
+    p.add_argument("--preset", choices=("small", "standard", "real"), default="small",
                    help="small: one short trajectory in a 200 m world (seconds); standard: the "
-                        "benchmark set (1 km world, 15/2/3 trajectories + a held-out world)")
+                        "benchmark set (1 km world, 15/2/3 trajectories + a held-out world); real: one "
+                        "world per real orthophoto place of <shared data>/aerial (naip-ca + ortho), "
+                        "split by place into train/val/dev")
+    p.add_argument("--orthophotos", nargs="+", default=None, metavar="PATH",
+                   help="build the worlds from real orthophotos instead of procedural land cover: "
+                        "GeoTIFFs (any CRS), folders of them (<name>_<year>_<n>.tif = one place on "
+                        "several dates), PNG/JPG as PATH:METRES_PER_PIXEL or with a map_server YAML sidecar")
     p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     p.add_argument("--world-size", type=float, default=None, metavar="M", help="world edge length, m")
     p.add_argument("--trajectories", type=int, default=None, metavar="N",
@@ -22,10 +28,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _run_real(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from ..errors import ConfigError
+    from .config import RealConfig, preset
+    from .realpipeline import aerial_sources, generate_real
+    from .textures import shared_data_dir
+
+    for flag in ("world_size", "trajectories", "test_frames"):
+        if getattr(args, flag) is not None:
+            raise ConfigError(f"--{flag.replace('_', '-')}: not used by real-orthophoto worlds (one world per place)")
+    cfg = preset("standard", seed=args.seed, ros2=args.ros2)
+    real = RealConfig()
+    if args.frames is not None:
+        if args.frames < 2:
+            raise ConfigError(f"--frames: expected >= 2, got {args.frames}")
+        real = RealConfig(frames_train=args.frames, frames_dev=max(args.frames, real.frames_dev))
+    sources = args.orthophotos or aerial_sources(Path(shared_data_dir()) / "aerial")
+    path = generate_real(cfg, real, sources, args.out_dir, progress=not args.no_progress)
+    doc = json.loads(path.read_text())
+    c = doc["counts"]
+    parts = ", ".join(f"{s}: {v['places']} places / {v['trajectories']} trajectories / {v['frames']} frames" for s, v in c.items())
+    print(f"wrote {len(doc['places'])} places ({parts}) to {args.out_dir} in {doc['generation_s']} s "
+          f"(CPU {doc['cpu_s']} s, {doc['disk_bytes'] / 1e6:.1f} MB); splits: {path}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     import json
 
     from .config import preset
+
+    if args.orthophotos is not None or args.preset == "real":
+        return _run_real(args)
     from .pipeline import generate
 
     cfg = preset(args.preset, seed=args.seed, ros2=args.ros2)

@@ -235,13 +235,14 @@ class RealConfig:
     gap_blur_m: float = 0.45  #: blur sigma at strength 1, m (resolution loss)
     gap_tree_removal: float = 0.15  #: fraction of crowns painted out of the map at strength 1
     gap_tree_added: float = 0.08  #: crowns copied onto other ground of the map at strength 1
-    frames_train: int = 60  #: images per train/val trajectory (6 s)
-    frames_dev: int = 200  #: images per development trajectory (20 s)
+    frames_train: int = 30  #: images per train/val trajectory (3 s: many places rather than long clips, for the 30 min budget)
+    frames_dev: int = 150  #: images per development trajectory (15 s: long enough for odometry drift to matter)
     frames_min: int = 30  #: a place too cramped for the full drive gets a shorter one, down to this (else it fails)
     area_per_trajectory_m2: float = 15000.0  #: one trajectory per this much drivable ground (1..max)
-    max_trajectories: int = 3
+    max_trajectories: int = 3  #: per train/val place
+    max_dev_trajectories: int = 2  #: per development place
     val_fraction: float = 0.1  #: of the places of each group (city / ortho)
-    dev_fraction: float = 0.2
+    dev_fraction: float = 0.15
     route_smoothing_m: float = 2.5  #: Gaussian smoothing of a planned route (corner cutting), m
     route_clearance_m: float = 1.0  #: routes are planned this far inside the drivable cells (smoothing cuts corners)
 

@@ -146,7 +146,8 @@ def _place(place: Place, split: str, cfg: SynthConfig, real: RealConfig, stats, 
     save_map(amap, pdir / "map.tif", pdir / "map.yaml")
     # trajectories
     free_area = float(world.free.sum()) * world.nav_res ** 2
-    n_traj = int(np.clip(round(free_area / real.area_per_trajectory_m2), 1, real.max_trajectories))
+    n_max = real.max_dev_trajectories if split == "dev" else real.max_trajectories
+    n_traj = int(np.clip(round(free_area / real.area_per_trajectory_m2), 1, n_max))
     frames = real.frames_dev if split == "dev" else real.frames_train
     inner = "test" if split == "dev" else split
     pcfg = replace(world.config, splits=replace(cfg.splits, frames=frames, test_frames=frames))
@@ -176,14 +177,17 @@ def _place(place: Place, split: str, cfg: SynthConfig, real: RealConfig, stats, 
         wdoc["dev"] = names
     doc = {"format": "bevloc-synth/1", "seed": pseed, "ros2": cfg.ros2, "frames_per_trajectory": frames,
            "frames_per_test_trajectory": frames, "camera_rate_hz": cfg.drive.camera_rate,
-           "image_size": [cfg.camera.width, cfg.camera.height], "place": place.name, "place_split": split, "world": wdoc}
-    atomic_write_text(pdir / "splits.json", json.dumps(doc, indent=2) + "\n")
-    return {"dir": f"places/{place.name}", "split": split, "group": place.group,
+           "image_size": [cfg.camera.width, cfg.camera.height], "place": place.name, "place_split": split,
+           "run_seed": seed, "world": wdoc}
+    info = {"dir": f"places/{place.name}", "split": split, "group": place.group,
             "dates": {k: str(v) for k, v in place.dates.items()}, "map": mapinfo,
             "trajectories": names, "frames": int(sum(t["frames"] for t in trajs.values())),
             "length_m": round(sum(t["length_m"] for t in trajs.values()), 1),
             "image_size_m": [round(v, 1) for v in world.image_size], "trees": int(len(world.objects)),
-            "drivable_m2": round(free_area, 0)}
+            "drivable_m2": round(free_area, 0), "build_s": round(t_world, 2), "total_s": round(time.perf_counter() - t0, 2)}
+    doc["place_info"] = info
+    atomic_write_text(pdir / "splits.json", json.dumps(doc, indent=2) + "\n")
+    return info
 
 
 def generate_real(cfg: SynthConfig, real: RealConfig, sources: list[str], out_dir: str | Path,
@@ -206,10 +210,22 @@ def generate_real(cfg: SynthConfig, real: RealConfig, sources: list[str], out_di
                  "camera_rate_hz": cfg.drive.camera_rate, "image_size": [cfg.camera.width, cfg.camera.height],
                  "map_resolution": real.map_resolution, "frames_train_val": real.frames_train, "frames_dev": real.frames_dev,
                  "tree_statistics": stats.source, "sources": list(sources), "places": {}}
-    index = 0
-    for p in places:
-        info = _place(p, split_of[p.name], cfg, real, stats, cfg.seed, out, index, bar)
-        index += len(info["trajectories"])
+    # development places first (their localization can start while the rest is generated); a
+    # place whose folder already holds its splits.json from the same seed is kept (resume)
+    order = sorted(places, key=lambda p: (SPLITS[::-1].index(split_of[p.name]), p.name))
+    index = {p.name: 1000 * i for i, p in enumerate(places)}  # sensor-noise stream / start stamp per place
+    resumed = 0
+    for p in order:
+        done = out / "places" / p.name / "splits.json"
+        info = None
+        if done.is_file():
+            prev = json.loads(done.read_text())
+            if prev.get("run_seed") == cfg.seed and prev.get("place_split") == split_of[p.name] and "place_info" in prev:
+                info = prev["place_info"]
+                bar.update(info["frames"])
+                resumed += 1
+        if info is None:
+            info = _place(p, split_of[p.name], cfg, real, stats, cfg.seed, out, index[p.name], bar)
         doc["places"][p.name] = info
         bar.total = max(bar.total, bar.n)
     bar.close()
@@ -217,6 +233,7 @@ def generate_real(cfg: SynthConfig, real: RealConfig, sources: list[str], out_di
         doc[s] = [n for n in sorted(doc["places"]) if doc["places"][n]["split"] == s]
     doc["counts"] = {s: {"places": len(doc[s]), "trajectories": sum(len(doc["places"][n]["trajectories"]) for n in doc[s]),
                          "frames": sum(doc["places"][n]["frames"] for n in doc[s])} for s in SPLITS}
+    doc["resumed_places"] = resumed  #: places kept from an earlier run (generation_s/cpu_s exclude them)
     doc["generation_s"] = round(time.perf_counter() - t0, 1)
     doc["cpu_s"] = round(time.process_time() - c0, 1)
     doc["disk_bytes"] = int(sum(q.stat().st_size for q in out.rglob("*") if q.is_file() and ".cache" not in q.parts))
