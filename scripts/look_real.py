@@ -4,8 +4,11 @@ camera frames along the drive next to the map crop around the robot at that mome
 north up, robot heading drawn).
 
     python scripts/look_real.py out/look PLACE_SOURCE [PLACE_SOURCE ...] [--frames 200]
+    python scripts/look_real.py out/look --data data/real PLACE [PLACE ...]
 
-PLACE_SOURCE as for ``bevloc synth --orthophotos`` (a folder, a GeoTIFF, ``IMAGE.jpg:RES``).
+PLACE_SOURCE as for ``bevloc synth --orthophotos`` (a folder, a GeoTIFF, ``IMAGE.jpg:RES``);
+with ``--data`` the PLACEs of a generated set are read back instead (the bag's camera frames,
+its ground truth and ``map.tif``: exactly what training and localization see).
 """
 
 from __future__ import annotations
@@ -36,14 +39,65 @@ def _fit(img: np.ndarray, h: int) -> np.ndarray:
     return cv2.resize(img, (int(round(img.shape[1] * h / img.shape[0])), h), interpolation=cv2.INTER_AREA)
 
 
+def _crop(mrgb: np.ndarray, uv: np.ndarray, yaw: float, res: float, half_m: float = 30.0) -> np.ndarray:
+    half = int(half_m / res)
+    pad = cv2.copyMakeBorder(mrgb, half, half, half, half, cv2.BORDER_CONSTANT, value=(0, 0, 0))
+    cx, cy = int(round(uv[0])) + half, int(round(uv[1])) + half
+    crop = pad[cy - half:cy + half, cx - half:cx + half].copy()
+    tip = (int(half + 12 / res * np.cos(yaw)), int(half - 12 / res * np.sin(yaw)))
+    cv2.arrowedLine(crop, (half, half), tip, (255, 0, 255), 2, tipLength=0.3)
+    return crop
+
+
+def look_generated(root: Path, place: str, out_dir: Path) -> Path:
+    """The PNG of one place of a generated set (module docstring)."""
+    import json
+
+    from bevloc.data import read_tum
+    from bevloc.io import BagReader
+    from bevloc.maps import load_map
+
+    pdir = root / "places" / place
+    pdoc = json.loads((pdir / "splits.json").read_text())
+    info, w = pdoc["place_info"], pdoc["world"]
+    name = next(iter(w["trajectories"]))
+    t = w["trajectories"][name]
+    m = load_map(pdir / "map.tif")
+    mrgb = np.ascontiguousarray(np.asarray(m.image)[:, :, :3])
+    _, gt = read_tum(pdir / t["gt"])
+    uv = m.world_to_pixel(gt[:, :2])
+    ov = mrgb.copy()
+    cv2.polylines(ov, [np.round(uv).astype(np.int32).reshape(-1, 1, 2)], False, (255, 0, 255), 2)
+    gap = info["map"]["domain_gap"]
+    txt = (f"map {gap['map_date']} / ground {gap['ground_date']}" if gap["kind"] == "cross_date"
+           else f"map: photo + change {gap['strength']}")
+    rows = [_label(_fit(ov, 384), f"{place} ({info['split']}): {txt}, drive {t['length_m']} m")]
+    with BagReader(pdir / t["bag"]) as r:
+        frames = [f.rgb for f in r]
+    picks = np.linspace(0, len(frames) - 1, 3).astype(int)
+    for k in picks:
+        rows.append(np.concatenate([_label(np.ascontiguousarray(frames[k]), f"camera frame {k}"),
+                                    _fit(_label(_crop(mrgb, uv[k], gt[k, 2], m.resolution), "map crop 60 m, north up"), frames[k].shape[0])], 1))
+    wd = max(r.shape[1] for r in rows)
+    rows = [np.pad(r, ((0, 0), (0, wd - r.shape[1]), (0, 0))) for r in rows]
+    out = out_dir / f"gen_{place}.png"
+    cv2.imwrite(str(out), np.concatenate(rows, 0)[:, :, ::-1])
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", type=Path)
     ap.add_argument("sources", nargs="+")
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--data", type=Path, help="a generated real-orthophoto set: SOURCES are its place names")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.data is not None:
+        for name in args.sources:
+            print(look_generated(args.data, name, args.out))
+        return
     cfg, real = preset("standard"), RealConfig()
     stats = tree_statistics()
     cam = cfg.camera

@@ -28,7 +28,7 @@ from torch.utils.data import Dataset
 from .errors import ConfigError
 from .types import wrap_angle
 
-__all__ = ["SampleConfig", "FrameCache", "read_tum", "BagMapDataset", "SynthDataset"]
+__all__ = ["SampleConfig", "FrameCache", "read_tum", "BagMapDataset", "SynthDataset", "PlacesDataset"]
 
 _CACHE_VERSION = 1
 
@@ -203,7 +203,17 @@ class BagMapDataset(Dataset):
 
 class SynthDataset(BagMapDataset):
     """A split (``train``/``val``/``test``) of a ``bevloc synth`` folder; ``world="heldout"``
-    reads the held-out world's test trajectories. Cache default: ``<root>/.cache``."""
+    reads the held-out world's test trajectories. Cache default: ``<root>/.cache``.
+
+    A real-orthophoto folder (``bevloc synth --orthophotos`` / ``--preset real``, format
+    ``bevloc-synth-real/1``) gives a ``PlacesDataset`` instead: the places of split ``train``,
+    ``val`` or ``dev``, each over its own map."""
+
+    def __new__(cls, root: str | Path, split: str = "train", *args, **kwargs):
+        p = Path(root) / "splits.json"
+        if cls is SynthDataset and p.is_file() and json.loads(p.read_text()).get("format") == "bevloc-synth-real/1":
+            return PlacesDataset(root, split, cache_dir=kwargs.get("cache_dir"), config=kwargs.get("config", SampleConfig()))
+        return super().__new__(cls)
 
     def __init__(self, root: str | Path, split: str = "train", world: str = "world",
                  cache_dir: str | Path | None = None, config: SampleConfig = SampleConfig()) -> None:
@@ -222,3 +232,46 @@ class SynthDataset(BagMapDataset):
             raise ConfigError(f"{root}: the {world} has no {split!r} trajectories")
         seqs = [(base / wd["trajectories"][n]["bag"], base / wd["trajectories"][n]["gt"]) for n in names]
         super().__init__(seqs, base / wd["map"]["tif"], Path(cache_dir) if cache_dir else root / ".cache" / world, config)
+
+
+class PlacesDataset(Dataset):
+    """The places of one split of a real-orthophoto ``bevloc synth`` folder pooled into one
+    dataset; each place is a ``SynthDataset`` over its own ``map.tif`` (all maps share one
+    resolution, ``splits.json``'s ``map_resolution``). ``map_of(k)`` is sample ``k``'s map."""
+
+    def __init__(self, root: str | Path, split: str = "train", cache_dir: str | Path | None = None,
+                 config: SampleConfig = SampleConfig()) -> None:
+        root = Path(root)
+        doc = json.loads((root / "splits.json").read_text())
+        if split not in ("train", "val", "dev"):
+            raise ConfigError(f"split: a real-orthophoto folder has splits 'train', 'val' and 'dev', got {split!r}")
+        names = doc.get(split, [])
+        if not names:
+            raise ConfigError(f"{root}: no {split!r} place")
+        cache = Path(cache_dir) if cache_dir else root / ".cache"
+        inner = "test" if split == "dev" else split
+        self.config = config
+        self.places = list(names)
+        self.datasets = [SynthDataset(root / doc["places"][n]["dir"], inner, cache_dir=cache / n, config=config) for n in names]
+        self.index = [(d, k) for d, ds in enumerate(self.datasets) for k in range(len(ds))]
+        self.map_resolution = float(doc["map_resolution"])
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+        return self.sample(k)
+
+    def sample(self, k: int, crop_offset: tuple[float, float] = (0.0, 0.0)) -> dict[str, torch.Tensor]:
+        """Window ``k`` of the pooled places (``BagMapDataset.sample``)."""
+        d, i = self.index[k]
+        return self.datasets[d].sample(i, crop_offset)
+
+    def map_of(self, k: int):
+        """The aerial map of sample ``k``."""
+        return self.datasets[self.index[k][0]].map
+
+    @property
+    def map(self):
+        """The first place's map (every place's has the same resolution and dtype)."""
+        return self.datasets[0].map

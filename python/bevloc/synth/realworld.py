@@ -76,9 +76,9 @@ class RealWorld:
         """(N,) bool: world points lie on valid imagery, at least ``margin`` m from invalid pixels
         or the image edge (nearest pixel)."""
         v = self.valid
-        if margin > 0:
-            k = int(np.ceil(margin / self.image_res))
-            v = binary_erosion(np.pad(v, 1), structure=_disk(k), iterations=1)[1:-1, 1:-1]
+        if margin > 0:  # distance to the nearest invalid pixel or outside the image
+            d = cv2.distanceTransform(np.pad(v, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1] * self.image_res
+            v = d >= margin
         u = np.floor((xy[:, 0] - self.pad) / self.image_res).astype(int)
         r = np.floor((self.pad + self.image_size[1] - xy[:, 1]) / self.image_res).astype(int)
         inside = (u >= 0) & (r >= 0) & (u < v.shape[1]) & (r < v.shape[0])

@@ -126,7 +126,7 @@ def setup_distributed(device: str) -> tuple[int, int, str]:
 
 def _samples(root: Path, split: str, cfg: RunConfig) -> TrainSamples:
     doc = json.loads((root / "splits.json").read_text()) if (root / "splits.json").is_file() else {}
-    res = doc.get("world", {}).get("map", {}).get("resolution")
+    res = doc.get("world", {}).get("map", {}).get("resolution", doc.get("map_resolution"))  # real-orthophoto folders: one for all places
     if res is None:
         raise ConfigError(f"{root}: splits.json names no map resolution (not a `bevloc synth` folder)")
     ds = SynthDataset(root, split, config=cfg.sample_config(float(res)))

@@ -115,40 +115,46 @@ class TrainSamples(Dataset):
         """The RNG of sample ``index`` in the current epoch."""
         return np.random.default_rng((self.seed, self.epoch, int(index)))
 
-    def chips(self, xy: np.ndarray, yaws: np.ndarray) -> torch.Tensor:
-        """Fine chips for robot poses xy [N x 2] m, yaws [N] rad -> [N x 3 x S x S] in [0, 1]."""
-        return cut_chips(self.map, self.geometry, xy, yaws)
+    def map_of(self, index: int):
+        """The aerial map of sample ``index`` (a pooled multi-place base has one per place)."""
+        return self.base.map_of(index) if hasattr(self.base, "map_of") else self.map
 
-    def _offsets(self, rng: np.random.Generator, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def chips(self, xy: np.ndarray, yaws: np.ndarray, aerial_map=None) -> torch.Tensor:
+        """Fine chips for robot poses xy [N x 2] m, yaws [N] rad -> [N x 3 x S x S] in [0, 1]."""
+        return cut_chips(self.map if aerial_map is None else aerial_map, self.geometry, xy, yaws)
+
+    def _offsets(self, rng: np.random.Generator, xy: np.ndarray, aerial_map=None) -> tuple[np.ndarray, np.ndarray]:
+        m = self.map if aerial_map is None else aerial_map
         mc = self.mining
         off, labels = sample_offsets(mc.n_offsets, mc.tau_d_m, rng)
         if mc.far_offsets:
             off = np.concatenate([off, sample_far_offsets(mc.far_offsets, math.sqrt(2.0) * mc.tau_d_m, mc.far_radius_m, rng)])
             labels = np.concatenate([labels, np.zeros(mc.far_offsets, bool)])
-        inside = self.map.contains(xy[None] + off)
+        inside = m.contains(xy[None] + off)
         off[~inside] *= -1.0  # near the map edge: the mirrored offset (same length and label)
-        if not self.map.contains(xy[None] + off).all():
-            raise OutOfBoundsError(f"ground truth ({xy[0]:.3f}, {xy[1]:.3f}) m is within tau_d of the map edge: {self.map.describe_bounds()}")
+        if not m.contains(xy[None] + off).all():
+            raise OutOfBoundsError(f"ground truth ({xy[0]:.3f}, {xy[1]:.3f}) m is within tau_d of the map edge: {m.describe_bounds()}")
         return off, labels
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         rng = self.rng(index)
-        cell_m = self.base.config.cell_size * self.map.resolution
+        amap = self.map_of(index)
+        cell_m = self.base.config.cell_size * amap.resolution
         jitter = rng.uniform(-1.0, 1.0, 2) * self.mining.crop_jitter * cell_m
         sample = self.base.sample(index, crop_offset=(float(jitter[0]), float(jitter[1])))
         gt = sample["gt"].numpy()
         xy, yaw = gt[-1, :2], float(gt[-1, 2])
-        off, labels = self._offsets(rng, xy)
+        off, labels = self._offsets(rng, xy, amap)
         delta = sample_rotations(self.mining.n_rot, self.mining.max_rot_deg, rng)
         sample["cells"] = to_chw(sample["cells"].numpy(), self.scale)
-        sample["offset_chips"] = self.chips(xy[None] + off, np.full(len(off), yaw))
+        sample["offset_chips"] = self.chips(xy[None] + off, np.full(len(off), yaw), amap)
         sample["offset_labels"] = torch.from_numpy(labels.astype(np.float32))
-        sample["offset_dist_px"] = torch.from_numpy((np.linalg.norm(off, axis=1) / self.map.resolution).astype(np.float32))
-        sample["rot_chips"] = self.chips(np.repeat(xy[None], len(delta), axis=0), yaw + delta)
+        sample["offset_dist_px"] = torch.from_numpy((np.linalg.norm(off, axis=1) / amap.resolution).astype(np.float32))
+        sample["rot_chips"] = self.chips(np.repeat(xy[None], len(delta), axis=0), yaw + delta, amap)
         sample["rot_delta"] = torch.from_numpy(delta.astype(np.float32))
-        sample["batch_chips"] = self.chips(gt[:, :2], gt[:, 2])
+        sample["batch_chips"] = self.chips(gt[:, :2], gt[:, 2], amap)
         sample["batch_xy"] = torch.from_numpy(gt[:, :2].copy())
-        sample["cell_size_m"] = torch.tensor(self.base.config.cell_size * self.map.resolution)
+        sample["cell_size_m"] = torch.tensor(self.base.config.cell_size * amap.resolution)
         sample["index"] = torch.tensor(int(index))
         del sample["crop"], sample["crop_valid"], sample["chip"], sample["chip_valid"]  # unused by the losses
         if self.augment.enabled:  # drawn last, so the geometry a sample has does not depend on it
