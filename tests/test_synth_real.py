@@ -281,6 +281,7 @@ def test_mercator_photo_and_its_utm_reprojection_render_the_same_ground(tmp_path
         a, b = view(0, centre, yaw), view(1, centre, yaw)
         moved = view(1, centre + 1.5 * np.array([np.cos(yaw + 1.0), np.sin(yaw + 1.0)]), yaw)
         same, off = np.abs(a - b).mean(), np.abs(a - moved).mean()
+        print(f"yaw {yaw}: mean |difference| {same:.2f} (same pose) vs {off:.2f} (1.5 m away), 0-255")
         assert same < 0.5 * off, (yaw, same, off)
         assert same < 4.0, (yaw, same)
 
