@@ -47,11 +47,15 @@ def calibrate_temperature(
     # the full covariance is what the temperature is calibrated for: an axis marked unobserved
     # (``ridge_ratio``) would count every registration as consistent along it
     base = replace(cfg or LearnedConfig(), ridge_ratio=0.0)
-    matcher = LearnedMatcher(samples.map, model, base, temperature=temperatures[0])
+    matchers: dict[int, LearnedMatcher] = {}  # one per map (a pooled multi-place split has several)
     rng = np.random.default_rng(seed)
     wins_all, gts = [], []
     idx = query_indices(len(samples), max_queries)
     for k in idx:
+        amap = samples.map_of(int(k)) if hasattr(samples, "map_of") else samples.map
+        if id(amap) not in matchers:
+            matchers[id(amap)] = LearnedMatcher(amap, model, base, temperature=temperatures[0])
+        matcher = matchers[id(amap)]
         b = collate([samples[int(k)]])
         n, w = b["images"].shape[:2]
         T = b["T_base_cam"][:, None].expand(n, w, 4, 4)
@@ -61,13 +65,13 @@ def calibrate_temperature(
         wins, how = matcher.windows(e_g, prior, float(gt[2]), prior_sigma_m)
         reg = matcher.assess(0.0, wins, how, 1.0, prior, float(gt[2]))
         if reg.accepted or reg.reason.startswith("spread"):
-            wins_all.append(wins)
+            wins_all.append((matcher, wins))
             gts.append(gt[:2])
     inside, mean_nees, errs = [], [], []
     for t in temperatures:
         nees = []
         e_t = []
-        for wins, gt in zip(wins_all, gts):
+        for (matcher, wins), gt in zip(wins_all, gts):
             mu, cov, _ = matcher.fuse(wins, t)
             e = mu - gt
             nees.append(float(e @ np.linalg.solve(cov, e)))

@@ -97,7 +97,8 @@ def evaluate_queries(
                 gt = item["gt"][-1].numpy()
                 hits.append(coarse_hits(scores[i], item["cell_centers"].numpy(), float(item["cell_size_m"]), gt[:2]))
                 centers = gt[None, :2] + grid
-                chips = samples.chips(centers, np.full(len(grid), gt[2])).to(device)
+                amap = samples.map_of(int(idx[start + i]))  # a pooled multi-place split: the sample's own map
+                chips = samples.chips(centers, np.full(len(grid), gt[2]), amap).to(device)
                 _, _, e_f = model(None, None, chips)
                 best = int(torch.argmax(e_f @ e_g[i]))
                 est.append(centers[best])
