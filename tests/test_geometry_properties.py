@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from geometry_cases import assert_idx_match, random_rigid
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -65,6 +65,9 @@ def transforms(draw) -> np.ndarray:
     lo=st.floats(0.0, 5.0),
     hi=st.floats(0.0, 25.0),
 )
+# a subnormal fx: (u - cx - skew y) / fx, never (u - cx) / fx - skew y / fx = inf - inf (found by CI)
+@example(depth=np.array([[1.0, 0.0]], np.float32), K=np.array([[2.22507386e-309, 1.0, 1.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]]),
+         stride=1, lo=0.0, hi=1.0)
 def test_unproject(depth, K, stride, lo, hi):
     got = call(_core.unproject, depth, K, stride, lo, hi)
     if got is None:

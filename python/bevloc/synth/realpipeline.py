@@ -32,8 +32,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
+from .._progress import progress as progress_bar
 from ..errors import ConfigError
 from .config import RealConfig, SynthConfig
 from .export import atomic_write_text, write_trajectory
@@ -205,7 +205,7 @@ def generate_real(cfg: SynthConfig, real: RealConfig, sources: list[str], out_di
     split_of = assign_splits(places, real, cfg.seed)
     stats = tree_statistics()
     total = sum(real.frames_dev if split_of[p.name] == "dev" else real.frames_train for p in places)
-    bar = tqdm(total=total, unit="frame", desc="bevloc synth (real)", disable=not progress)
+    bar = progress_bar(total=total, unit="frame", desc="bevloc synth (real)", disable=not progress)
     doc: dict = {"format": "bevloc-synth-real/1", "seed": cfg.seed, "ros2": cfg.ros2,
                  "camera_rate_hz": cfg.drive.camera_rate, "image_size": [cfg.camera.width, cfg.camera.height],
                  "map_resolution": real.map_resolution, "frames_train_val": real.frames_train, "frames_dev": real.frames_dev,

@@ -39,11 +39,12 @@ impl Intrinsics {
     }
 
     /// Normalised ray `(x_n, y_n)` of pixel `(u, v)`: `y_n = (v - cy) / fy`,
-    /// `x_n = (u - cx) / fx - skew · y_n / fx`; the point at depth `z` is `(x_n z, y_n z, z)`.
+    /// `x_n = (u - cx - skew · y_n) / fx` (one division, so a tiny `fx` gives an infinite ray,
+    /// never `inf - inf`); the point at depth `z` is `(x_n z, y_n z, z)`.
     #[inline]
     pub fn ray(&self, u: f64, v: f64) -> (f64, f64) {
         let yn = (v - self.cy) / self.fy;
-        ((u - self.cx) / self.fx - self.skew * yn / self.fx, yn)
+        ((u - self.cx - self.skew * yn) / self.fx, yn)
     }
 
     /// The 3-D point (camera optical frame) of pixel `(u, v)` at depth `z`, computed in f64 and
@@ -60,22 +61,23 @@ fn point(xn: f64, yn: f64, z: f64) -> [f32; 3] {
     [(xn * z) as f32, (yn * z) as f32, z as f32]
 }
 
-/// The rays of every feature cell, factored into per-column and per-row terms (no division per
-/// pixel): `x_n = col[u'] - row_skew[v']`, `y_n = row[v']`, bit-identical to [`Intrinsics::ray`].
+/// The rays of every feature cell, factored into per-column and per-row terms (one division per
+/// cell): `x_n = (col[u'] - row_skew[v']) / fx`, `y_n = row[v']`, bit-identical to [`Intrinsics::ray`].
 #[derive(Debug, Clone)]
 pub struct CellRays {
-    col: Vec<f64>,
-    row: Vec<f64>,
-    row_skew: Vec<f64>,
+    col: Vec<f64>,      // u - cx per feature column
+    row: Vec<f64>,      // y_n per feature row
+    row_skew: Vec<f64>, // skew · y_n per feature row
+    fx: f64,
 }
 
 impl CellRays {
     pub fn new(depth: &DepthImage, k: &Intrinsics) -> Self {
         let (rows, cols) = depth.cells();
-        let col = (0..cols).map(|uc| (depth.pixel_of_cell(uc, 0).0 as f64 - k.cx) / k.fx).collect();
+        let col = (0..cols).map(|uc| depth.pixel_of_cell(uc, 0).0 as f64 - k.cx).collect();
         let row: Vec<f64> = (0..rows).map(|vc| (depth.pixel_of_cell(0, vc).1 as f64 - k.cy) / k.fy).collect();
-        let row_skew = row.iter().map(|yn| k.skew * yn / k.fx).collect();
-        Self { col, row, row_skew }
+        let row_skew = row.iter().map(|yn| k.skew * yn).collect();
+        Self { col, row, row_skew, fx: k.fx }
     }
 
     /// Point of feature cell `(u', v')`, or `None` when its depth is invalid.
@@ -83,7 +85,7 @@ impl CellRays {
     pub fn cell_point(&self, depth: &DepthImage, range: &DepthRange, uc: usize, vc: usize) -> Option<[f32; 3]> {
         let (u, v) = depth.pixel_of_cell(uc, vc);
         let z = depth.data[v * depth.width + u];
-        range.is_valid(z).then(|| point(self.col[uc] - self.row_skew[vc], self.row[vc], z as f64))
+        range.is_valid(z).then(|| point((self.col[uc] - self.row_skew[vc]) / self.fx, self.row[vc], z as f64))
     }
 }
 
