@@ -27,6 +27,7 @@ it is importable, else ONNX; an ONNX export folder always runs on ONNX).
 from __future__ import annotations
 
 import importlib.util
+from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any, Literal
 
@@ -39,7 +40,7 @@ __all__ = ["BACKENDS", "EmbeddingBackend", "as_backend", "is_onnx_export", "load
 BACKENDS = ("auto", "torch", "onnx")
 
 
-class EmbeddingBackend:
+class EmbeddingBackend(ABC):
     """The networks of one model as numpy functions (module doc). Subclasses set ``name``,
     ``cfg`` (the ``ModelConfig``) and ``calibration`` (``{"temperature": T, ...}``)."""
 
@@ -47,22 +48,22 @@ class EmbeddingBackend:
     cfg: Any = None
     calibration: dict = {}
 
+    @abstractmethod
     def frame_bev(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """rgb (H, W, 3) uint8, depth (H, W) float32 m, K (3, 3), T_base_cam (4, 4) -> the frame's
         lifted BEV (C, nx, ny) float32 and its occupancy (nx, ny) bool."""
-        raise NotImplementedError
 
+    @abstractmethod
     def encode_ground(self, bevs: np.ndarray, poses: np.ndarray) -> np.ndarray:
         """Per-frame BEVs (N, B, C, nx, ny) float32, odometry poses (N, B, 3) -> E_G (N, D) float32."""
-        raise NotImplementedError
 
+    @abstractmethod
     def encode_coarse(self, cells: np.ndarray) -> np.ndarray:
         """Map-aligned cells (M, 3, S, S) float32 in [0, 1] -> E_AC (M, D) float32."""
-        raise NotImplementedError
 
+    @abstractmethod
     def encode_fine(self, chips: np.ndarray) -> np.ndarray:
         """Robot-aligned chips (F, 3, S, S) float32 in [0, 1] -> E_AF (F, D) float32."""
-        raise NotImplementedError
 
     def fine_dense(self, crops: np.ndarray, block: int, idx: np.ndarray) -> np.ndarray:
         """The dense fine mode (``LearnedConfig.fine_mode="dense"``, ``LearnedMatcher`` doc): crops
@@ -71,9 +72,9 @@ class EmbeddingBackend:
         raise ConfigError(f"LearnedConfig.fine_mode: 'dense' needs the torch backend (this is {self.name}); use fine_mode='chips'")
 
     @property
+    @abstractmethod
     def fine_stride(self) -> int:
         """Output stride of the fine backbone (the dense mode's lattice)."""
-        raise NotImplementedError
 
 
 def torch_available() -> bool:

@@ -21,6 +21,7 @@ memory). Pixel access for both goes through ``read_window``.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -69,7 +70,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return v
 
 
-class Georeferenced:
+class Georeferenced(ABC):
     """World <-> pixel <-> lat/lon frames of a north-up map of square pixels. Subclasses provide
     ``height``, ``width``, ``channels``, ``dtype``, ``resolution``, ``top_left``, ``crs``,
     ``native_crs``, ``has_nodata`` and ``read_window``."""
@@ -80,16 +81,18 @@ class Georeferenced:
     native_crs: CRS | None
 
     @property
-    def height(self) -> int:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abstractmethod
+    def height(self) -> int:
+        """Rows of the map's pixel grid."""
 
     @property
-    def width(self) -> int:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abstractmethod
+    def width(self) -> int:
+        """Columns of the map's pixel grid."""
 
-    def read_window(self, u0: int, v0: int, u1: int, v1: int) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    @abstractmethod
+    def read_window(self, u0: int, v0: int, u1: int, v1: int) -> tuple[np.ndarray, np.ndarray]:
         """Pixels ``[v0:v1, u0:u1]`` as ((h, w, C) image, (h, w) valid), zero / False off the map."""
-        raise NotImplementedError
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
