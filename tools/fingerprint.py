@@ -48,7 +48,7 @@ def _world(world: Path, frames: int) -> None:
         return
     subprocess.run([sys.executable, "-m", "bevloc", "synth", str(world), "--preset", "small", "--seed", "0",
                     "--world-size", "400", "--frames", "30", "--test-frames", str(frames), "--landcover", "procedural"],
-                   check=True)
+                   check=True, stdout=sys.stderr)
 
 
 def main() -> None:
