@@ -86,7 +86,9 @@ pub fn volume_stats(
     let prob = crate::parallel::install("volume_stats", || {
         let mut p: Vec<f64> =
             scores.par_iter().map(|&s| if s == f32::NEG_INFINITY { 0.0 } else { ((s as f64 - smax as f64) / temperature).exp() }).collect();
-        let z: f64 = p.par_iter().sum();
+        // A sequential sum: rayon's parallel sum groups the terms by work stealing, so its float
+        // result (and every registration after it) changed from run to run with the machine's load.
+        let z: f64 = p.iter().sum();
         p.par_iter_mut().for_each(|v| *v /= z);
         Ok(p)
     })?;
@@ -199,6 +201,24 @@ mod tests {
         assert!(volume_stats(&s, [2, 2, 1], &[0.0, 1.0], &[0.0], &[0.0, 3.0], 0.0, 1, 0).is_err());
         let nan = [f32::NAN, 0.0, 0.0, 0.0];
         assert!(volume_stats(&nan, [2, 2, 1], &[0.0, 1.0], &[0.0], &[0.0, 3.0], 1.0, 1, 0).is_err());
+    }
+
+    #[test]
+    fn normalisation_is_the_sequential_sum_bit_for_bit() {
+        // Many threads and a volume large enough to be split: the result must not depend on how
+        // the work was scheduled (it did with a parallel reduction).
+        let (r, nx, ny) = (7, 61, 61);
+        let scores: Vec<f32> = (0..r * nx * ny).map(|k| ((k as f32) * 0.37).sin()).collect();
+        let xs: Vec<f64> = (0..nx).map(|i| i as f64 * 0.3).collect();
+        let ys: Vec<f64> = (0..ny).map(|j| j as f64 * 0.3).collect();
+        let yaws: Vec<f64> = (0..r).map(|a| a as f64 * 0.05).collect();
+        let smax = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+        let e: Vec<f64> = scores.iter().map(|&s| ((s as f64 - smax) / 0.1).exp()).collect();
+        let z: f64 = e.iter().sum();
+        for _ in 0..5 {
+            let st = volume_stats(&scores, [r, nx, ny], &xs, &ys, &yaws, 0.1, 4, 2).unwrap();
+            assert!(st.prob.iter().zip(&e).all(|(&p, &v)| p.to_bits() == (v / z).to_bits()));
+        }
     }
 
     #[test]
