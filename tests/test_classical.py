@@ -43,7 +43,7 @@ def test_finds_the_true_pose_from_an_offset_prior(true_yaw_deg):
     colour, weight = bev_at(m, truth, math.radians(true_yaw_deg), rng)
     matcher = ClassicalMatcher(m, ClassicalConfig(grid=GRID, search_radius_m=10.0))
     prior = truth + np.array([-6.0, 5.0])
-    reg = matcher.register(1.0, colour, weight, prior, math.radians(true_yaw_deg + 8.0))
+    reg = matcher.scan(1.0, colour, weight, prior, math.radians(true_yaw_deg + 8.0))
     assert reg.accepted, reg.reason
     assert np.hypot(reg.x - truth[0], reg.y - truth[1]) < 0.6
     assert abs(math.degrees(reg.yaw) - true_yaw_deg) < 3.0
@@ -54,7 +54,7 @@ def test_little_data_is_rejected_with_a_reason():
     m = textured_map()
     xy = m.pixel_to_world(np.array([[350.0, 350.0]]))[0]
     matcher = ClassicalMatcher(m, ClassicalConfig(grid=GRID))
-    reg = matcher.register(0.0, np.zeros((3, 64, 64), np.float32), np.zeros((64, 64), np.float32), xy, 0.0)
+    reg = matcher.scan(0.0, np.zeros((3, 64, 64), np.float32), np.zeros((64, 64), np.float32), xy, 0.0)
     assert not reg.accepted and "coverage" in reg.reason
 
 
@@ -63,7 +63,7 @@ def test_featureless_map_is_ambiguous():
     xy = m.pixel_to_world(np.array([[200.0, 200.0]]))[0]
     rng = np.random.default_rng(0)
     colour = rng.random((3, 64, 64)).astype(np.float32)
-    reg = ClassicalMatcher(m, ClassicalConfig(grid=GRID, search_radius_m=8.0)).register(0.0, colour, np.ones((64, 64), np.float32), xy, 0.0)
+    reg = ClassicalMatcher(m, ClassicalConfig(grid=GRID, search_radius_m=8.0)).scan(0.0, colour, np.ones((64, 64), np.float32), xy, 0.0)
     assert not reg.accepted
 
 
@@ -84,7 +84,45 @@ def test_narrow_window_still_finds_a_close_prior():
     m = textured_map()
     truth = m.pixel_to_world(np.array([[340.0, 360.0]]))[0]
     colour, weight = bev_at(m, truth, 0.4, rng)
-    reg = ClassicalMatcher(m, ClassicalConfig(grid=GRID)).register(0.0, colour, weight, truth + [1.5, -1.0], 0.4 + math.radians(3), 4.0, 6.0)
+    reg = ClassicalMatcher(m, ClassicalConfig(grid=GRID)).scan(0.0, colour, weight, truth + [1.5, -1.0], 0.4 + math.radians(3), 4.0, 6.0)
     assert reg.accepted, reg.reason
     assert np.hypot(reg.x - truth[0], reg.y - truth[1]) < 0.6
     assert reg.extras["search_radius_m"] == 4.0
+
+
+class _Rendered:
+    """A window whose BEV is given (what ``ClassicalMatcher.register`` reads of a ``LocalBev``)."""
+
+    def __init__(self, colour, weight) -> None:
+        self.bev = (colour, weight)
+
+    def render(self):
+        return self.bev
+
+
+def test_register_scans_the_prior_search_window_and_reports_the_scan():
+    """``register(window, prior)`` renders the window and scans the prior's ``search_window``
+    (the same registration as ``scan`` over it), with the volume and the matched BEV in the
+    diagnostics; an estimate off the map is refused before any scan."""
+    from bevloc.types import Estimate
+
+    rng = np.random.default_rng(3)
+    m = textured_map()
+    truth = m.pixel_to_world(np.array([[340.0, 360.0]]))[0]
+    colour, weight = bev_at(m, truth, 0.4, rng)
+    matcher = ClassicalMatcher(m, ClassicalConfig(grid=GRID))
+    cov = np.diag([1.0, 1.0, math.radians(1.0) ** 2])
+    prior = Estimate(2.0, truth[0] + 1.0, truth[1] - 1.0, 0.4 + math.radians(2), cov)
+    reg = matcher.register(_Rendered(colour, weight), prior)
+    r, a = matcher.search_window(cov[:2, :2], cov[2, 2])
+    ref = matcher.scan(2.0, colour, weight, np.array([prior.x, prior.y]), prior.yaw, r, a)
+    assert reg.accepted, reg.reason
+    assert (reg.stamp, reg.x, reg.y, reg.yaw, reg.extras["search_radius_m"]) == (ref.stamp, ref.x, ref.y, ref.yaw, r)
+    scan = reg.diagnostics.scan
+    assert scan.frame == "map" and scan.bev[0] is colour and scan.volume.shape[0] == len(scan.yaws)
+    np.testing.assert_array_equal(scan.volume, ref.diagnostics.scan.volume)
+    assert set(reg.diagnostics.seconds) == {"register"} and reg.diagnostics.seconds["register"] >= 0
+    off = Estimate(2.0, m.bounds[0] - 50.0, truth[1], 0.0, cov)
+    out = matcher.register(_Rendered(colour, weight), off)
+    assert not out.accepted and out.reason == "estimate outside the map" and out.diagnostics.scan is None
+    assert matcher.cache_stats() == {"hits": 0, "misses": 0}

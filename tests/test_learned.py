@@ -86,12 +86,12 @@ def test_chip_cache_reuses_world_anchored_chips(model):
     uv = np.einsum("ij,uvj->uvi", np.array([[c, s], [-s, c]]), w.points[0])
     np.testing.assert_allclose(uv, np.round(uv), atol=1e-9)
     fresh = LearnedMatcher(m, model, LearnedConfig(yaw_range_deg=0.0, chip_cache=0))
-    np.testing.assert_allclose(w.scores[0], fresh._fine_chips(e_g, w.points[:1], w.yaws[:1])[0], atol=1e-5)
-    assert (cached.cache_hits, cached.cache_misses) == (0, 49)
+    np.testing.assert_allclose(w.scores[0], fresh.fine.chip_scores(e_g, w.points[:1], w.yaws[:1])[0], atol=1e-5)
+    assert cached.cache_stats() == {"hits": 0, "misses": 49}
     cached.fine_window(e_g, np.array([90.3, 89.6]), 0.41, 3.0)
-    assert (cached.cache_hits, cached.cache_misses) == (49, 49)
+    assert cached.cache_stats() == {"hits": 49, "misses": 49}
     cached.fine_window(e_g, np.array([90.3, 89.6]) + np.array([c, s]), 0.41, 3.0)  # 1 m forward
-    assert (cached.cache_hits, cached.cache_misses) == (49 + 42, 49 + 7)
+    assert cached.cache_stats() == {"hits": 49 + 42, "misses": 49 + 7}
 
 
 def test_shipped_model_peaks_at_the_true_chip():
@@ -103,7 +103,7 @@ def test_shipped_model_peaks_at_the_true_chip():
     m = _map(1)
     centre = np.array([90.0, 90.0])
     with torch.no_grad():
-        e_g = net.fine(torch.from_numpy(LearnedMatcher(m, net)._chips(centre[None], np.array([0.3]), net.cfg.fine.chip_px)))[0]
+        e_g = net.fine(torch.from_numpy(LearnedMatcher(m, net).fine.chips(centre[None], np.array([0.3]), net.cfg.fine.chip_px)))[0]
     w = LearnedMatcher(m, net, LearnedConfig(yaw_range_deg=0.0)).fine_window(e_g, centre, 0.3, 5.0)
     assert np.unravel_index(np.argmax(w.scores[0]), w.scores[0].shape) == (5, 5)
 
@@ -126,9 +126,38 @@ def _matcher_with(windows, model, **cfg):
     return m
 
 
+class _Ground:
+    """A learned window with a given embedding and coverage."""
+
+    def embedding(self):
+        return torch.zeros(1)
+
+    def coverage(self) -> float:
+        return 1.0
+
+
+def test_register_reads_the_window_and_reports_the_scan(model):
+    """``register(window, prior)``: the window's E_G and coverage around the prior (its covariance
+    picks the search), the best window in the diagnostics with the two stage times; off the map,
+    refused before any scan."""
+    from bevloc.types import Estimate
+
+    w = _window((100.0, 100.0), (102.0, 99.0))
+    m = _matcher_with([w], model)
+    reg = m.register(_Ground(), Estimate(1.0, 100.0, 100.0, 0.0, np.eye(3)))
+    ref = m.register_embedding(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.0, np.eye(2))
+    assert reg.accepted and (reg.x, reg.y, reg.yaw, reg.score) == (ref.x, ref.y, ref.yaw, ref.score)
+    scan = reg.diagnostics.scan
+    assert scan.frame == "body" and scan.volume is w.scores and scan.chip_geometry == m.geometry
+    np.testing.assert_array_equal(scan.center, w.center)
+    assert set(reg.diagnostics.seconds) == {"ground_window", "register"}
+    off = m.register(_Ground(), Estimate(1.0, -50.0, 100.0, 0.0, np.eye(3)))
+    assert off.reason == "estimate outside the map" and off.diagnostics.scan is None and not off.diagnostics.seconds
+
+
 def test_registration_is_the_softmax_mean_and_covariance(model):
     w = _window((100.0, 100.0), (102.0, 99.0))
-    reg = _matcher_with([w], model).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.0, np.eye(2))
+    reg = _matcher_with([w], model).register_embedding(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.0, np.eye(2))
     pts, sc = w.points[0].reshape(-1, 2), w.scores[0].ravel()
     p = np.exp((sc - sc.max()) / 0.05)
     p /= p.sum()
@@ -143,8 +172,8 @@ def test_registration_is_the_softmax_mean_and_covariance(model):
 def test_along_track_floor_follows_the_window_heading(model):
     yaw = 0.6
     w = _window((100.0, 100.0), (102.0, 99.0), yaws=(yaw, yaw + 0.35))
-    base = _matcher_with([w], model).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), yaw, np.eye(2))
-    reg = _matcher_with([w], model, along_track_floor_m=3.0).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), yaw, np.eye(2))
+    base = _matcher_with([w], model).register_embedding(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), yaw, np.eye(2))
+    reg = _matcher_with([w], model, along_track_floor_m=3.0).register_embedding(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), yaw, np.eye(2))
     fwd, left = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
     extra = reg.covariance - base.covariance
     np.testing.assert_allclose(fwd @ extra @ fwd, 9.0, atol=1e-9)
@@ -158,8 +187,8 @@ def test_ridge_axis_is_unobserved_and_the_other_kept(model):
     w = _window((100.0, 100.0), (102.0, 99.0))
     du = w.points[0, :, :, 1] - 99.0
     w.scores[0] = 0.1 + 0.8 * np.exp(-0.5 * du**2)  # a ridge along x through y = 99
-    reg = _matcher_with([w], model, ridge_ratio=0.5, ridge_sigma_m=40.0).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
-    plain = _matcher_with([w], model, max_sigma_m=10.0).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    reg = _matcher_with([w], model, ridge_ratio=0.5, ridge_sigma_m=40.0).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    plain = _matcher_with([w], model, max_sigma_m=10.0).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
     assert reg.accepted, reg.reason
     assert reg.extras["unobserved_axes"] == 1
     np.testing.assert_allclose(reg.covariance[0, 0], 1600.0, rtol=1e-9)
@@ -167,38 +196,38 @@ def test_ridge_axis_is_unobserved_and_the_other_kept(model):
     assert abs(reg.y - 99.0) < 0.05 and abs(reg.covariance[0, 1]) < 1e-6
     flat = _window((100.0, 100.0), (102.0, 99.0))
     flat.scores[0] = 0.5
-    reg = _matcher_with([flat], model, ridge_ratio=0.5).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    reg = _matcher_with([flat], model, ridge_ratio=0.5).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
     assert not reg.accepted and reg.reason.startswith("flat")
     peaked = _window((100.0, 100.0), (102.0, 99.0))
-    a = _matcher_with([peaked], model, ridge_ratio=0.5).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
-    b = _matcher_with([peaked], model).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    a = _matcher_with([peaked], model, ridge_ratio=0.5).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    b = _matcher_with([peaked], model).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
     assert a.extras["unobserved_axes"] == 0
     np.testing.assert_allclose(a.covariance, b.covariance, atol=1e-12)
 
 
 def test_edge_peak_rejection_is_optional(model):
     w = _window((100.0, 100.0), (105.0, 100.0))  # the peak on the window's +x border
-    assert _matcher_with([w], model).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2)).accepted
-    reg = _matcher_with([w], model, reject_edge_peak=True).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    assert _matcher_with([w], model).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2)).accepted
+    reg = _matcher_with([w], model, reject_edge_peak=True).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
     assert not reg.accepted and reg.reason.startswith("edge")
     inner = _window((100.0, 100.0), (103.0, 100.0))
-    assert _matcher_with([inner], model, reject_edge_peak=True).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2)).accepted
+    assert _matcher_with([inner], model, reject_edge_peak=True).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2)).accepted
 
 
 def test_registration_rejects_rotated_and_ambiguous_matches(model):
     rotated = _window((100.0, 100.0), (102.0, 99.0), rot=0.95)
-    reg = _matcher_with([rotated], model, min_yaw_contrast=0.0).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    reg = _matcher_with([rotated], model, min_yaw_contrast=0.0).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
     assert not reg.accepted and reg.reason.startswith("rotated match")
     twin = _window((100.0, 100.0), (96.0, 100.0))
     twin.scores[0] = np.maximum(twin.scores[0], _window((100.0, 100.0), (104.0, 100.0)).scores[0])
-    reg = _matcher_with([twin], model).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    reg = _matcher_with([twin], model).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
     assert not reg.accepted and reg.reason.startswith("ambiguous")
-    reg = _matcher_with([twin], model).register(1.0, torch.zeros(1), 0.001, np.zeros(2) + 100, 0.0, np.eye(2))
+    reg = _matcher_with([twin], model).register_embedding(1.0, torch.zeros(1), 0.001, np.zeros(2) + 100, 0.0, np.eye(2))
     assert not reg.accepted and reg.reason.startswith("coverage")
     # the same two maxima joined by a ridge (a trail) are one mode: accepted, the ridge in the covariance
     ridge = twin.scores[0]
     ridge[1:10, 5] = np.maximum(ridge[1:10, 5], 0.88)
-    reg = _matcher_with([twin], model, max_sigma_m=10.0).register(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
+    reg = _matcher_with([twin], model, max_sigma_m=10.0).register_embedding(1.0, torch.zeros(1), 1.0, np.zeros(2) + 100, 0.0, np.eye(2))
     assert reg.accepted, reg.reason
     assert reg.covariance[0, 0] > 4 * reg.covariance[1, 1]
 
@@ -208,7 +237,7 @@ def test_yaw_estimate_is_the_softmax_over_the_scanned_yaws(model):
     scanned yaw, its variance the softmax spread plus the floor; "test" keeps the prior's yaw."""
     w = _window((100.0, 100.0), (102.0, 99.0), rot=0.85, yaws=(0.1, 0.1 - 0.2, 0.1 + 0.2))
     w.scores[2] = 0.88  # the +0.2 rad chips nearly match
-    reg = _matcher_with([w], model, yaw_mode="estimate", yaw_factor=True, yaw_sigma_floor_deg=2.0).register(
+    reg = _matcher_with([w], model, yaw_mode="estimate", yaw_factor=True, yaw_sigma_floor_deg=2.0).register_embedding(
         1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
     s = np.array([0.9, 0.85, 0.88])
     p = np.exp((s - s.max()) / 0.05)
@@ -218,10 +247,10 @@ def test_yaw_estimate_is_the_softmax_over_the_scanned_yaws(model):
     assert reg.accepted, reg.reason
     assert reg.yaw == pytest.approx(0.1 + mean)
     assert reg.yaw_variance == pytest.approx(p @ (d - mean) ** 2 + math.radians(2.0) ** 2)
-    plain = _matcher_with([w], model, yaw_mode="test").register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
+    plain = _matcher_with([w], model, yaw_mode="test").register_embedding(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
     assert plain.yaw == 0.1 and plain.yaw_variance is None
     # without yaw_factor the yaw is measured (and reported) but carries no variance: no yaw factor
-    quiet = _matcher_with([w], model, yaw_mode="estimate", yaw_factor=False).register(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
+    quiet = _matcher_with([w], model, yaw_mode="estimate", yaw_factor=False).register_embedding(1.0, torch.zeros(1), 1.0, np.array([100.0, 100.0]), 0.1, np.eye(2))
     assert quiet.yaw == pytest.approx(reg.yaw) and quiet.yaw_variance is None
 
 
@@ -242,7 +271,7 @@ def test_yaw_estimate_rescans_the_winning_rotation(model):
     out = {}
     for mode in ("estimate", "test"):
         m = LearnedMatcher(_map(), model, LearnedConfig(yaw_mode=mode, yaw_factor=True, yaw_step_deg=5.0, temperature=0.03, chip_cache=0))
-        m._fine_chips = scores
+        m.fine.chip_scores = scores
         w = m.fine_window(torch.zeros(1), np.array([100.0, 100.0]), prior_yaw, 4.0)
         out[mode] = (w, m.assess(1.0, [w], "tracking", 1.0, np.array([100.0, 100.0]), prior_yaw))
     w, reg = out["estimate"]

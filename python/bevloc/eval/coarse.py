@@ -113,7 +113,7 @@ def classical_recall(world: World, cfg: EvalConfig, cache_dir: Path, model_cfg) 
         bev = LocalBev(ccfg)
         T = s["T_base_cam"].numpy()
         for i in range(len(s["rgb"])):
-            bev.add(s["rgb"][i].numpy(), s["depth"][i].numpy(), s["K"][i].numpy(), T, s["odom"][i].numpy())
+            bev.add_images(s["rgb"][i].numpy(), s["depth"][i].numpy(), s["K"][i].numpy(), T, s["odom"][i].numpy())
         colour, weight = bev.render()
         gt = s["gt"][-1].numpy()
         centers = s["cell_centers"].numpy()

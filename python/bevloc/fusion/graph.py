@@ -7,15 +7,8 @@ given to :meth:`FusionGraph.add_frame`), keys ``0, 1, 2, ...`` from P0. Factors:
 * ``BetweenFactorPose2`` from consecutive odometry poses (body-frame increment and noise);
 * registrations: world-frame position factors (robust kernel), optionally a yaw factor, admitted
   through a Mahalanobis gate against the current iSAM2 marginal and, optionally, held until a
-  later registration confirms them (``FusionConfig.confirm_travel_m``, below);
+  later registration confirms them (``FusionConfig.confirm_travel_m``; both in ``gate``);
 * GPS fixes: world-frame position factors on the configured schedule.
-
-Motion confirmation: registration ``i`` (position ``z_i``, covariance ``C_i``, at keyframe ``i``) and a
-later ``j`` agree when ``r = (z_j - z_i) - R(phi) (o_j - o_i)`` passes a chi-square test with
-``C_i + C_j + (drift * travel)^2 I``, where ``o`` are the odometry positions and ``phi`` the current
-estimate's heading minus the odometry's (the odometry-to-world rotation). Pairs are compared only
-when the robot travelled ``confirm_travel_m`` to ``confirm_max_travel_m`` between them, so that a
-registration stuck on one place of the map cannot agree with its own repetitions.
 
 Online, ``gtsam.ISAM2`` is updated per keyframe; :meth:`FusionGraph.smooth` runs a final
 Levenberg-Marquardt pass over everything for the batch result.
@@ -41,6 +34,7 @@ from .factors import (
     position_factor,
     yaw_factor,
 )
+from .gate import HeldRegistration, MahalanobisGate, MotionConfirmation
 from .initial import GpsLike, InitialPose, InitialPoseFinder, ToWorld, WorldFix, gps_to_world
 from .schedule import GpsSchedule, RateLimiter
 
@@ -58,19 +52,6 @@ class RegistrationRecord:
     accepted: bool  #: True when it became a factor
     reason: str  #: "ok", or why it was refused ("matcher: ...", "gate: ...", ...)
     mahalanobis2: float | None  #: squared Mahalanobis distance to the prediction (None if not computed)
-
-
-@dataclass
-class _Held:
-    """A registration that passed the gate, with what the confirmation test and its factors need."""
-
-    key: int
-    z: np.ndarray  #: (2,) world m
-    cov: np.ndarray  #: (2, 2) with the floor
-    yaw: float
-    yaw_sigma: float | None
-    record: int  #: index into FusionGraph.registrations
-    confirmed: bool = False
 
 
 @dataclass
@@ -113,11 +94,11 @@ class FusionGraph:
         self._stamps: list[float] = []  # stamp of keyframe k
         self._last: _Frame | None = None  # the latest keyframe's inputs
         self._latest_pose: gtsam.Pose2 | None = None  # current estimate of the latest keyframe
-        self._consecutive_gated = 0
+        self._gate = MahalanobisGate(self.config.gate_threshold, self.config.gate_reset_after)
         self._odom: list[np.ndarray] = []  # odometry pose [x, y, yaw] of keyframe k
         self._travel: list[float] = []  # odometry path length from keyframe 0 to k (m)
-        self._held: list[_Held] = []  # gated registrations within confirm_max_travel_m of the newest
-        self.n_unconfirmed = 0  #: registrations that passed the gate but no later one confirmed
+        c = self.config
+        self._confirm = MotionConfirmation(c.confirm_travel_m, c.confirm_max_travel_m, c.confirm_threshold, c.confirm_odom_drift)
         self._pending_odometry: tuple[gtsam.Pose2, np.ndarray] | None = None  # newest increment, its covariance
         self._prev_stamp: float | None = None
         self.initial_pose: InitialPose | None = None  #: P0 once known
@@ -206,25 +187,20 @@ class FusionGraph:
         z = np.array([reg.x, reg.y])
         pose, marginal_body = self._predict(key)
         marginal = body_to_world_covariance(marginal_body, pose.theta())
-        nu = z - np.array([pose.x(), pose.y()])
-        d2 = float(nu @ np.linalg.solve(marginal[:2, :2] + cov, nu))
-        threshold = cfg.gate_threshold
-        if threshold is not None and d2 > threshold:
-            if cfg.gate_reset_after == 0 or self._consecutive_gated < cfg.gate_reset_after:
-                self._consecutive_gated += 1
-                return self._record(reg, key, False, f"gate: mahalanobis^2 {d2:.2f} > {threshold:.2f}", d2)
-        self._consecutive_gated = 0
-        held = _Held(key, z, cov, float(reg.yaw), yaw_sigma, len(self.registrations))
+        d2 = MahalanobisGate.distance2(z - np.array([pose.x(), pose.y()]), marginal[:2, :2] + cov)
+        if not self._gate.admit(d2):
+            return self._record(reg, key, False, f"gate: mahalanobis^2 {d2:.2f} > {self._gate.threshold:.2f}", d2)
+        held = HeldRegistration(key, z, cov, float(reg.yaw), yaw_sigma, len(self.registrations))
         if not cfg.confirm_travel_m:
             self._commit(held)
             return self._record(reg, key, True, "ok", d2)
-        agree = self._confirmations(held)
+        agree = self._confirm.agreeing(held, self._travel, self._odom, self._odom_to_world())
         if not agree:
-            self._held.append(held)
+            self._confirm.hold(held)
             return self._record(reg, key, False, "held: no later registration has confirmed it yet", d2)
         rec = self._record(reg, key, True, "ok", d2)
         self._commit(held)
-        self._held.append(held)
+        self._confirm.hold(held)
         for h in agree:
             if not h.confirmed:
                 self._commit(h)
@@ -232,40 +208,19 @@ class FusionGraph:
                 self.registrations[h.record] = replace(r, accepted=True, reason="ok: confirmed later")
         return rec
 
-    def _commit(self, h: _Held) -> None:
+    def _commit(self, h: HeldRegistration) -> None:
         cfg = self.config
         self._add_factor(position_factor(h.key, h.z, h.cov, cfg.robust_kernel, cfg.robust_param))
         if h.yaw_sigma is not None and h.yaw_sigma > 0.0:
             self._add_factor(yaw_factor(h.key, h.yaw, h.yaw_sigma, cfg.robust_kernel, cfg.robust_param))
         h.confirmed = True
 
-    def _confirmations(self, new: _Held) -> list[_Held]:
-        """Held registrations that ``new`` agrees with (see the module doc); drops, and counts, the
-        unconfirmed ones too far back to be compared any more."""
-        cfg = self.config
-        t_new = self._travel[new.key]
-        keep = []
-        for h in self._held:
-            if t_new - self._travel[h.key] > cfg.confirm_max_travel_m:
-                self.n_unconfirmed += 0 if h.confirmed else 1
-            else:
-                keep.append(h)
-        self._held = keep
+    def _odom_to_world(self) -> np.ndarray:
+        """R(phi) (2, 2): the current estimate's heading minus the odometry's, at the newest keyframe."""
         latest = len(self._stamps) - 1
         phi = self._latest_pose.theta() - float(self._odom[latest][2])
         c, s = math.cos(phi), math.sin(phi)
-        rot = np.array([[c, -s], [s, c]])
-        threshold = cfg.confirm_threshold
-        out = []
-        for h in self._held:
-            travel = t_new - self._travel[h.key]
-            if travel < cfg.confirm_travel_m:
-                continue
-            r = (new.z - h.z) - rot @ (self._odom[new.key][:2] - self._odom[h.key][:2])
-            S = new.cov + h.cov + np.eye(2) * (cfg.confirm_odom_drift * travel) ** 2
-            if float(r @ np.linalg.solve(S, r)) <= threshold:
-                out.append(h)
-        return out
+        return np.array([[c, -s], [s, c]])
 
     # ----------------------------------------------------------------------------- outputs
     def estimate(self, key: int | None = None) -> Estimate | None:
@@ -300,7 +255,7 @@ class FusionGraph:
             "registrations": len(self.registrations),
             "registration_outcomes": outcomes,
             "gps_factors": self.n_gps_factors,
-            "unconfirmed_registrations": self.n_unconfirmed + sum(not h.confirmed for h in self._held),
+            "unconfirmed_registrations": self._confirm.n_unconfirmed + self._confirm.pending(),
             "gps_invalid": self.n_gps_invalid,
             "heading_source": None if self.initial_pose is None else self.initial_pose.heading_source,
         }

@@ -2,13 +2,16 @@
 
 Per frame: the odometry increment (the bag's odometry, else the built-in RGB-D visual odometry)
 becomes a keyframe of the GTSAM graph together with any GPS fix the schedule allows; the frame is
-added to the local BEV; at the registration rate the matcher registers the BEV around the current
-estimate (never the ground truth), and the graph gates and adds the registration.
+added to the mode's ground window (``bevloc.matching.GroundWindow``); at the registration rate the
+mode's ``Matcher`` registers the window around the current estimate (never the ground truth), and
+the graph gates and adds the registration. The configuration the localizer runs is
+``resolve_config``'s: every mode-dependent default filled in.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -17,11 +20,12 @@ from ..errors import OutOfBoundsError
 from ..fusion import FusionConfig, FusionGraph
 from ..io.frame import Frame
 from ..maps import AerialMap
+from ..matching.base import GroundWindow, Matcher
 from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
-from ..matching.learned import LearnedConfig, LearnedGround, LearnedMatcher
-from ..types import Estimate, Registration
+from ..matching.learned import LearnedConfig, LearnedGround, LearnedMatcher, learned_temperature
+from ..types import Estimate, Registration, ScanVolume
 
-__all__ = ["LocalizerConfig", "Localizer", "StepResult", "load_localizer_config", "LEARNED_CONFIRM_TRAVEL_M"]
+__all__ = ["LocalizerConfig", "Localizer", "StepResult", "load_localizer_config", "resolve_config", "LEARNED_CONFIRM_TRAVEL_M"]
 
 #: the learned mode's ``FusionConfig.confirm_travel_m`` when the config leaves it None: its
 #: registrations can lock onto one place of the map (a trail junction) while the robot drives on
@@ -47,6 +51,24 @@ def load_localizer_config(path) -> LocalizerConfig:
     return from_dict(LocalizerConfig, merge_overrides(to_dict(LocalizerConfig()), read_overrides(path)), "config")
 
 
+def resolve_config(config: LocalizerConfig, mode: str, calibration: Mapping | None = None) -> LocalizerConfig:
+    """The complete configuration a localizer in ``mode`` ("classical" or "learned") runs, with
+    the defaults that depend on the mode or the checkpoint filled in:
+
+    * ``fusion.confirm_travel_m`` None -> ``LEARNED_CONFIRM_TRAVEL_M`` in the learned mode, 0 (no
+      motion confirmation) in the classical mode;
+    * ``learned.temperature`` None -> the checkpoint's calibrated ``calibration["temperature"]``,
+      else ``DEFAULT_TEMPERATURE`` (``learned_temperature``).
+
+    Everything else is ``config`` as given."""
+    fusion, learned = config.fusion, config.learned
+    if fusion.confirm_travel_m is None:
+        fusion = replace(fusion, confirm_travel_m=LEARNED_CONFIRM_TRAVEL_M if mode == "learned" else 0.0)
+    if learned.temperature is None:
+        learned = replace(learned, temperature=learned_temperature(learned, (calibration or {}).get("temperature")))
+    return replace(config, fusion=fusion, learned=learned)
+
+
 @dataclass(frozen=True)
 class StepResult:
     """What one ``step`` produced."""
@@ -61,28 +83,32 @@ class StepResult:
 class Localizer:
     """``Localizer(config, aerial_map, model=None)``; call ``step(frame)`` for each frame in time
     order. ``model`` (an ``EmbeddingBackend`` of ``bevloc.backends``, or a ``BEVLocModel``, run by
-    the torch backend) selects the learned mode; None the classical mode."""
+    the torch backend) selects the learned mode; None the classical mode. ``config`` is resolved
+    (``resolve_config``) into ``self.config``."""
 
     def __init__(self, config: LocalizerConfig, aerial_map: AerialMap, model=None) -> None:
-        self.config = config
         self.map = aerial_map
         self.model = model
-        fusion = config.fusion
-        if fusion.confirm_travel_m is None:
-            fusion = replace(fusion, confirm_travel_m=LEARNED_CONFIRM_TRAVEL_M if model is not None else 0.0)
-        self.graph = FusionGraph(fusion, to_world=self._to_world)
-        self.bev = LocalBev(config.classical)  # the coloured BEV (classical matching; pictures in both modes)
-        self.matcher: ClassicalMatcher | LearnedMatcher = ClassicalMatcher(aerial_map, config.classical)
-        self.ground: LearnedGround | None = None
+        backend = None
         if model is not None:
             from ..backends import as_backend
 
             backend = as_backend(model)
-            self.ground = LearnedGround(backend)
-            self.matcher = LearnedMatcher(aerial_map, backend, config.learned, temperature=backend.calibration.get("temperature"))
+        self.config = config = resolve_config(config, self.mode, None if backend is None else backend.calibration)
+        self.graph = FusionGraph(config.fusion, to_world=self._to_world)
+        self.window: GroundWindow
+        self.matcher: Matcher
+        if backend is None:
+            self.window = LocalBev(config.classical, min_frames=config.min_window_frames)  # the coloured BEV
+            self.matcher = ClassicalMatcher(aerial_map, config.classical)
+            self._window_stage = "colour_bev"  # the timing names of summary.json
+        else:
+            self.window = LearnedGround(backend)
+            self.matcher = LearnedMatcher(aerial_map, backend, config.learned)
+            self._window_stage = "ground_frame"
         self._vo = None
-        #: classical mode: the (colour, weight) BEV the latest registration matched (for recordings)
-        self.last_bev: tuple[np.ndarray, np.ndarray] | None = None
+        #: the scanned volume of the latest registration that scanned one (for pictures), or None
+        self.last_scan: ScanVolume | None = None
         self._checked_start = False
         self._times: dict[str, list[float]] = {}
 
@@ -92,9 +118,9 @@ class Localizer:
         return "classical" if self.model is None else "learned"
 
     @property
-    def last_volume(self):
-        """The correlation volume (R, U, V) of the latest registration, for pictures (or None)."""
-        return self.matcher.last_volume
+    def last_volume(self) -> np.ndarray | None:
+        """The correlation volume (R, U, V) of the latest scan, for pictures (or None)."""
+        return None if self.last_scan is None else self.last_scan.volume
 
     def timings(self) -> dict[str, float]:
         """Median milliseconds per call of each stage so far."""
@@ -119,56 +145,56 @@ class Localizer:
         self._times.setdefault(name, []).append(time.perf_counter() - t)
         return out
 
+    def _check_start(self) -> None:
+        """The first estimate must lie on the map (else the map or its CRS is wrong)."""
+        self._checked_start = True
+        p0 = self.graph.estimate()
+        if not self.map.contains(np.array([[p0.x, p0.y]]))[0]:
+            raise OutOfBoundsError(
+                f"the initial pose ({p0.x:.1f}, {p0.y:.1f}) m lies outside the aerial map: {self.map.describe_bounds()} "
+                "(wrong map for this bag, or a map in another CRS?)"
+            )
+
+    def _register(self) -> Registration:
+        """Register the window around the current estimate, keeping the matcher's stage timings."""
+        reg = self.matcher.register(self.window, self.graph.estimate())
+        for name, seconds in reg.diagnostics.seconds.items():
+            self._times.setdefault(name, []).append(seconds)
+        if reg.diagnostics.scan is not None:
+            self.last_scan = reg.diagnostics.scan
+        return reg
+
     def step(self, frame: Frame) -> StepResult:
+        """Process one frame: odometry, the graph, the window and, when due, a registration."""
         odom, odom_cov, inc_cov, fallback = self._timed("odometry", self._odometry, frame)
         key = self._timed("graph", self.graph.add_frame, frame.stamp, odom, odom_covariance=odom_cov, gps=frame.gps,
                           increment_covariance=inc_cov)
-        if self.ground is None:
-            self._timed("colour_bev", self.bev.add, frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
-        else:
-            self._timed("ground_frame", self.ground.add, frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
+        self._timed(self._window_stage, self.window.add, frame, odom)
         if key is None:
             return StepResult(None, None, None, odom, fallback)
         if not self._checked_start:
-            self._checked_start = True
-            p0 = self.graph.estimate()
-            if not self.map.contains(np.array([[p0.x, p0.y]]))[0]:
-                raise OutOfBoundsError(
-                    f"the initial pose ({p0.x:.1f}, {p0.y:.1f}) m lies outside the aerial map: {self.map.describe_bounds()} "
-                    "(wrong map for this bag, or a map in another CRS?)"
-                )
+            self._check_start()
         reg = status = None
-        ready = self.ground.ready() if self.ground is not None else len(self.bev) >= self.config.min_window_frames
-        if ready and self.graph.registration_due(frame.stamp):
-            prior = self.graph.estimate()
-            xy = np.array([prior.x, prior.y])
-            if not self.map.contains(xy[None])[0]:
-                reg = Registration.rejected(frame.stamp, xy, prior.yaw, "estimate outside the map")
-            elif isinstance(self.matcher, LearnedMatcher):
-                e_g = self._timed("ground_window", self.ground.embedding)
-                reg = self._timed("register", self.matcher.register, frame.stamp, e_g, self.ground.coverage(), xy, prior.yaw,
-                                  prior.covariance[:2, :2])
-            else:
-                colour, weight = self.last_bev = self.bev.render()
-                radius, yaw_range = self.matcher.search_window(prior.covariance[:2, :2], float(prior.covariance[2, 2]))
-                reg = self._timed("register", self.matcher.register, frame.stamp, colour, weight, xy, prior.yaw, radius, yaw_range)
+        if self.window.ready() and self.graph.registration_due(frame.stamp):
+            reg = self._register()
             status = self.graph.add_registration(reg).reason
         return StepResult(self.graph.estimate(), reg, status, odom, fallback)
 
     def save_volume_picture(self, path, title: str) -> None:
-        """A picture of the latest registration's correlation volume (and what was matched)."""
+        """A picture of the latest scan's correlation volume (and what was matched)."""
+        from ..maps.chips import cut_chips
         from .plots import plot_fine_volume, plot_volume
 
-        if isinstance(self.matcher, LearnedMatcher):
-            w = self.matcher.last_window
-            if w is None:
-                return
-            chip = self.matcher._chips(w.center[None], w.yaws[:1], self.matcher.geometry.size_px)[0]
-            half = (w.scores.shape[1] - 1) / 2 * self.matcher.cfg.fine_step_m
-            plot_fine_volume(path, chip, w.scores[0], half, title)
-        elif self.matcher.last_volume is not None and len(self.bev):
-            colour, weight = self.bev.render()
-            plot_volume(path, colour, weight, self.matcher.last_volume, title)
+        scan = self.last_scan
+        if scan is None:
+            return
+        if scan.frame == "body":  # a fine window: its scores at the window yaw over the aerial chip there
+            chip = cut_chips(self.map, scan.chip_geometry, scan.center[None], scan.yaws[:1], scan.chip_geometry.size_px)[0]
+            half = (scan.volume.shape[1] - 1) / 2 * scan.step_m
+            plot_fine_volume(path, chip, scan.volume[0], half, title)
+        else:
+            colour, weight = scan.bev
+            plot_volume(path, colour, weight, scan.volume, title)
 
     def smooth(self) -> list[Estimate]:
         """The batch (Levenberg-Marquardt) result over every keyframe so far."""

@@ -50,6 +50,8 @@ from typing import Any
 
 import numpy as np
 
+from .recording_images import BevPca, bev_image, ellipse, volume_image
+
 __all__ = ["open_recorder", "NullRecorder", "Recorder", "blueprint"]
 
 #: the largest side of the map texture (GPU texture limits; a larger map is downsampled)
@@ -142,28 +144,6 @@ def blueprint(mode: str, with_gt: bool, start: np.ndarray | None = None):
     )
 
 
-def _ellipse(mean: np.ndarray, cov: np.ndarray, k: float, n: int = 48) -> np.ndarray:
-    """(n + 1, 2) points of the k-sigma ellipse of a 2-D covariance around ``mean``."""
-    lam, vec = np.linalg.eigh(np.asarray(cov, dtype=np.float64)[:2, :2])
-    t = np.linspace(0.0, 2.0 * math.pi, n + 1)
-    circle = np.stack([np.cos(t), np.sin(t)], axis=1) * (k * np.sqrt(np.maximum(lam, 0.0)))
-    return mean[None] + circle @ vec.T
-
-
-def _colourmap(values: np.ndarray) -> np.ndarray:
-    """(H, W) float -> (H, W, 3) uint8 viridis over min..max of the finite values; black elsewhere."""
-    from matplotlib import colormaps
-
-    v = np.asarray(values, dtype=np.float64)
-    ok = np.isfinite(v)
-    out = np.zeros((*v.shape, 3), dtype=np.uint8)
-    if ok.any():
-        lo, hi = float(v[ok].min()), float(v[ok].max())
-        t = (v[ok] - lo) / (hi - lo) if hi > lo else np.full(int(ok.sum()), 0.5)
-        out[ok] = (colormaps["viridis"](t)[:, :3] * 255.0 + 0.5).astype(np.uint8)
-    return out
-
-
 class Recorder:
     """Writes one localization run to a ``.rrd`` file (see the module doc)."""
 
@@ -191,8 +171,7 @@ class Recorder:
         self._timeline: str | None = None
         self._prev: dict[str, np.ndarray] = {}
         self._first: tuple[np.ndarray, np.ndarray] | None = None
-        self._volume: np.ndarray | None = None  # the matcher's latest volume already recorded
-        self._pca: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._pca = BevPca()  # learned mode: the projection of the BEV features, fitted once
         self._n_reg = 0
         self.closed = False
         self._static(bag)
@@ -279,7 +258,7 @@ class Recorder:
         rec.log("map/estimate/pose", rr.Arrows3D(origins=self._xyz(xy, 0.4), vectors=[[6.0 * math.cos(e.yaw), 6.0 * math.sin(e.yaw), 0.0]],
                                                  colors=[[230, 30, 30]], radii=[0.4]))
         cov = np.asarray(e.covariance, dtype=np.float64)[:2, :2]
-        rec.log("map/estimate/covariance", rr.LineStrips3D([self._xyz(_ellipse(xy, cov, 2.0), 0.4)], colors=[[230, 30, 30]], radii=[0.15]))
+        rec.log("map/estimate/covariance", rr.LineStrips3D([self._xyz(ellipse(xy, cov, 2.0), 0.4)], colors=[[230, 30, 30]], radii=[0.15]))
         rec.log("plots/estimate_sigma_m", rr.Scalars(math.sqrt(max(float(np.linalg.eigvalsh(cov).max()), 0.0))))
         if self.gt is not None and len(self.gt) > 1 and self.gt[0, 0] <= e.stamp <= self.gt[-1, 0]:
             gx = np.interp(e.stamp, self.gt[:, 0], self.gt[:, 1])
@@ -307,63 +286,12 @@ class Recorder:
         colour = [40, 220, 90] if accepted else [230, 60, 230]  # green / magenta
         rxy = np.array([reg.x, reg.y])
         rec.log("map/registrations", rr.Points3D(self._xyz(rxy, 0.5), colors=[colour], radii=[0.8]))
-        vol = loc.last_volume
-        if vol is None or vol is self._volume:
+        scan = reg.diagnostics.scan
+        if scan is None:
             return  # refused before any scan (coverage, off the map): nothing new was matched
-        self._volume = vol
-        self._log_bev(loc)
-        self._log_volume(loc)
+        self.rec.log("bev", rr.Image(bev_image(scan, loc.window, self._pca)))
+        self.rec.log("volume", rr.Image(volume_image(scan)))
         self._log_aerial(reg, e, colour)
-
-    def _log_bev(self, loc) -> None:
-        if loc.ground is None:
-            colour, weight = loc.last_bev if loc.last_bev is not None else loc.bev.render()
-            img = np.clip(colour.transpose(1, 2, 0), 0.0, 1.0) * (weight[..., None] > 0)
-        else:
-            img = self._pca_bev(loc)
-        # BEV (X forward, Y left) -> image rows = reversed X (forward up), cols = reversed Y (left on the left)
-        self.rec.log("bev", self.rr.Image((np.ascontiguousarray(img[::-1, ::-1]) * 255.0 + 0.5).astype(np.uint8)))
-
-    def _pca_bev(self, loc) -> np.ndarray:
-        """(nx, ny, 3) in [0, 1]: the window's ground BEV features (warped into the newest frame,
-        averaged over the frames with data) projected on three principal components."""
-        from .. import geometry
-
-        frames = list(loc.ground._frames)
-        bevs = np.ascontiguousarray(np.stack([b for b, _, _ in frames]), dtype=np.float32)
-        poses = np.stack([p for _, p, _ in frames]).astype(np.float64)
-        # the Rust temporal stack, as the ONNX backend runs it (no torch needed): (B*C, nx, ny)
-        stacked = geometry.temporal_stack(bevs, poses, loc.ground.backend.cfg.ground.grid)
-        f = stacked.reshape(len(frames), -1, *stacked.shape[1:]).astype(np.float64)  # (B, C, nx, ny)
-        has = np.abs(f).sum(axis=1) > 0  # (B, nx, ny)
-        cnt = has.sum(axis=0)
-        mean = f.sum(axis=0) / np.maximum(cnt, 1)[None]  # (C, nx, ny)
-        occ = cnt > 0
-        x = mean[:, occ].T  # (N, C)
-        if self._pca is None and len(x) >= 3:
-            mu = x.mean(axis=0)
-            _, _, vt = np.linalg.svd(x - mu, full_matrices=False)
-            basis = vt[:3].T
-            basis = basis * np.sign(basis[np.abs(basis).argmax(axis=0), range(basis.shape[1])])  # sign: largest loading > 0
-            y = (x - mu) @ basis
-            self._pca = (mu, basis, np.percentile(y, 2, axis=0), np.percentile(y, 98, axis=0))
-        img = np.zeros((*occ.shape, 3))
-        if self._pca is not None and len(x):
-            mu, basis, lo, hi = self._pca
-            y = (x - mu) @ basis
-            y = np.pad(y, ((0, 0), (0, 3 - y.shape[1]))) if y.shape[1] < 3 else y
-            img[occ] = np.clip((y - lo) / np.maximum(hi - lo, 1e-9), 0.0, 1.0) if len(lo) == 3 else 0.5
-        return img
-
-    def _log_volume(self, loc) -> None:
-        if loc.ground is None:
-            v = np.asarray(loc.last_volume)
-            best = np.where(np.isfinite(v), v, -np.inf).max(axis=0)  # (U east, V north)
-            img = best.T[::-1]  # rows = reversed V (north up), cols = U (east right)
-        else:
-            w = loc.matcher.last_window
-            img = np.asarray(w.scores[0])[::-1, ::-1]  # (U forward, V left) -> forward up, left on the left
-        self.rec.log("volume", self.rr.Image(_colourmap(img)))
 
     def _log_aerial(self, reg, e, colour) -> None:
         """The north-up aerial crop around the estimate, the registration and the estimate on it."""
@@ -393,7 +321,7 @@ class Recorder:
         rec.log("aerial", rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg"))
         rxy = np.array([reg.x, reg.y])
         cov = np.asarray(reg.covariance, dtype=np.float64)
-        strips = [px(_ellipse(rxy, cov, k)) for k in (1.0, 2.0, 3.0)] if np.all(np.isfinite(cov)) and cov.max() < 1e5 else []
+        strips = [px(ellipse(rxy, cov, k)) for k in (1.0, 2.0, 3.0)] if np.all(np.isfinite(cov)) and cov.max() < 1e5 else []
         rec.log("aerial/covariance", rr.LineStrips2D(strips, colors=[colour], radii=[0.6]))
         rec.log("aerial/registration", rr.Points2D(px(rxy), colors=[colour], radii=[2.5]))
         peak = reg.extras.get("peak_xyyaw") or reg.extras.get("peak_xy")

@@ -202,7 +202,7 @@ def localize_bag(
         "frames_per_second": round(n / max(elapsed, 1e-9), 2),
         "reader": dataclasses.asdict(reader.stats) if dataclasses.is_dataclass(reader.stats) else {},
         "fusion": loc.graph.stats(), "timings_ms": loc.timings(),
-        "chip_cache": {"hits": getattr(loc.matcher, "cache_hits", 0), "misses": getattr(loc.matcher, "cache_misses", 0)},
+        "chip_cache": loc.matcher.cache_stats(),
         "topics": {k: getattr(reader.topics, k) for k in ("image", "depth", "camera_info", "odometry", "gps")},
         "crs": _crs_summary(m, to_out),
     }

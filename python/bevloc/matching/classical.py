@@ -13,8 +13,9 @@ rotated by the robot's world yaw lines up with it.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from ..errors import ConfigError
 from ..grid import GridSpec
 from ..maps import AerialMap
 from ..maps.tiling import extract_chips
-from ..types import Registration, wrap_angle
+from ..types import Estimate, Registration, RegistrationDiagnostics, ScanVolume, wrap_angle
 from .volume import DenseScanConfig, dense_scan, offset_centres, volume_stats
 
 __all__ = ["ClassicalConfig", "LocalBev", "ClassicalMatcher"]
@@ -72,11 +73,20 @@ class LocalBev:
     the occupancy-weighted mean colour of the window.
     """
 
-    def __init__(self, cfg: ClassicalConfig) -> None:
+    def __init__(self, cfg: ClassicalConfig, min_frames: int = 1) -> None:
         self.cfg = cfg
+        self.min_frames = int(min_frames)  #: frames needed before ``ready()`` (the localizer's ``min_window_frames``)
         self._frames: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.window_frames)
 
-    def add(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray, odom: np.ndarray) -> None:
+    def add(self, frame, odom: np.ndarray) -> None:
+        """Add a ``bevloc.io.Frame`` at odometry pose ``odom`` (3,) (``GroundWindow``)."""
+        self.add_images(frame.rgb, frame.depth, frame.K, frame.T_base_cam, odom)
+
+    def ready(self) -> bool:
+        """Whether at least ``min_frames`` frames are in the window."""
+        return len(self._frames) >= self.min_frames
+
+    def add_images(self, rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray, odom: np.ndarray) -> None:
         """rgb (H, W, 3) uint8, depth (H, W) float32 m, K (3, 3), T_base_cam (4, 4), odom (3,)."""
         s = self.cfg.stride
         h, w = depth.shape
@@ -102,7 +112,7 @@ class LocalBev:
 
 
 class ClassicalMatcher:
-    """Registers the local coloured BEV against an aerial map around a prior pose."""
+    """Registers the local coloured BEV against an aerial map around a prior pose (a ``Matcher``)."""
 
     def __init__(self, aerial_map: AerialMap, cfg: ClassicalConfig | None = None) -> None:
         self.map = aerial_map
@@ -112,7 +122,23 @@ class ClassicalMatcher:
             raise ConfigError(f"ClassicalConfig.grid: the scanner needs a square BEV, got {nx} x {ny}")
         self.cell = float(self.cfg.grid.voxel_size[0])
         self.scan_cfg = DenseScanConfig(normalize="ncc", min_overlap=self.cfg.min_overlap)
-        self.last_volume: np.ndarray | None = None  #: scores of the latest scan (R, U, V), for pictures
+
+    def cache_stats(self) -> dict[str, int]:
+        """No cache: ``{"hits": 0, "misses": 0}`` (``Matcher``)."""
+        return {"hits": 0, "misses": 0}
+
+    def register(self, window: LocalBev, prior: Estimate) -> Registration:
+        """Match the window's BEV around ``prior`` (``Matcher``): refused when the estimate lies
+        outside the map, else scanned over the ``search_window`` of the prior's covariance."""
+        xy = np.array([prior.x, prior.y])
+        if not self.map.contains(xy[None])[0]:
+            return Registration.rejected(prior.stamp, xy, prior.yaw, "estimate outside the map")
+        colour, weight = window.render()
+        radius, yaw_range = self.search_window(prior.covariance[:2, :2], float(prior.covariance[2, 2]))
+        t = time.perf_counter()
+        reg = self.scan(prior.stamp, colour, weight, xy, prior.yaw, radius, yaw_range)
+        seconds = {"register": time.perf_counter() - t}
+        return replace(reg, diagnostics=replace(reg.diagnostics, seconds=seconds))
 
     def search_window(self, position_cov: np.ndarray | None, yaw_var: float | None) -> tuple[float, float]:
         """(radius m, yaw range deg) for a prior with this covariance: 3 sigma plus the margins,
@@ -126,7 +152,7 @@ class ClassicalMatcher:
             a = min(cfg.yaw_range_deg, max(cfg.min_yaw_range_deg, 3.0 * math.degrees(math.sqrt(max(yaw_var, 0.0))) + cfg.yaw_margin_deg))
         return r, a
 
-    def register(
+    def scan(
         self, stamp: float, colour: np.ndarray, weight: np.ndarray, prior_xy: np.ndarray, prior_yaw: float,
         search_radius_m: float | None = None, yaw_range_deg: float | None = None,
     ) -> Registration:
@@ -147,9 +173,9 @@ class ClassicalMatcher:
         target_mask = chips.valid[0].astype(np.float32)
         yaws = wrap_angle(prior_yaw + yaw_offsets)
         scores = dense_scan(colour, weight, target, target_mask, np.asarray(yaws), self.scan_cfg)
-        self.last_volume = scores
+        diag = RegistrationDiagnostics(scan=ScanVolume(scores, "map", prior_xy, np.asarray(yaws, dtype=np.float64), self.cell, bev=(colour, weight)))
         if not np.isfinite(scores).any():
-            return Registration.rejected(stamp, prior_xy, prior_yaw, "no offset overlaps the map enough")
+            return Registration.rejected(stamp, prior_xy, prior_yaw, "no offset overlaps the map enough", diag)
         cu, cv = offset_centres(target.shape, colour.shape)
         # target index a -> world offset (a + 0.5 - S/2) * cell from the chip centre (yaw-0 layout)
         xs = prior_xy[0] + (cu + 0.5 - target_px / 2) * self.cell
@@ -172,4 +198,5 @@ class ClassicalMatcher:
             score=best, accepted=reason == "ok", reason=reason,
             extras={"coverage": coverage, "second_peak": second, "peak_xyyaw": st.peak_xyyaw[0].tolist(), "sigma_max": sigma_max,
                     "search_radius_m": radius, "yaw_range_deg": yaw_range},
+            diagnostics=diag,
         )

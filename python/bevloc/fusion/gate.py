@@ -1,0 +1,107 @@
+"""What a registration must pass before it becomes a factor: the Mahalanobis gate against the
+prediction, and the motion confirmation of held registrations (both beyond the paper).
+
+Gate: a registration ``z`` (covariance ``C``) at a keyframe predicted at ``p`` (marginal ``P``)
+passes when ``d^2 = (z - p)^T (P + C)^-1 (z - p)`` stays below the chi-square threshold. After
+``gate_reset_after`` consecutive refusals the next one is admitted whatever its distance (the
+robust kernel then decides), so a track that is off by more than the gate can recover.
+
+Motion confirmation: registration ``i`` (position ``z_i``, covariance ``C_i``, at keyframe ``i``)
+and a later ``j`` agree when ``r = (z_j - z_i) - R(phi) (o_j - o_i)`` passes a chi-square test with
+``C_i + C_j + (drift * travel)^2 I``, where ``o`` are the odometry positions and ``phi`` the current
+estimate's heading minus the odometry's (the odometry-to-world rotation). Pairs are compared only
+when the robot travelled ``confirm_travel_m`` to ``confirm_max_travel_m`` between them, so that a
+registration stuck on one place of the map cannot agree with its own repetitions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["HeldRegistration", "MahalanobisGate", "MotionConfirmation"]
+
+
+class MahalanobisGate:
+    """The gate with its reset counter: ``admit(d2)`` for each gated registration, in order.
+
+    ``threshold``: the largest squared distance admitted (None: no gate); ``reset_after``: admit the
+    next registration after this many consecutive refusals (0: never)."""
+
+    def __init__(self, threshold: float | None, reset_after: int) -> None:
+        self.threshold = threshold
+        self.reset_after = int(reset_after)
+        self.consecutive = 0  #: refusals since the last admitted registration
+
+    @staticmethod
+    def distance2(innovation: np.ndarray, covariance: np.ndarray) -> float:
+        """Squared Mahalanobis distance ``nu^T S^-1 nu`` of an innovation (2,) under ``S`` (2, 2)."""
+        return float(innovation @ np.linalg.solve(covariance, innovation))
+
+    def admit(self, d2: float) -> bool:
+        """Whether a registration at squared distance ``d2`` passes (updates the counter)."""
+        if self.threshold is not None and d2 > self.threshold:
+            if self.reset_after == 0 or self.consecutive < self.reset_after:
+                self.consecutive += 1
+                return False
+        self.consecutive = 0
+        return True
+
+
+@dataclass
+class HeldRegistration:
+    """A registration that passed the gate, with what the confirmation test and its factors need."""
+
+    key: int
+    z: np.ndarray  #: (2,) world m
+    cov: np.ndarray  #: (2, 2) with the floor
+    yaw: float
+    yaw_sigma: float | None
+    record: int  #: index into FusionGraph.registrations
+    confirmed: bool = False
+
+
+class MotionConfirmation:
+    """The registrations held for confirmation and the agreement test (module doc)."""
+
+    def __init__(self, travel_m: float | None, max_travel_m: float, threshold: float, odom_drift: float) -> None:
+        self.travel_m = travel_m
+        self.max_travel_m = max_travel_m
+        self.threshold = threshold
+        self.odom_drift = odom_drift
+        self.held: list[HeldRegistration] = []  #: gated registrations within ``max_travel_m`` of the newest
+        self.n_unconfirmed = 0  #: held registrations dropped unconfirmed
+
+    def pending(self) -> int:
+        """Held registrations not (yet) confirmed."""
+        return sum(not h.confirmed for h in self.held)
+
+    def hold(self, h: HeldRegistration) -> None:
+        """Keep ``h`` to be compared with later registrations."""
+        self.held.append(h)
+
+    def agreeing(self, new: HeldRegistration, travel: Sequence[float], odom: Sequence[np.ndarray],
+                 odom_to_world: np.ndarray) -> list[HeldRegistration]:
+        """The held registrations ``new`` agrees with; drops, and counts, the unconfirmed ones too far
+        back to be compared any more. ``travel[k]``: odometry path length to keyframe ``k`` (m);
+        ``odom[k]``: its odometry pose (3,); ``odom_to_world``: the rotation R(phi) (2, 2)."""
+        t_new = travel[new.key]
+        keep = []
+        for h in self.held:
+            if t_new - travel[h.key] > self.max_travel_m:
+                self.n_unconfirmed += 0 if h.confirmed else 1
+            else:
+                keep.append(h)
+        self.held = keep
+        out = []
+        for h in self.held:
+            dist = t_new - travel[h.key]
+            if dist < self.travel_m:
+                continue
+            r = (new.z - h.z) - odom_to_world @ (odom[new.key][:2] - odom[h.key][:2])
+            S = new.cov + h.cov + np.eye(2) * (self.odom_drift * dist) ** 2
+            if float(r @ np.linalg.solve(S, r)) <= self.threshold:
+                out.append(h)
+        return out

@@ -1,0 +1,106 @@
+"""The mode interfaces (``bevloc.matching.base``): both matchers and both ground windows satisfy
+them, a fake matcher drives the ``Localizer``, and ``resolve_config`` fills the mode defaults."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from bevloc.fusion import FusionConfig
+from bevloc.io.frame import Frame
+from bevloc.localize.localizer import LEARNED_CONFIRM_TRAVEL_M, Localizer, LocalizerConfig, resolve_config
+from bevloc.maps import AerialMap
+from bevloc.matching.base import GroundWindow, Matcher
+from bevloc.matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
+from bevloc.matching.learned import DEFAULT_TEMPERATURE, LearnedConfig
+from bevloc.types import Registration, RegistrationDiagnostics, ScanVolume
+
+
+def _map(size: int = 400) -> AerialMap:
+    rng = np.random.default_rng(0)
+    return AerialMap(image=rng.integers(0, 256, (size, size, 3), dtype=np.uint8), resolution=0.3, top_left=(0.0, size * 0.3))
+
+
+def _frame(k: int, odom) -> Frame:
+    return Frame(stamp=0.1 * k, rgb=np.zeros((8, 8, 3), np.uint8), depth=np.ones((8, 8), np.float32), K=np.eye(3), D=np.zeros(5),
+                 T_base_cam=np.eye(4), odom=np.asarray(odom, float), odom_pose=None, odom_covariance=None, gps=None, index=k)
+
+
+class FakeWindow:
+    """A ground window that only counts frames."""
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[float, np.ndarray]] = []
+
+    def add(self, frame, odom) -> None:
+        self.frames.append((frame.stamp, np.asarray(odom)))
+
+    def ready(self) -> bool:
+        return len(self.frames) >= 2
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+class FakeMatcher:
+    """Registers 0.5 m east of the prior, with a stage time and a scanned volume."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[object, object]] = []
+
+    def register(self, window, prior) -> Registration:
+        self.calls.append((window, prior))
+        scan = ScanVolume(np.zeros((1, 3, 3)), "map", np.array([prior.x, prior.y]), np.array([prior.yaw]), 1.0, bev=(np.zeros((3, 4, 4)), np.ones((4, 4))))
+        return Registration(prior.stamp, prior.x + 0.5, prior.y, prior.yaw, np.eye(2) * 0.25, None, 1.0, True, "ok",
+                            diagnostics=RegistrationDiagnostics(seconds={"register": 0.002}, scan=scan))
+
+    def cache_stats(self) -> dict[str, int]:
+        return {"hits": 0, "misses": 0}
+
+
+def test_both_matchers_and_windows_satisfy_the_protocols():
+    torch = pytest.importorskip("torch")  # noqa: F841 - the learned side needs a model
+    from bevloc.matching.learned import LearnedGround, LearnedMatcher
+    from bevloc.models import BEVLocModel, ModelConfig
+
+    m = _map()
+    model = BEVLocModel(ModelConfig.small()).eval()
+    assert isinstance(ClassicalMatcher(m, ClassicalConfig()), Matcher)
+    assert isinstance(LearnedMatcher(m, model), Matcher)
+    assert isinstance(LocalBev(ClassicalConfig()), GroundWindow)
+    assert isinstance(LearnedGround(model), GroundWindow)
+    assert isinstance(FakeMatcher(), Matcher) and isinstance(FakeWindow(), GroundWindow)
+
+
+def test_a_fake_matcher_drives_the_localizer():
+    m = _map()
+    start = (60.0, 60.0)
+    cfg = LocalizerConfig(fusion=FusionConfig(gps_mode="none", initial_position=start, initial_yaw=0.0, registration_rate_hz=5.0))
+    loc = Localizer(cfg, m)
+    loc.window, loc.matcher = FakeWindow(), FakeMatcher()
+    results = [loc.step(_frame(k, [0.1 * k, 0.0, 0.0])) for k in range(10)]
+    assert len(loc.window) == 10  # every frame reaches the window
+    regs = [r for r in results if r.registration is not None]
+    assert len(regs) == len(loc.matcher.calls) >= 2  # from the second frame (ready), at 5 Hz
+    assert results[0].registration is None
+    for r, (window, prior) in zip(regs, loc.matcher.calls):
+        assert window is loc.window and prior.stamp == r.registration.stamp
+        assert r.registration_status == "ok"
+    assert "register" in loc.timings() and "colour_bev" in loc.timings()
+    assert loc.last_scan is regs[-1].registration.diagnostics.scan
+    assert loc.last_volume.shape == (1, 3, 3)
+    e = results[-1].estimate
+    assert e.x > start[0] + 0.9  # odometry plus the pull of the registrations east
+
+
+def test_resolve_config_fills_the_mode_defaults():
+    base = LocalizerConfig()
+    learned = resolve_config(base, "learned", {"temperature": 0.042})
+    assert learned.fusion.confirm_travel_m == LEARNED_CONFIRM_TRAVEL_M and learned.learned.temperature == 0.042
+    classical = resolve_config(base, "classical")
+    assert classical.fusion.confirm_travel_m == 0.0 and classical.learned.temperature == DEFAULT_TEMPERATURE
+    given = replace(base, fusion=FusionConfig(confirm_travel_m=7.0), learned=LearnedConfig(temperature=0.2))
+    out = resolve_config(given, "learned", {"temperature": 0.042})
+    assert out.fusion.confirm_travel_m == 7.0 and out.learned.temperature == 0.2
+    assert resolve_config(base, "learned", {}).learned.temperature == DEFAULT_TEMPERATURE
+    assert out.classical == base.classical and out.min_window_frames == base.min_window_frames
