@@ -1,8 +1,10 @@
-"""Matching a ground representation against the aerial map: correlation volumes and their
-statistics (``volume``); the coarse-to-fine policy builds on them."""
+"""Matching a ground representation against the aerial map: the interfaces of a mode (``base``:
+its ``GroundWindow`` and its ``Matcher``), correlation volumes and their statistics (``volume``),
+and the two modes built on them (``classical``, ``learned``)."""
 
 from __future__ import annotations
 
+from .base import GroundWindow, Matcher
 from .volume import (
     DenseScanConfig,
     VolumeStats,
@@ -17,6 +19,8 @@ from .volume import (
 
 __all__ = [
     "DenseScanConfig",
+    "GroundWindow",
+    "Matcher",
     "VolumeStats",
     "chip_scores",
     "dense_scan",

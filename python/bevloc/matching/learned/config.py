@@ -1,5 +1,8 @@
 """``LearnedConfig``: the settings of the learned coarse-to-fine registration, and the one rule
 that resolves its softmax temperature (``learned_temperature``).
+
+Where a field's comment says "module doc", the method it refers to is documented in
+``bevloc.matching.learned`` and the module of its step (``coarse``, ``fine``, ``assess``).
 """
 
 from __future__ import annotations
