@@ -1,6 +1,6 @@
 """``OnnxBackend``: the embedding backend on ONNX Runtime (CPU provider), without torch.
 
-Runs an export of ``bevloc.models.onnx_export`` (its module doc lists the graphs and the
+Runs an export of ``bevloc.backends.onnx_export`` (its module doc lists the graphs and the
 manifest). The ground side between the two ground graphs is the Rust kernels: the backbone's
 feature map is cropped to ``H // stride`` x ``W // stride`` cells and lifted with
 ``bevloc.geometry.lift_bev``; a window's per-frame BEVs are stacked with
@@ -19,7 +19,7 @@ import numpy as np
 from .. import geometry
 from ..errors import CheckpointError, ConfigError, ShapeError
 from ..models.config import ModelConfig, from_dict
-from . import EmbeddingBackend
+from .base import EmbeddingBackend
 
 __all__ = ["OnnxBackend", "read_manifest"]
 

@@ -10,7 +10,7 @@
    volumes are the paper's outlier test (the unrotated peak must beat them by ``min_yaw_contrast``).
 3. The volumes become one distribution over world positions: ``p ∝ w_k exp(score / T)`` over every
    cell's window, with ``T`` the temperature calibrated on the validation split
-   (``bevloc.matching.calibrate``); its mean is the registration and
+   (``bevloc.train.calibrate``); its mean is the registration and
    ``Sigma = sum_i p_i (x_i - mu)(x_i - mu)^T`` (plus a floor) its covariance, in the world frame.
 
 Two ways to compute the fine scores:

@@ -23,7 +23,7 @@ class BEVLocModel(nn.Module):
         self.coarse = AerialEncoder(cfg.coarse)
         self.fine = AerialEncoder(cfg.fine)
         #: inference calibration stored with the weights (e.g. {"temperature": T}); see
-        #: ``bevloc.matching.calibrate``
+        #: ``bevloc.train.calibrate``
         self.calibration: dict = {}
 
     def forward(

@@ -4,10 +4,10 @@ inference checkpoint; ``bevloc export --checkpoint MODEL --onnx DIR``: a model a
 The training checkpoint also holds the optimiser, scheduler and RNG states (about three times the
 weights); the exported file holds the configuration, the weights and the calibration of the learned
 registration: the softmax temperature chosen on the run's *validation* split
-(``bevloc.matching.calibrate``). This is how the shipped default model was made (``configs/small.yaml``).
+(``bevloc.train.calibrate``). This is how the shipped default model was made (``configs/small.yaml``).
 
 ``--onnx DIR`` also writes the model's four networks as ONNX graphs with a manifest (config and
-calibration) to DIR (``bevloc.models.onnx_export``): what ``bevloc localize --backend onnx`` runs,
+calibration) to DIR (``bevloc.backends.onnx_export``): what ``bevloc localize --backend onnx`` runs,
 without torch. With ``--checkpoint MODEL`` instead of RUN_DIR it exports an existing inference
 checkpoint (that is how ``python/bevloc/models/default-small.onnx`` was made).
 """
@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
     from .._paths import output_file
     from ..errors import ConfigError
-    from ..models import BEVLocModel
+    from ..models.model import BEVLocModel
     from ..models.config import from_dict
     from .run import RunConfig, _samples
 
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
         meta = {"trained_steps": rows[-1].get("step") if rows else None, "validation": rows}
     if args.data is not None:
-        from ..matching.calibrate import calibrate_temperature
+        from .calibrate import calibrate_temperature
 
         cfg = from_dict(RunConfig, json.loads(cfg_path.read_text()), "config")
         res = calibrate_temperature(model, _samples(Path(args.data), "val", cfg), max_queries=args.queries)
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
 def _write_onnx(model, out_dir: str) -> None:
     from pathlib import Path
 
-    from ..models.onnx_export import OPSET, export_onnx
+    from ..backends.onnx_export import OPSET, export_onnx
 
     folder = export_onnx(model, out_dir)
     size = sum(f.stat().st_size for f in Path(folder).iterdir()) / 1e6

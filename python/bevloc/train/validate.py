@@ -3,7 +3,7 @@
 Coarse: each query window's E_G is scored against E_AC of every cell of the map-aligned crop around
 the ground truth (score = E_AC . E_G, the correlation the miner uses); cells mostly off the map
 (valid share < 1/2, zero-padded) are no candidates, as they are no negatives in training;
-``eval.metrics.coarse_hits`` counts a hit at k when one of the k best cells contains the ground truth.
+``train.recall.coarse_hits`` counts a hit at k when one of the k best cells contains the ground truth.
 
 Fine (the paper's fine error): fine chips at the true heading are cut on a square grid of offsets
 (``fine_half_width_m`` either side of the ground truth, every ``fine_step_m``); the estimate is the
@@ -19,8 +19,9 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError
-from ..eval.metrics import coarse_hits, fine_rmse, recall_at_k
-from ..models import BEVLocModel
+from ..models.model import BEVLocModel
+from ..trajectory import fine_rmse
+from .recall import coarse_hits, recall_at_k
 from .samples import TrainSamples, batch_to, collate
 
 __all__ = ["ValidationConfig", "validate", "evaluate_queries", "query_indices"]

@@ -30,8 +30,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..backends.onnx_backend import MANIFEST_FORMAT, MANIFEST_VERSION
-from .config import to_dict
+from ..errors import ConfigError
+from ..models.config import to_dict
+from .onnx_backend import MANIFEST_FORMAT, MANIFEST_VERSION
 
 __all__ = ["OPSET", "MANIFEST_FORMAT", "MANIFEST_VERSION", "export_onnx"]
 
@@ -152,8 +153,6 @@ def export_onnx(model, out_dir: str | Path, image_hw: tuple[int, int] = (120, 16
         tmp.chmod(0o755)  # mkdtemp makes 0700; the export is an ordinary folder
         if out_dir.exists():
             if not (out_dir / "manifest.json").is_file() and any(out_dir.iterdir()):
-                from ..errors import ConfigError
-
                 raise ConfigError(f"--onnx: {out_dir} exists and is not an ONNX export; choose another folder")
             old = out_dir.with_name(f".{out_dir.name}.old")
             shutil.rmtree(old, ignore_errors=True)

@@ -17,9 +17,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from ..train.samples import TrainSamples, collate
-from ..train.validate import query_indices
-from .learned import LearnedConfig, LearnedMatcher
+from ..matching.learned import LearnedConfig, LearnedMatcher
+from .samples import TrainSamples, collate
+from .validate import query_indices
 
 __all__ = ["CalibrationResult", "calibrate_temperature", "CHI2_2_95"]
 
