@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ._atomic import atomic_path
 
 __all__ = ["add_arguments", "run", "run_demo", "demo_poses", "bev_image"]
 
@@ -37,15 +37,9 @@ def demo_poses(frames: int) -> np.ndarray:
 
 
 def _atomic_write(path: Path, write: Any) -> Path:
-    """Call ``write(tmp_path)`` on a temporary file next to ``path``, then rename it into place."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Call ``write(str(tmp_path))`` on a temporary file next to ``path`` (``atomic_path``)."""
+    with atomic_path(path) as tmp:
+        write(str(tmp))
     return path
 
 

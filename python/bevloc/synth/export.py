@@ -12,8 +12,6 @@ drifting ``nav_msgs/Odometry`` (50 Hz), ``NavSatFix`` (50 Hz with outages), opti
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -21,28 +19,16 @@ from typing import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .. import trajectory
 from .config import SynthConfig
 from .sensors import T_base_cam, gps_fixes, imu, noisy_depth, odometry, s21_intrinsics
 from .splits import PlannedTrajectory
 from .world import World
 
-__all__ = ["CAMERA_FRAME", "START_STAMP", "write_map", "write_trajectory", "write_tum", "atomic_write_text"]
+__all__ = ["CAMERA_FRAME", "START_STAMP", "write_map", "write_trajectory", "write_tum"]
 
 CAMERA_FRAME = "multisense/left_camera_optical_frame"  #: frame id of the colour and depth images
 START_STAMP = 1_690_000_000.0  #: ROS time of the first trajectory's start (July 2023), s
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same directory + ``os.replace``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_map(world: World, scene, out_dir: Path) -> dict:
@@ -66,9 +52,9 @@ def write_map(world: World, scene, out_dir: Path) -> dict:
 def write_tum(path: Path, stamps: np.ndarray, T_world_base: np.ndarray, crs_origin: tuple[float, float]) -> None:
     """TUM trajectory file (atomic): ``stamp x y z qx qy qz qw`` in the map CRS."""
     q = Rotation.from_matrix(T_world_base[:, :3, :3]).as_quat()  # x y z w
-    lines = [f"{s:.6f} {T[0, 3] + crs_origin[0]:.4f} {T[1, 3] + crs_origin[1]:.4f} {T[2, 3]:.4f} "
-             f"{a:.8f} {b:.8f} {c:.8f} {d:.8f}" for s, T, (a, b, c, d) in zip(stamps, T_world_base, q)]
-    atomic_write_text(path, "# timestamp x y z qx qy qz qw (base_link in the map CRS)\n" + "\n".join(lines) + "\n")
+    T = T_world_base
+    rows = np.column_stack([stamps, T[:, 0, 3] + crs_origin[0], T[:, 1, 3] + crs_origin[1], T[:, 2, 3], q])
+    trajectory.write_tum(path, rows, "timestamp x y z qx qy qz qw (base_link in the map CRS)", stamp_digits=6, quaternion_digits=8)
 
 
 @dataclass(frozen=True)

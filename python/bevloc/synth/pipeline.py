@@ -11,7 +11,8 @@ import numpy as np
 from .._progress import progress as progress_bar
 
 from .config import SynthConfig
-from .export import atomic_write_text, write_map, write_trajectory
+from .._atomic import write_text_atomic
+from .export import write_map, write_trajectory
 from .landcover import resolve_landcover
 from .splits import overlap_fraction, plan_trajectories
 from .world import build_world, make_scene
@@ -70,5 +71,5 @@ def generate(cfg: SynthConfig, out_dir: str | Path, progress: bool = True) -> Pa
     doc["generation_s"] = round(time.perf_counter() - t0, 1)
     doc["disk_bytes"] = int(sum(p.stat().st_size for p in out.rglob("*") if p.is_file()))
     path = out / "splits.json"
-    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+    write_text_atomic(path, json.dumps(doc, indent=2) + "\n")
     return path

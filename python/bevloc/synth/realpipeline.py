@@ -36,7 +36,8 @@ import numpy as np
 from .._progress import progress as progress_bar
 from ..errors import ConfigError
 from .config import RealConfig, SynthConfig
-from .export import atomic_write_text, write_trajectory
+from .._atomic import write_text_atomic
+from .export import write_trajectory
 from .ortho import Place, PlaceImage, discover_places, read_image
 from .realroutes import plan_fitting_trajectory
 from .realworld import appearance_change, build_real_world, make_real_scene
@@ -186,7 +187,7 @@ def _place(place: Place, split: str, cfg: SynthConfig, real: RealConfig, stats, 
             "image_size_m": [round(v, 1) for v in world.image_size], "trees": int(len(world.objects)),
             "drivable_m2": round(free_area, 0), "build_s": round(t_world, 2), "total_s": round(time.perf_counter() - t0, 2)}
     doc["place_info"] = info
-    atomic_write_text(pdir / "splits.json", json.dumps(doc, indent=2) + "\n")
+    write_text_atomic(pdir / "splits.json", json.dumps(doc, indent=2) + "\n")
     return info
 
 
@@ -238,5 +239,5 @@ def generate_real(cfg: SynthConfig, real: RealConfig, sources: list[str], out_di
     doc["cpu_s"] = round(time.process_time() - c0, 1)
     doc["disk_bytes"] = int(sum(q.stat().st_size for q in out.rglob("*") if q.is_file() and ".cache" not in q.parts))
     path = out / "splits.json"
-    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+    write_text_atomic(path, json.dumps(doc, indent=2) + "\n")
     return path

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -28,12 +27,13 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
 
+from .._atomic import write_text_atomic
 from ..data import SampleConfig, SynthDataset
 from ..errors import ConfigError
 from ..losses import LossConfig
 from ..mining import MiningConfig
-from ..models import BEVLocModel, ModelConfig
-from ..models.config import from_dict, read_overrides, to_dict
+from ..models.model import BEVLocModel
+from ..models.config import ModelConfig, from_dict, read_overrides, to_dict
 from ..models.config import merge_overrides as _merge
 from .augment import AugmentConfig
 from .config import TrainConfig
@@ -80,11 +80,7 @@ def build_config(preset: str = "small", overrides: dict[str, Any] | None = None)
 
 def write_config(cfg: RunConfig, path: Path) -> None:
     """``cfg`` as JSON, atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(to_dict(cfg), f, indent=2)
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(to_dict(cfg), indent=2))
 
 
 def setup_distributed(device: str) -> tuple[int, int, str]:
