@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bevloc.data import read_tum
-from bevloc.eval.metrics import trajectory_errors
+from bevloc.trajectory import read_tum
+from bevloc.trajectory import trajectory_errors
 from bevloc.io import BagReader
-from bevloc.localize.run import odom_in_world
+from bevloc.trajectory import odom_in_world
 from bevloc.vo import RgbdOdometry
 
 
@@ -58,7 +58,8 @@ def main() -> None:
     args = ap.parse_args()
     rows, times = [], []
     for name, bag, gt_path in _test_bags(Path(args.data)):
-        gt_t, gt = read_tum(gt_path)
+        gt_rows = read_tum(gt_path)
+        gt_t, gt = gt_rows[:, 0], gt_rows[:, 1:]
         vo, stamps, vo_xy, od_xy = None, [], [], []
         for k, f in enumerate(BagReader(bag).frames()):
             if args.max_frames is not None and k >= args.max_frames:

@@ -26,7 +26,8 @@ def _config():
 
 
 def test_sample_contents_match_the_bag(world: Path):
-    from bevloc.data import SynthDataset, read_tum
+    from bevloc.data import SynthDataset
+    from bevloc.trajectory import read_tum
     from bevloc.io import BagReader
 
     ds = SynthDataset(world, "train", config=_config())
@@ -40,7 +41,7 @@ def test_sample_contents_match_the_bag(world: Path):
         np.testing.assert_array_equal(s["rgb"][k].numpy(), f.rgb)
         np.testing.assert_allclose(s["depth"][k].numpy(), f.depth, atol=5e-4, equal_nan=True)
         np.testing.assert_allclose(s["odom"][k].numpy(), f.odom, atol=1e-9)
-    _, gt = read_tum(world / "train_00.gt.tum")
+    gt = read_tum(world / "train_00.gt.tum")[:, 1:]
     np.testing.assert_allclose(s["gt"].numpy(), gt[2:6])
     assert s["cells"].shape == (9, 32, 32, 3) and s["cell_centers"].shape == (9, 2)
     c = s["cell_centers"][s["positive_cell"]].numpy()

@@ -10,7 +10,7 @@ import pytest
 
 from bevloc import _core
 from bevloc.cli import main
-from bevloc.localize.outputs import read_tum
+from bevloc.trajectory import read_tum
 
 pytestmark = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="the synthetic-world renderer is not built")
 

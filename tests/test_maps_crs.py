@@ -17,7 +17,7 @@ from rasterio.warp import Resampling, calculate_default_transform, reproject
 
 from bevloc import _core, errors
 from bevloc.cli import main
-from bevloc.localize.outputs import read_tum
+from bevloc.trajectory import read_tum
 from bevloc.maps import AerialMap, load_map, save_geotiff
 from bevloc.maps.crs import PoseConverter, working_crs
 

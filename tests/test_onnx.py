@@ -88,7 +88,8 @@ def test_export_of_a_fresh_model(tmp_path):
     from bevloc.backends.onnx_backend import OnnxBackend
     from bevloc.backends.torch_backend import TorchBackend
     from bevloc.cli import main
-    from bevloc.models import BEVLocModel, ModelConfig
+    from bevloc.models import ModelConfig
+    from bevloc.models.model import BEVLocModel
 
     torch.manual_seed(3)
     model = BEVLocModel(ModelConfig.small())
@@ -193,7 +194,7 @@ def test_localize_without_torch(tiny_world, tmp_path):
 
 @needs_renderer
 def test_onnx_and_torch_give_the_same_trajectory(tiny_world, tmp_path, default_backends):
-    from bevloc.localize.outputs import read_tum
+    from bevloc.trajectory import read_tum
     from bevloc.localize.run import localize_bag
 
     world = tiny_world(25)

@@ -36,7 +36,7 @@ def test_quickstart_world_is_procedural_unless_told():
 
 def test_quickstart_drive_is_long_enough_for_odometry_to_drift(tmp_path):
     from bevloc.cli import build_parser
-    from bevloc.localize.run import odom_in_world
+    from bevloc.trajectory import odom_in_world
     from bevloc.synth.cli import config_from_args
     from bevloc.synth.sensors import odometry
     from bevloc.synth.splits import plan_trajectories

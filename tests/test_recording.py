@@ -11,7 +11,7 @@ import pytest
 
 from bevloc import _core
 from bevloc.cli import main
-from bevloc.localize.outputs import read_tum
+from bevloc.trajectory import read_tum
 
 pytestmark = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="the synthetic-world renderer is not built")
 rr = pytest.importorskip("rerun", reason="bevloc[viz] (rerun-sdk) is not installed")
@@ -162,7 +162,8 @@ def test_static_map_and_ground_truth(world, classical_run):
 
 
 def test_learned_mode_records_the_pca_bev_and_the_fine_volume(world, tmp_path):
-    from bevloc.models import BEVLocModel, ModelConfig
+    from bevloc.models import ModelConfig
+    from bevloc.models.model import BEVLocModel
 
     ckpt = tmp_path / "m.pt"
     model = BEVLocModel(ModelConfig.small())

@@ -160,7 +160,7 @@ def test_single_date_map_records_its_appearance_change(small_set):
 
 
 def test_ground_truth_stays_on_valid_map_imagery(small_set):
-    from bevloc.data import read_tum
+    from bevloc.trajectory import read_tum
     from bevloc.maps import load_map
 
     out, doc, real = small_set
@@ -169,7 +169,7 @@ def test_ground_truth_stays_on_valid_map_imagery(small_set):
         m = load_map(pdir / "map.tif")
         w = json.loads((pdir / "splits.json").read_text())["world"]
         for t in w["trajectories"].values():
-            _, poses = read_tum(pdir / t["gt"])
+            poses = read_tum(pdir / t["gt"])[:, 1:]
             assert m.contains(poses[:, :2], margin_m=real.edge_margin_m - 0.5).all()
             uv = np.round(m.world_to_pixel(poses[:, :2])).astype(int)
             assert np.asarray(m.valid)[uv[:, 1], uv[:, 0]].all()

@@ -26,9 +26,10 @@ import torch
 from torch.utils.data import Dataset
 
 from .errors import ConfigError
+from .trajectory import read_tum
 from .types import wrap_angle
 
-__all__ = ["SampleConfig", "FrameCache", "read_tum", "BagMapDataset", "SynthDataset", "PlacesDataset"]
+__all__ = ["SampleConfig", "FrameCache", "BagMapDataset", "SynthDataset", "PlacesDataset"]
 
 _CACHE_VERSION = 1
 
@@ -50,17 +51,6 @@ class SampleConfig:
                 raise ConfigError(f"SampleConfig.{name}: expected >= 1, got {getattr(self, name)}")
         if self.cell_size > self.crop_size:
             raise ConfigError(f"SampleConfig.cell_size: expected <= crop_size {self.crop_size}, got {self.cell_size}")
-
-
-def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """A TUM file -> (stamps (N,), poses (N, 3) [x, y, yaw]) with yaw from the quaternion."""
-    from scipy.spatial.transform import Rotation
-
-    a = np.loadtxt(path, comments="#", ndmin=2)
-    if a.shape[1] != 8:
-        raise ConfigError(f"{path}: expected 8 columns (stamp x y z qx qy qz qw), got {a.shape[1]}")
-    R = Rotation.from_quat(a[:, 4:8]).as_matrix()
-    return a[:, 0], np.column_stack([a[:, 1], a[:, 2], wrap_angle(np.arctan2(R[:, 1, 0], R[:, 0, 0]))])
 
 
 class FrameCache:
@@ -146,7 +136,8 @@ class BagMapDataset(Dataset):
             if not Path(tum).is_file():
                 raise ConfigError(f"ground truth {tum} not found for bag {bag}")
             cache = FrameCache(bag, Path(cache_dir) / Path(bag).stem)
-            ts, poses = read_tum(tum)
+            rows = read_tum(tum)
+            ts, poses = rows[:, 0], rows[:, 1:]
             st = cache.meta["stamps"]
             j = np.clip(np.searchsorted(ts, st), 1, len(ts) - 1)
             j -= (st - ts[j - 1]) < (ts[j] - st)

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..data import BagMapDataset, SampleConfig
 from .config import EvalConfig
-from .data import World
+from .data import EvalWorld
 from .metrics import RecallResult, coarse_hits, in_cell, recall_at_k
 
 __all__ = ["sample_config", "learned_recall", "classical_recall", "classical_cell_scores"]
@@ -41,11 +41,11 @@ def sample_config(model_cfg, resolution: float, cells_per_axis: int) -> SampleCo
     return RunConfig(model=model_cfg, cells_per_axis=cells_per_axis).sample_config(resolution)
 
 
-def _dataset(world: World, cache_dir: Path, scfg: SampleConfig) -> BagMapDataset:
+def _dataset(world: EvalWorld, cache_dir: Path, scfg: SampleConfig) -> BagMapDataset:
     return BagMapDataset([(t.bag, t.gt) for t in world.trajectories], world.map_tif, cache_dir / world.name, scfg)
 
 
-def learned_recall(model, world: World, cfg: EvalConfig, cache_dir: Path) -> tuple[RecallResult, float]:
+def learned_recall(model, world: EvalWorld, cfg: EvalConfig, cache_dir: Path) -> tuple[RecallResult, float]:
     """(recall@1..k_max, the fine chip error at the true heading in m: ``validate``'s fine RMSE)."""
     from ..train.samples import TrainSamples
     from ..train.validate import ValidationConfig, evaluate_queries
@@ -94,7 +94,7 @@ def classical_cell_scores(matcher, colour: np.ndarray, weight: np.ndarray, gt_xy
     return out, centre.astype(np.float64)
 
 
-def classical_recall(world: World, cfg: EvalConfig, cache_dir: Path, model_cfg) -> dict[str, RecallResult]:
+def classical_recall(world: EvalWorld, cfg: EvalConfig, cache_dir: Path, model_cfg) -> dict[str, RecallResult]:
     """Recall@1..k_max of the classical baseline on the windows and cells of ``model_cfg``:
     ``{"classical": best offset inside each cell, "classical (cell centre)": the NCC at the centre}``."""
     from dataclasses import replace

@@ -9,12 +9,13 @@ from pathlib import Path
 from ..errors import ConfigError
 from .config import WORLDS
 
-__all__ = ["Trajectory", "World", "read_worlds"]
+__all__ = ["EvalTrajectory", "EvalWorld", "read_worlds"]
 
 
 @dataclass(frozen=True)
-class Trajectory:
-    """One test trajectory: its bag and ground truth (TUM, map CRS)."""
+class EvalTrajectory:
+    """One test trajectory as the evaluation reads it back: its bag and ground truth (TUM, map CRS).
+    (The generator's sampled drive is ``bevloc.synth.trajectory.Trajectory``.)"""
 
     name: str  #: the trajectory's name in ``splits.json`` (e.g. ``test_00``)
     bag: Path  #: ROS bag
@@ -22,17 +23,18 @@ class Trajectory:
 
 
 @dataclass(frozen=True)
-class World:
-    """A world's aerial map and its test trajectories."""
+class EvalWorld:
+    """A world of a ``bevloc synth`` folder as the evaluation reads it back: its aerial map and test
+    trajectories. (The generator's in-memory world is ``bevloc.synth.world.World``.)"""
 
     key: str  #: ``splits.json`` key (``world`` or ``heldout``)
     name: str  #: output name (``test`` or ``heldout``)
     map_tif: Path  #: the aerial GeoTIFF
     resolution: float  #: map metres per pixel
-    trajectories: tuple[Trajectory, ...]  #: the test split, in ``splits.json`` order
+    trajectories: tuple[EvalTrajectory, ...]  #: the test split, in ``splits.json`` order
 
 
-def read_worlds(root: str | Path, names: tuple[str, ...] | None = None, max_trajectories: int | None = None) -> list[World]:
+def read_worlds(root: str | Path, names: tuple[str, ...] | None = None, max_trajectories: int | None = None) -> list[EvalWorld]:
     """The worlds named (``test``: the main world's test split, ``heldout``: the held-out world)
     of the ``bevloc synth`` folder ``root``, default every one it has; a named world the folder
     lacks raises ConfigError."""
@@ -56,10 +58,10 @@ def read_worlds(root: str | Path, names: tuple[str, ...] | None = None, max_traj
         if not tests:
             raise ConfigError(f"--splits: the {key!r} world of {root} has no test trajectories (`bevloc synth OUT` "
                               "writes one test trajectory with the small preset, three with --preset standard)")
-        trajs = tuple(Trajectory(n, base / wd["trajectories"][n]["bag"], base / wd["trajectories"][n]["gt"]) for n in tests)
+        trajs = tuple(EvalTrajectory(n, base / wd["trajectories"][n]["bag"], base / wd["trajectories"][n]["gt"]) for n in tests)
         for t in trajs:
             for p in (t.bag, t.gt):
                 if not p.exists():
                     raise ConfigError(f"{root}: {p} (trajectory {t.name}) is missing")
-        out.append(World(key, name, base / wd["map"]["tif"], float(wd["map"]["resolution"]), trajs))
+        out.append(EvalWorld(key, name, base / wd["map"]["tif"], float(wd["map"]["resolution"]), trajs))
     return out

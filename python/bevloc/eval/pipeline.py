@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import BevlocError
 from .aggregate import check_targets, heldout_loss, registration_stats, trajectory_stats
 from .config import EvalConfig, Method
-from .data import World, read_worlds
+from .data import EvalWorld, read_worlds
 from .runs import ensure_run, read_registrations, run_dir
 
 __all__ = ["evaluate"]
@@ -28,7 +28,7 @@ def _recall_entry(rec) -> dict:
     return {"recall": {str(k): v for k, v in rec.recall.items()}, "queries": rec.queries, "uncovered": rec.uncovered}
 
 
-def _recall_key(m: Method, world: World, cfg: EvalConfig) -> dict:
+def _recall_key(m: Method, world: EvalWorld, cfg: EvalConfig) -> dict:
     """What a recall result depends on: reused only when all of it matches."""
     ck = Path(m.checkpoint) if m.checkpoint else None
     return {"method": m.name, "checkpoint": str(ck) if ck else None, "checkpoint_mtime": ck.stat().st_mtime if ck else None,
@@ -52,7 +52,7 @@ def _cached(path: Path, key: dict, compute) -> dict:
     return result
 
 
-def _world(world: World, methods: list[Method], models: dict, cfg: EvalConfig, out: Path, progress: bool, log) -> dict:
+def _world(world: EvalWorld, methods: list[Method], models: dict, cfg: EvalConfig, out: Path, progress: bool, log) -> dict:
     from .._progress import progress as progress_bar
 
     from ..fusion import FusionConfig
@@ -146,7 +146,7 @@ def evaluate(data_dir: str | Path, out: str | Path, methods: list[Method], cfg: 
     ``test`` and/or ``heldout`` (default: those the folder has). ``skipped``:
     notes on methods left out (e.g. the shipped model is not installed), reported as such."""
     from ..localize.outputs import write_json_atomic
-    from ..models import BEVLocModel
+    from ..models.model import BEVLocModel
     from .plots import plot_all
     from .report import render_markdown
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import World
+from .data import EvalWorld
 from .metrics import CHI2_2DOF_95
 from .runs import gt_at, read_registrations, run_dir
 
@@ -95,7 +95,7 @@ def plot_errors(path: Path, errors: dict[str, tuple[np.ndarray, np.ndarray]], ti
 
 
 def _odometry_track(csv_path: Path) -> tuple[np.ndarray, np.ndarray]:
-    from ..localize.run import odom_in_world
+    from ..trajectory import odom_in_world
 
     with csv_path.open(newline="") as f:
         rows = list(csv.DictReader(f))
@@ -105,7 +105,7 @@ def _odometry_track(csv_path: Path) -> tuple[np.ndarray, np.ndarray]:
     return t, odom_in_world(odom, est[0], odom[0])[:, :2]
 
 
-def plot_all(results: dict, worlds: list[World], out: Path) -> list[Path]:
+def plot_all(results: dict, worlds: list[EvalWorld], out: Path) -> list[Path]:
     """Every plot of an evaluation into ``out``/plots/; returns the paths."""
     from ..fusion import FusionConfig
     from ..localize.outputs import read_tum

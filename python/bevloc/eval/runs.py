@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import EvalConfig, Method
-from .data import Trajectory
+from .data import EvalTrajectory
 
 __all__ = ["RegistrationSet", "run_dir", "run_key", "ensure_run", "read_registrations", "gt_at"]
 
@@ -54,7 +54,7 @@ def _localizer_config(gps_mode: str):
     return LocalizerConfig(fusion=dataclasses.replace(FusionConfig(), gps_mode=gps_mode))
 
 
-def run_key(traj: Trajectory, method: Method, gps_mode: str, cfg: EvalConfig) -> dict:
+def run_key(traj: EvalTrajectory, method: Method, gps_mode: str, cfg: EvalConfig) -> dict:
     """What a run depends on: a complete run is reused only while this matches."""
     from ..models.config import to_dict
 
@@ -64,7 +64,7 @@ def run_key(traj: Trajectory, method: Method, gps_mode: str, cfg: EvalConfig) ->
             "config": json.loads(json.dumps(to_dict(_localizer_config(gps_mode)), default=str)), "code": code_fingerprint()}
 
 
-def ensure_run(out_dir: Path, traj: Trajectory, map_tif: Path, method: Method, model, gps_mode: str, cfg: EvalConfig) -> tuple[dict, bool]:
+def ensure_run(out_dir: Path, traj: EvalTrajectory, map_tif: Path, method: Method, model, gps_mode: str, cfg: EvalConfig) -> tuple[dict, bool]:
     """(the run's summary, whether it was computed now): reuses a complete run folder
     (``summary.json`` written) whose ``eval_key.json`` matches ``run_key``; else runs it again."""
     from ..localize.outputs import write_json_atomic

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import OutOfBoundsError
-from ..fusion import FusionConfig, FusionGraph
+from ..fusion import FusionConfig
+from ..fusion.graph import FusionGraph
 from ..io.frame import Frame
 from ..maps import AerialMap
 from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 from pathlib import Path
@@ -29,12 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from .._atomic import write_bytes_atomic
-from ..types import wrap_angle
+from .._atomic import write_text_atomic
 from ..errors import InvalidValueError
 from ..maps.crs import PoseConverter
+from ..trajectory import tum_line, write_tum
 
-__all__ = ["TrajectoryWriter", "convert_rows", "write_tum", "write_json_atomic", "read_tum", "finalize_registrations", "UNCONFIRMED"]
+__all__ = ["TrajectoryWriter", "convert_rows", "write_trajectory_tum", "finalize_registrations", "UNCONFIRMED"]
 
 #: the final ``reg_status`` of a held registration that no later one confirmed
 UNCONFIRMED = "unconfirmed: no later registration agreed with it"
@@ -44,10 +43,6 @@ CSV_FIELDS = [
     "reg_tried", "reg_accepted", "reg_status", "reg_x", "reg_y", "reg_yaw", "reg_score", "reg_sigma_max",
     "reg_cov_xx", "reg_cov_xy", "reg_cov_yy", "reg_unobserved_axes",
 ]
-
-
-def _tum_line(stamp: float, x: float, y: float, yaw: float, nd: int = 4) -> str:
-    return f"{stamp:.9f} {x:.{nd}f} {y:.{nd}f} 0.0 0.0 0.0 {math.sin(yaw / 2):.9f} {math.cos(yaw / 2):.9f}\n"
 
 
 def _digits(converter: PoseConverter | None) -> int:
@@ -70,20 +65,11 @@ def convert_rows(rows: np.ndarray, converter: PoseConverter | None) -> np.ndarra
     return np.column_stack([r[:, 0], xy, yaw])
 
 
-def write_tum(path: Path, rows: np.ndarray, converter: PoseConverter | None = None) -> Path:
+def write_trajectory_tum(path: Path, rows: np.ndarray, converter: PoseConverter | None = None) -> Path:
     """Write (N, 4) [stamp, x, y, yaw] working-frame rows as TUM in ``converter``'s output CRS
     (default: unchanged), atomically."""
-    nd = _digits(converter)
-    text = "".join(_tum_line(*r, nd=nd) for r in convert_rows(rows, converter))
-    return _write_text_atomic(path, f"# stamp x y z qx qy qz qw ({_units(converter)})\n" + text)
-
-
-def read_tum(path: str | Path) -> np.ndarray:
-    """TUM file -> (N, 4) [stamp, x, y, yaw] (yaw from the quaternion about z)."""
-    a = np.loadtxt(path, comments="#", ndmin=2)
-    qx, qy, qz, qw = a[:, 4], a[:, 5], a[:, 6], a[:, 7]
-    yaw = wrap_angle(np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2)))
-    return np.column_stack([a[:, 0], a[:, 1], a[:, 2], yaw])
+    return write_tum(path, convert_rows(rows, converter), f"stamp x y z qx qy qz qw ({_units(converter)})",
+                     position_digits=_digits(converter))
 
 
 def finalize_registrations(csv_path: Path, records) -> int:
@@ -107,17 +93,8 @@ def finalize_registrations(csv_path: Path, records) -> int:
     w = csv.DictWriter(buf, fieldnames=CSV_FIELDS)
     w.writeheader()
     w.writerows(rows)
-    _write_text_atomic(Path(csv_path), buf.getvalue())
+    write_text_atomic(Path(csv_path), buf.getvalue())
     return changed
-
-
-def _write_text_atomic(path: Path, text: str) -> Path:
-    write_bytes_atomic(Path(path), text.encode())
-    return Path(path)
-
-
-def write_json_atomic(path: Path, data: dict[str, Any]) -> Path:
-    return _write_text_atomic(path, json.dumps(data, indent=2, default=float) + "\n")
 
 
 class TrajectoryWriter:
@@ -145,7 +122,7 @@ class TrajectoryWriter:
     def write(self, est, odom: np.ndarray, reg=None, status: str | None = None) -> None:
         nd = self._nd
         x, y, yaw = self._pose(est.x, est.y, est.yaw)
-        self._tum.write(_tum_line(est.stamp, x, y, yaw, nd))
+        self._tum.write(tum_line((est.stamp, x, y, yaw), position_digits=nd))
         c = est.covariance
         row = {
             "stamp": f"{est.stamp:.9f}", "x": f"{x:.{nd}f}", "y": f"{y:.{nd}f}", "yaw": f"{yaw:.6f}",

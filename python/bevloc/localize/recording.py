@@ -178,7 +178,7 @@ class Recorder:
         self.rec = rr.RecordingStream("bevloc", recording_id=f"localize-{os.getpid()}-{id(self):x}")
         self.gt = None
         if isinstance(gt, (str, Path)):
-            from .outputs import read_tum
+            from ..trajectory import read_tum
 
             self.gt = read_tum(gt)
         elif gt is not None:  # (N, 4) [stamp, x, y, yaw] rows already in the map's working frame
@@ -249,7 +249,7 @@ class Recorder:
         """Log one frame: its images, the estimate, odometry and GPS, and the registration if any."""
         import cv2
 
-        from .run import odom_in_world
+        from ..trajectory import odom_in_world
 
         rr, rec = self.rr, self.rec
         self._set_time(frame)

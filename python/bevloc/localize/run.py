@@ -1,5 +1,8 @@
 """``localize_bag``: stream a bag through a ``Localizer`` and write the outputs of ``bevloc localize``.
 
+The setup (map, CRS, ground truth, reader, localizer) and the end of the run (smoothing, metrics,
+picture, summary) are here; the frame loop is ``stream.stream_frames``.
+
 The CLI and ``bevloc eval`` both call this, so the numbers of an evaluation are those of the command
 a user runs. See ``outputs`` for the files written and when.
 """
@@ -7,33 +10,30 @@ a user runs. See ``outputs`` for the files written and when.
 from __future__ import annotations
 
 import dataclasses
-import math
-import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["localize_bag", "load_model_for", "odom_in_world"]
+from .._atomic import write_json_atomic
+from .._paths import output_dir
+from ..errors import ConfigError, TopicNotFoundError
+from ..io import BagReader, TopicConfig
+from ..io.topics import format_topic_table
+from ..backends import load_backend
+from ..maps import AerialMap, load_map
+from ..trajectory import odom_in_world, read_tum, trajectory_errors
+from .localizer import Localizer, LocalizerConfig
+from .outputs import TrajectoryWriter, convert_rows, finalize_registrations, write_trajectory_tum
+from .plots import plot_trajectory
+from .recording import open_recorder
+from .stream import StreamResult, stream_frames
 
-
-def odom_in_world(odom: np.ndarray, first_est: np.ndarray, first_odom: np.ndarray) -> np.ndarray:
-    """Odometry (N, 3) re-expressed in the world frame, anchored at the first estimate."""
-    from ..types import wrap_angle
-
-    dyaw = first_est[2] - first_odom[2]
-    c, s = math.cos(dyaw), math.sin(dyaw)
-    d = odom[:, :2] - first_odom[:2]
-    xy = first_est[:2] + np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]])
-    return np.column_stack([xy, wrap_angle(odom[:, 2] + dyaw)])
+__all__ = ["localize_bag", "load_model_for"]
 
 
 def _check_explicit_topics(bag: str, given: dict[str, str | None], reader) -> None:
     """A topic named on the command line must exist: no silent auto-detected substitute."""
-    from ..errors import TopicNotFoundError
-    from ..io.topics import format_topic_table
-
     for role, name in given.items():
         if name is not None and getattr(reader.topics, role) != name:
             raise TopicNotFoundError(f"{bag}: {role} topic {name!r} is not in the bag; its topics are:\n{format_topic_table(reader.topics.types)}")
@@ -63,9 +63,6 @@ def _initial_pose_in_working_crs(cfg: Any, m: Any) -> Any:
 def _ground_truth_in_working_crs(g: np.ndarray, m: Any, path: Any, gt_crs: Any) -> np.ndarray:
     """Ground-truth rows (stamp, x, y, yaw) from ``gt_crs`` (default the map file's) into the
     working CRS; a track that misses the map entirely is a ConfigError (another CRS, most likely)."""
-    from ..errors import ConfigError
-    from .outputs import convert_rows
-
     conv = m.from_crs(gt_crs)
     out = convert_rows(g, conv) if not conv.identity else g
     if len(out) and not m.contains(out[:, 1:3], margin_m=-1000.0).any():
@@ -91,8 +88,6 @@ def load_model_for(args: Any):
     ``--classical``, the ``--checkpoint`` file, else the shipped default model, on ``--backend``."""
     if getattr(args, "classical", False):
         return None
-    from ..backends import load_backend
-
     return load_backend(args.checkpoint, getattr(args, "backend", "auto"))
 
 
@@ -124,17 +119,6 @@ def localize_bag(
     Metrics are in working-frame metres.
     ``rerun``: also write a rerun recording of the run there (``recording``; None: nothing, no import).
     """
-    from .._paths import output_dir
-    from .._progress import progress as progress_bar
-    from ..errors import ConfigError
-    from ..eval.metrics import trajectory_errors
-    from ..io import BagReader, TopicConfig
-    from ..maps import load_map
-    from .localizer import Localizer, LocalizerConfig
-    from .outputs import TrajectoryWriter, convert_rows, finalize_registrations, read_tum, write_json_atomic, write_tum
-    from .plots import plot_trajectory
-    from .recording import open_recorder
-
     out = output_dir(out, "out")
     m = load_map(map_path)
     cfg = _initial_pose_in_working_crs(config or LocalizerConfig(), m)
@@ -147,57 +131,53 @@ def localize_bag(
     recorder = open_recorder(rerun, m, loc.mode, gt=g, bag=bag)
     writer = TrajectoryWriter(out, to_out)
     (out / "volumes").mkdir(exist_ok=True)
-    odoms, est_rows, gps_xy, first = [], [], [], None
-    n_ok = 0  # registrations that became factors when tried (the progress bar's count)
-    t0 = time.time()
-    n = 0
-    bar = progress_bar(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
-    try:
-        for frame in reader.frames():
-            if max_frames is not None and n >= max_frames:
-                break
-            n += 1
-            r = loc.step(frame)
-            recorder.frame(frame, r, loc)
-            bar.update(1)
-            if frame.gps is not None and frame.gps.status >= 0:
-                try:
-                    gps_xy.append(m.latlon_to_world(frame.gps.latitude, frame.gps.longitude).reshape(-1)[:2])
-                except Exception:  # noqa: BLE001 - a fix that does not project is just skipped
-                    pass
-            if r.estimate is None:
-                continue
-            e = r.estimate
-            if first is None:
-                first = (np.array([e.x, e.y, e.yaw]), np.asarray(r.odom, dtype=np.float64))
-            odoms.append(r.odom)
-            est_rows.append([e.stamp, e.x, e.y, e.yaw])
-            writer.write(e, r.odom, r.registration, r.registration_status)
-            n_ok += r.registration_status == "ok"
-            if r.registration is not None and volumes > 0 and loc.last_volume is not None:
-                k = len(loc.graph.registrations)
-                if k % 25 == 1 and len(list((out / "volumes").glob("*.png"))) < volumes:
-                    loc.save_volume_picture(out / "volumes" / f"reg_{k:05d}.png", f"t = {e.stamp:.1f} s: {r.registration_status}")
-            bar.set_postfix(fps=f"{n / max(1e-9, time.time() - t0):.1f}", reg=n_ok)
-    finally:
-        bar.close()
-        writer.close()
-        recorder.close()
-    elapsed = time.time() - t0
-    if not est_rows:
+    run = stream_frames(reader.frames(), loc, m, writer, recorder, out, max_frames, volumes, progress)
+    if not run.est_rows:
         raise ConfigError(
-            f"{bag}: no pose could be estimated ({n} frames read): the initial pose needs a GPS fix "
+            f"{bag}: no pose could be estimated ({run.frames} frames read): the initial pose needs a GPS fix "
             "(check --gps-topic and --gps) and a heading (ENU odometry, --initial-yaw, or a GPS track)"
         )
-    est = np.asarray(est_rows)
+    final, reg_xy = _finish_trajectories(out, loc, to_out)
+    assert run.first is not None  # set with the first estimate
+    odom_w = odom_in_world(np.asarray(run.odoms), *run.first)
+    summary = _summary(bag, map_path, m, to_out, reader, loc, run)
+    tracks = {"odometry": odom_w[:, :2], "BEVLoc": final[:, 1:3]}
+    if g is not None:
+        tracks = {"ground truth": g[:, 1:3], **tracks}
+        summary["metrics_vs_ground_truth"] = _metrics(final, np.asarray(run.est_rows), odom_w, g)
+    elif run.gps_xy:
+        tracks = {"GPS": np.asarray(run.gps_xy), **tracks}
+    plot_trajectory(out / "trajectory.png", m, tracks, np.asarray(reg_xy) if reg_xy else None)
+    write_json_atomic(out / "summary.json", summary)
+    return summary
+
+
+def _finish_trajectories(out: Path, loc: Localizer, to_out: Any) -> tuple[np.ndarray, list[list[float]]]:
+    """After the loop: the final outcome of held registrations into trajectory.csv, the online
+    trajectory.tum kept as trajectory_online.tum, and the smoothed (LM) trajectory written as
+    trajectory.tum. Returns (smoothed rows (N, 4) [stamp, x, y, yaw], accepted registrations' [x, y])."""
     finalize_registrations(out / "trajectory.csv", loc.graph.registrations)
     reg_xy = [[r.x, r.y] for r in loc.graph.registrations if r.accepted]  # final outcomes, confirmed-later included
     (out / "trajectory.tum").replace(out / "trajectory_online.tum")
     smoothed = loc.smooth()
     final = np.array([[s.stamp, s.x, s.y, s.yaw] for s in smoothed])
-    write_tum(out / "trajectory.tum", final, to_out)
-    odom_w = odom_in_world(np.asarray(odoms), *first)
-    summary: dict = {
+    write_trajectory_tum(out / "trajectory.tum", final, to_out)
+    return final, reg_xy
+
+
+def _metrics(final: np.ndarray, est: np.ndarray, odom_w: np.ndarray, g: np.ndarray) -> dict:
+    """APE/RPE of the smoothed and the online trajectory and of the odometry against ground truth."""
+    return {
+        "bevloc": trajectory_errors(final[:, 0], final[:, 1:], g[:, 0], g[:, [1, 2, 3]]),
+        "bevloc_online": trajectory_errors(est[:, 0], est[:, 1:], g[:, 0], g[:, [1, 2, 3]]),
+        "odometry": trajectory_errors(est[:, 0], odom_w, g[:, 0], g[:, [1, 2, 3]]),
+    }
+
+
+def _summary(bag: Any, map_path: Any, m: AerialMap, to_out: Any, reader: BagReader, loc: Localizer, run: StreamResult) -> dict:
+    """summary.json without the metrics: counts, timings, reader and fusion statistics, topics, CRS."""
+    n, elapsed = run.frames, run.seconds
+    return {
         "bag": str(bag), "map": str(map_path), "mode": loc.mode, "frames": n, "seconds": round(elapsed, 2),
         "frames_per_second": round(n / max(elapsed, 1e-9), 2),
         "reader": dataclasses.asdict(reader.stats) if dataclasses.is_dataclass(reader.stats) else {},
@@ -206,16 +186,3 @@ def localize_bag(
         "topics": {k: getattr(reader.topics, k) for k in ("image", "depth", "camera_info", "odometry", "gps")},
         "crs": _crs_summary(m, to_out),
     }
-    tracks = {"odometry": odom_w[:, :2], "BEVLoc": final[:, 1:3]}
-    if g is not None:
-        tracks = {"ground truth": g[:, 1:3], **tracks}
-        summary["metrics_vs_ground_truth"] = {
-            "bevloc": trajectory_errors(final[:, 0], final[:, 1:], g[:, 0], g[:, [1, 2, 3]]),
-            "bevloc_online": trajectory_errors(est[:, 0], est[:, 1:], g[:, 0], g[:, [1, 2, 3]]),
-            "odometry": trajectory_errors(est[:, 0], odom_w, g[:, 0], g[:, [1, 2, 3]]),
-        }
-    elif gps_xy:
-        tracks = {"GPS": np.asarray(gps_xy), **tracks}
-    plot_trajectory(out / "trajectory.png", m, tracks, np.asarray(reg_xy) if reg_xy else None)
-    write_json_atomic(out / "summary.json", summary)
-    return summary
