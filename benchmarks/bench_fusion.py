@@ -17,7 +17,9 @@ import time
 
 import numpy as np
 
-from bevloc.fusion import FusionConfig, FusionGraph, WorldFix
+from bevloc.fusion import FusionConfig
+from bevloc.fusion.graph import FusionGraph
+from bevloc.fusion.initial import WorldFix
 from bevloc.fusion.simulate import dead_reckoning, position_rmse, simulate_drive, simulate_registration
 
 

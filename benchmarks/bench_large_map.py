@@ -89,7 +89,8 @@ def _child(args: argparse.Namespace) -> None:
 
     model = None
     if args.mode == "learned":
-        from bevloc.models import BEVLocModel, default_checkpoint
+        from bevloc.models import default_checkpoint
+        from bevloc.models.model import BEVLocModel
 
         model = BEVLocModel.from_checkpoint(str(default_checkpoint()))
     m = load_map(args.child_map)

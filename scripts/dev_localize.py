@@ -33,7 +33,8 @@ def main() -> None:
     cfg = replace(cfg, fusion=replace(cfg.fusion, gps_mode="first"))
     model = None
     if not args.classical:
-        from bevloc.models import BEVLocModel, default_checkpoint
+        from bevloc.models import default_checkpoint
+        from bevloc.models.model import BEVLocModel
 
         model = BEVLocModel.from_checkpoint(str(args.checkpoint or default_checkpoint()))
     doc = json.loads((args.data / "splits.json").read_text())["world"]

@@ -24,7 +24,8 @@ import torch
 
 from bevloc.localize.localizer import LocalizerConfig, load_localizer_config
 from bevloc.matching.learned import LearnedMatcher
-from bevloc.models import BEVLocModel, default_checkpoint
+from bevloc.models import default_checkpoint
+from bevloc.models.model import BEVLocModel
 from bevloc.models.config import from_dict, to_dict
 from bevloc.train.run import RunConfig, _samples
 from bevloc.train.samples import collate

@@ -78,7 +78,8 @@ def test_the_library_loaders_refuse_a_pickle(tmp_path):
         with pytest.raises(CheckpointError, match="pickled"):
             load_backend(f, "onnx")
     torch = pytest.importorskip("torch")
-    from bevloc.models import BEVLocModel, load_checkpoint
+    from bevloc.models.checkpoint import load_checkpoint
+    from bevloc.models.model import BEVLocModel
 
     for f in files:
         for fn in (load_checkpoint, lambda p: BEVLocModel.from_checkpoint(str(p)), lambda p: load_backend(p, "torch")):
@@ -162,7 +163,8 @@ def test_train_resume_refuses_a_pickle(tmp_path, capsys, train_world):
 
 def test_convert_needs_trust_and_converts(tmp_path, capsys):
     torch = pytest.importorskip("torch")
-    from bevloc.models import BEVLocModel, ModelConfig
+    from bevloc.models import ModelConfig
+    from bevloc.models.model import BEVLocModel
 
     files, marker = _evil_files(tmp_path)
     err = _refused(capsys, ["convert", str(files[0]), str(tmp_path / "new.safetensors")], marker)

@@ -160,7 +160,8 @@ def world(tmp_path_factory) -> Path:
 def checkpoint(tmp_path_factory) -> Path:
     torch = pytest.importorskip("torch")  # the learned methods of bevloc eval need bevloc[train]
 
-    from bevloc.models import BEVLocModel, ModelConfig
+    from bevloc.models import ModelConfig
+    from bevloc.models.model import BEVLocModel
 
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "random.safetensors"
@@ -311,7 +312,7 @@ def test_run_all_quick_renders_benchmarks_and_readme(evaluated, world, checkpoin
 def test_validate_reports_the_whole_recall_curve(world, checkpoint):
     from bevloc.eval.coarse import _dataset, sample_config
     from bevloc.eval.data import read_worlds
-    from bevloc.models import BEVLocModel
+    from bevloc.models.model import BEVLocModel
     from bevloc.train.samples import TrainSamples
     from bevloc.train.validate import ValidationConfig, validate
 

@@ -12,19 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bevloc import errors
-from bevloc.fusion import (
-    FusionConfig,
-    FusionGraph,
-    GpsSchedule,
-    IsamConfig,
-    RateLimiter,
-    WorldFix,
-    chi2_2dof_threshold,
-    gps_to_world,
-    heading_from_track,
-    parse_gps_mode,
-    parse_outages,
-)
+from bevloc.fusion import chi2_2dof_threshold, FusionConfig, GpsSchedule, IsamConfig, parse_gps_mode, parse_outages, RateLimiter
+from bevloc.fusion.graph import FusionGraph
+from bevloc.fusion.initial import gps_to_world, heading_from_track, WorldFix
 from bevloc.fusion.factors import (
     body_to_world_covariance,
     message_increment_covariance,

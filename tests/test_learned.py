@@ -15,7 +15,8 @@ from bevloc.cli import main
 from bevloc.errors import CheckpointError
 from bevloc.maps import AerialMap
 from bevloc.matching.learned import FineWindow, LearnedConfig, LearnedMatcher
-from bevloc.models import BEVLocModel, ModelConfig
+from bevloc.models import ModelConfig
+from bevloc.models.model import BEVLocModel
 
 
 def _map(seed: int = 0, size: int = 600) -> AerialMap:

@@ -8,17 +8,12 @@ torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]
 
 from bevloc.errors import CheckpointError, ConfigError, ShapeError
 from bevloc.grid import GridSpec
-from bevloc.models import (
-    AerialConfig,
-    AerialEncoder,
-    BackboneConfig,
-    BEVLocModel,
-    GroundConfig,
-    GroundEncoder,
-    ModelConfig,
-    build_backbone,
-    load_checkpoint,
-)
+from bevloc.models import AerialConfig, BackboneConfig, GroundConfig, ModelConfig
+from bevloc.models.aerial import AerialEncoder
+from bevloc.models.backbones import build_backbone
+from bevloc.models.checkpoint import load_checkpoint
+from bevloc.models.ground import GroundEncoder
+from bevloc.models.model import BEVLocModel
 
 TINY_BB = BackboneConfig(name="resnet-small", out_channels=8)
 

@@ -97,7 +97,7 @@ def test_rotated_chip_is_the_rotated_map(samples):
 
 
 def test_objective_terms_are_finite_and_reach_all_encoders(samples):
-    from bevloc.models import BEVLocModel
+    from bevloc.models.model import BEVLocModel
     from bevloc.train.objective import BEVLocObjective
     from bevloc.train.samples import collate
 
@@ -123,7 +123,7 @@ def test_objective_terms_are_finite_and_reach_all_encoders(samples):
 
 
 def test_training_lowers_the_loss(samples):
-    from bevloc.models import BEVLocModel
+    from bevloc.models.model import BEVLocModel
     from bevloc.train.objective import BEVLocObjective
     from bevloc.train.samples import collate
 
@@ -146,7 +146,7 @@ def test_training_lowers_the_loss(samples):
 
 
 def test_validation_metrics(world, samples):
-    from bevloc.models import BEVLocModel
+    from bevloc.models.model import BEVLocModel
     from bevloc.train.run import _samples
     from bevloc.train.validate import ValidationConfig, query_indices, validate
 
@@ -197,7 +197,7 @@ def test_far_offsets_and_init_from(world, tmp_path):
     """``mining.far_offsets`` adds negatives beyond sqrt(2) tau_d; ``train.init_from`` starts a run
     from a saved model's weights (and refuses a model of another shape)."""
     from bevloc.errors import CheckpointError
-    from bevloc.models import BEVLocModel
+    from bevloc.models.model import BEVLocModel
     from bevloc.train.run import _samples, make_trainer
 
     cfg = tiny_config()
@@ -241,7 +241,7 @@ def test_ddp_two_processes_keep_identical_replicas(world, tmp_path):
     mp.spawn(_ddp_worker, args=(str(world), str(tmp_path), port), nprocs=2, join=True)
     a, b = torch.load(tmp_path / "rank0.pt"), torch.load(tmp_path / "rank1.pt")
     init = tiny_config().model
-    from bevloc.models import BEVLocModel
+    from bevloc.models.model import BEVLocModel
 
     torch.manual_seed(0)
     fresh = BEVLocModel(init).state_dict()

@@ -4,9 +4,11 @@ import pytest
 torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 
 from bevloc import losses, mining
-from bevloc.models import AerialConfig, BackboneConfig, BEVLocModel, GroundConfig, ModelConfig
+from bevloc.models import AerialConfig, BackboneConfig, GroundConfig, ModelConfig
+from bevloc.models.model import BEVLocModel
 from bevloc.grid import GridSpec
-from bevloc.train import NonFiniteLossError, TrainConfig, Trainer
+from bevloc.train.config import TrainConfig
+from bevloc.train.loop import NonFiniteLossError, Trainer
 
 BB = BackboneConfig(name="resnet-small", out_channels=8)
 

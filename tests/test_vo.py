@@ -161,7 +161,9 @@ def test_fallback_to_constant_velocity_when_featureless(world):
 
 
 def test_vo_feeds_the_fusion_graph(world):
-    from bevloc.fusion import FusionConfig, FusionGraph, WorldFix
+    from bevloc.fusion import FusionConfig
+    from bevloc.fusion.graph import FusionGraph
+    from bevloc.fusion.initial import WorldFix
 
     T_bc = base_T_cam()
     vo = RgbdOdometry(K, T_bc)

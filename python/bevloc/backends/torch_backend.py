@@ -8,7 +8,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from . import EmbeddingBackend
+from ..models.model import BEVLocModel
+from .base import EmbeddingBackend
 
 __all__ = ["TorchBackend"]
 
@@ -25,8 +26,6 @@ class TorchBackend(EmbeddingBackend):
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu") -> TorchBackend:
-        from ..models import BEVLocModel
-
         return cls(BEVLocModel.from_checkpoint(str(path)).to(device), device)
 
     @property

@@ -1,43 +1,20 @@
 """Training: configuration, the loop with exact resume, and the BEVLoc objective.
 
-Needs torch (``pip install bevloc[train]``). The names below are imported on first use, so the
-``bevloc`` command line (which imports ``bevloc.train.cli`` and ``bevloc.train.export`` to build
-its parser) works without torch.
+Needs torch (``pip install bevloc[train]``), except ``train.cli`` and ``train.export`` (the
+``bevloc train`` / ``bevloc export`` commands: the ``bevloc`` command line imports them to build
+its parser, and they import torch in ``run``), ``train.config`` and ``train.recall``. So this
+package exports nothing itself; import from the modules:
+
+* ``train.config``: ``TrainConfig``
+* ``train.loop``: ``Trainer``, ``TrainResult``, ``NonFiniteLossError``
+* ``train.objective``: ``BEVLocObjective``
+* ``train.samples``: ``TrainSamples``, ``collate``, ``chip_geometry``
+* ``train.validate``: ``ValidationConfig``, ``validate``
+* ``train.recall``: coarse recall@k (numpy only)
+* ``train.calibrate``: the learned registration's temperature on a validation split
+* ``train.run``: ``RunConfig`` and ``train``, what ``bevloc train`` runs
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
-__all__ = [
-    "BEVLocObjective",
-    "NonFiniteLossError",
-    "TrainConfig",
-    "TrainResult",
-    "TrainSamples",
-    "Trainer",
-    "ValidationConfig",
-    "chip_geometry",
-    "collate",
-    "validate",
-]
-
-_LAZY = {
-    "TrainConfig": ".config",
-    "NonFiniteLossError": ".loop",
-    "Trainer": ".loop",
-    "TrainResult": ".loop",
-    "BEVLocObjective": ".objective",
-    "TrainSamples": ".samples",
-    "chip_geometry": ".samples",
-    "collate": ".samples",
-    "ValidationConfig": ".validate",
-    "validate": ".validate",
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name], __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__all__: list[str] = []

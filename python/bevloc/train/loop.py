@@ -26,7 +26,7 @@ import torch
 import torch.distributed as dist
 
 from ..errors import BevlocError
-from ..models import BEVLocModel
+from ..models.model import BEVLocModel
 from .config import TrainConfig
 from .state import build_optimizer, build_scheduler, load_training, save_training, set_rng_state
 

@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..models import BEVLocModel, load_checkpoint, save_checkpoint
+from ..models.checkpoint import load_checkpoint, save_checkpoint
+from ..models.model import BEVLocModel
 from ..models.config import ModelConfig
 from .config import TrainConfig
 
