@@ -19,7 +19,7 @@ from bevloc.synth.sensors import S21_NATIVE, T_base_cam, gps_fixes, noisy_depth,
 from bevloc.synth.shadows import cast_shadow, sun_vector
 from bevloc.synth.splits import overlap_fraction, plan_trajectories
 from bevloc.synth.terrain import sample_bilinear
-from bevloc.synth.textures import shared_data_dir
+from bevloc.synth.landcover import shared_data_dir
 from bevloc.synth.trails import make_trails, trail_distance
 from bevloc.synth.trajectory import Trajectory, drive, plan_route
 from bevloc.types import wrap_angle

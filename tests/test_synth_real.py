@@ -15,7 +15,7 @@ import pytest
 
 from bevloc.errors import ConfigError, MapError
 from bevloc.synth.config import RealConfig, preset
-from bevloc.synth.textures import shared_data_dir
+from bevloc.synth.landcover import shared_data_dir
 
 AERIAL = shared_data_dir() / "aerial"
 NAIP = AERIAL / "naip-ca"

@@ -26,6 +26,9 @@ import torch
 from torch.utils.data import Dataset
 
 from .errors import ConfigError
+from .io import BagReader
+from .maps import load_map
+from .maps.tiling import extract_cells, extract_chips, rotate_crop
 from .trajectory import read_tum
 from .types import wrap_angle
 
@@ -69,8 +72,6 @@ class FrameCache:
         self._depth: np.ndarray | None = None
 
     def _build(self) -> None:
-        from .io import BagReader
-
         self.dir.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{self.dir.name}.", dir=self.dir.parent))
         try:
@@ -125,8 +126,6 @@ class BagMapDataset(Dataset):
 
     def __init__(self, sequences: list[tuple[str | Path, str | Path]], map_path: str | Path,
                  cache_dir: str | Path, config: SampleConfig = SampleConfig()) -> None:
-        from .maps import load_map
-
         if not sequences:
             raise ConfigError("sequences: expected at least one (bag, tum) pair")
         self.config = config
@@ -160,8 +159,6 @@ class BagMapDataset(Dataset):
         """Window ``k``; the crop (and its cells) is centred at the last ground-truth position plus
         ``crop_offset`` (m, world frame). At inference the crop is centred on the *estimate*, so the
         robot is anywhere in its cell: training samples draw this offset (``TrainSamples``)."""
-        from .maps.tiling import extract_cells, extract_chips, rotate_crop
-
         c = self.config
         s, i = self.index[k]
         idx = i + c.stride * np.arange(c.window)

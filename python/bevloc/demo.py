@@ -16,7 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from . import geometry
 from ._atomic import atomic_path
+from ._paths import output_dir
+from .demo_scene import Camera, render
+from .errors import ConfigError
+from .grid import GridSpec
 
 __all__ = ["add_arguments", "run", "run_demo", "demo_poses", "bev_image"]
 
@@ -73,10 +78,6 @@ def run_demo(out: Path, frames: int = 8) -> list[Path]:
     import cv2
     from matplotlib.figure import Figure
 
-    from . import geometry
-    from .demo_scene import Camera, render
-    from .grid import GridSpec
-
     out.mkdir(parents=True, exist_ok=True)
     cam, grid = Camera(), GridSpec()
     K, T = cam.K(), cam.T_base_cam()
@@ -130,10 +131,6 @@ def _fail(tmp: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .errors import ConfigError
-
-    from ._paths import output_dir
-
     if args.frames < 1:
         raise ConfigError(f"--frames: expected >= 1, got {args.frames}")
     output_dir(args.out)

@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from .errors import ConfigError
+
 __all__ = ["add_arguments", "run", "viewer_command"]
 
 
@@ -26,8 +28,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _rerun_executable() -> str:
-    from .errors import ConfigError
-
     try:
         import rerun_cli
     except ImportError as e:
@@ -40,8 +40,6 @@ def _rerun_executable() -> str:
 
 def viewer_command(recording: str | Path, web: bool = False, port: int = 9090, grpc_port: int = 9876) -> list[str]:
     """The command line that opens ``recording``; raises ConfigError when it cannot work here."""
-    from .errors import ConfigError
-
     path = Path(recording)
     if not path.is_file():
         raise ConfigError(f"{path}: no such recording (write one with `bevloc localize ... --rerun {path}`)")
@@ -63,7 +61,5 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     rc = subprocess.call(cmd)
     if rc != 0 and not args.web:
-        from .errors import ConfigError
-
         raise ConfigError(f"the rerun viewer exited with status {rc} (no usable GPU/display? try `bevloc view {args.recording} --web`)")
     return rc

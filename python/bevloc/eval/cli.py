@@ -3,7 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
+
+from .._paths import output_dir
+from ..errors import CheckpointError, ConfigError
+from ..models import default_checkpoint
+from .config import EvalConfig, Method
+from .report import error_table, recall_table
 
 __all__ = ["add_arguments", "run", "build_methods"]
 
@@ -27,10 +34,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def build_methods(checkpoints: list[str], default_model: bool = True, classical: bool = True) -> tuple[list, list[str]]:
     """(methods, notes on what was left out): classical, the shipped model (``bevloc``), then each
     checkpoint as ``ckpt-<file stem>`` (suffixed on a clash)."""
-    from ..errors import CheckpointError, ConfigError
-    from ..models import default_checkpoint
-    from .config import Method
-
     methods, notes = [], []
     if classical:
         methods.append(Method("classical"))
@@ -55,12 +58,7 @@ def build_methods(checkpoints: list[str], default_model: bool = True, classical:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
-
-    from .._paths import output_dir
-    from .config import EvalConfig
-    from .pipeline import evaluate
-    from .report import error_table, recall_table
+    from .pipeline import evaluate  # loads the localizer (GTSAM) and torch: not to build the parser
 
     output_dir(args.out)
 

@@ -22,11 +22,20 @@ query with no containing candidate is counted as ``uncovered``, never as a hit.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..data import BagMapDataset, SampleConfig
+from ..maps import load_map
+from ..maps.tiling import extract_chips
+from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
+from ..matching.volume import dense_scan, offset_centres
+from ..train.run import RunConfig
+from ..train.samples import TrainSamples
+from ..train.validate import ValidationConfig, evaluate_queries, query_indices
+from ..trajectory import fine_rmse
 from .config import EvalConfig
 from .data import EvalWorld
 from .metrics import RecallResult, coarse_hits, in_cell, recall_at_k
@@ -36,8 +45,6 @@ __all__ = ["sample_config", "learned_recall", "classical_recall", "classical_cel
 
 def sample_config(model_cfg, resolution: float, cells_per_axis: int) -> SampleConfig:
     """The windows and cells of ``model_cfg`` on a map of ``resolution`` m/px (training's geometry)."""
-    from ..train.run import RunConfig
-
     return RunConfig(model=model_cfg, cells_per_axis=cells_per_axis).sample_config(resolution)
 
 
@@ -47,10 +54,6 @@ def _dataset(world: EvalWorld, cache_dir: Path, scfg: SampleConfig) -> BagMapDat
 
 def learned_recall(model, world: EvalWorld, cfg: EvalConfig, cache_dir: Path) -> tuple[RecallResult, float]:
     """(recall@1..k_max, the fine chip error at the true heading in m: ``validate``'s fine RMSE)."""
-    from ..train.samples import TrainSamples
-    from ..train.validate import ValidationConfig, evaluate_queries
-    from .metrics import fine_rmse
-
     ds = _dataset(world, cache_dir, sample_config(model.cfg, world.resolution, cfg.cells_per_axis))
     hits, est, gts = evaluate_queries(model, TrainSamples(ds, model.cfg), ValidationConfig(max_queries=cfg.max_queries))
     hits = [None if h is None else _extend(h, cfg.k_max) for h in hits]
@@ -69,9 +72,6 @@ def classical_cell_scores(matcher, colour: np.ndarray, weight: np.ndarray, gt_xy
     """Per cell [M] the masked NCC of the BEV (colour (3, n, n), weight (n, n)) at heading
     ``gt_yaw``: (the best over the offsets inside the cell, the one at the offset nearest the cell
     centre); cells: centres [M x 2] m, side ``cell_size_m``; -inf where nothing overlaps enough."""
-    from ..maps.tiling import extract_chips
-    from ..matching.volume import dense_scan, offset_centres
-
     res = matcher.cell
     reach = np.abs(np.asarray(centers) - np.asarray(gt_xy)[None]).max() + cell_size_m / 2 if len(centers) else 0.0
     target_px = colour.shape[1] + 2 * int(math.ceil(reach / res)) + 1
@@ -97,12 +97,6 @@ def classical_cell_scores(matcher, colour: np.ndarray, weight: np.ndarray, gt_xy
 def classical_recall(world: EvalWorld, cfg: EvalConfig, cache_dir: Path, model_cfg) -> dict[str, RecallResult]:
     """Recall@1..k_max of the classical baseline on the windows and cells of ``model_cfg``:
     ``{"classical": best offset inside each cell, "classical (cell centre)": the NCC at the centre}``."""
-    from dataclasses import replace
-
-    from ..maps import load_map
-    from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
-    from ..train.validate import query_indices
-
     ds = _dataset(world, cache_dir, sample_config(model_cfg, world.resolution, cfg.cells_per_axis))
     ccfg = replace(ClassicalConfig(), window_frames=ds.config.window)
     matcher = ClassicalMatcher(load_map(world.map_tif), ccfg)

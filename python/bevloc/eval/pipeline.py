@@ -9,16 +9,24 @@ and recall parameters match), ``cache/`` (decoded frames for the recall queries)
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from .._atomic import write_json_atomic, write_text_atomic
+from .._progress import progress as progress_bar
 from ..errors import BevlocError
+from ..fusion import FusionConfig
+from ..models import ModelConfig
+from ..trajectory import read_tum
 from .aggregate import check_targets, heldout_loss, registration_stats, trajectory_stats
 from .config import EvalConfig, Method
 from .data import EvalWorld, read_worlds
+from .plots import plot_all
+from .report import render_markdown
 from .runs import ensure_run, read_registrations, run_dir
 
 __all__ = ["evaluate"]
@@ -38,10 +46,6 @@ def _recall_key(m: Method, world: EvalWorld, cfg: EvalConfig) -> dict:
 
 def _cached(path: Path, key: dict, compute) -> dict:
     """``compute()``'s result, stored atomically at ``path`` with ``key`` and reused while the key matches."""
-    import json
-
-    from ..localize.outputs import write_json_atomic
-
     if path.is_file():
         doc = json.loads(path.read_text())
         if doc.get("key") == key:
@@ -53,12 +57,7 @@ def _cached(path: Path, key: dict, compute) -> dict:
 
 
 def _world(world: EvalWorld, methods: list[Method], models: dict, cfg: EvalConfig, out: Path, progress: bool, log) -> dict:
-    from .._progress import progress as progress_bar
-
-    from ..fusion import FusionConfig
-    from ..localize.outputs import read_tum
-    from ..models import ModelConfig
-    from .coarse import classical_recall, learned_recall
+    from .coarse import classical_recall, learned_recall  # coarse needs torch (bevloc.data): only when evaluating
 
     floor = FusionConfig().registration_sigma_floor_m
     runs: dict = {}
@@ -145,10 +144,7 @@ def evaluate(data_dir: str | Path, out: str | Path, methods: list[Method], cfg: 
     """Run the evaluation (module docstring); returns what ``results.json`` holds. ``worlds``:
     ``test`` and/or ``heldout`` (default: those the folder has). ``skipped``:
     notes on methods left out (e.g. the shipped model is not installed), reported as such."""
-    from ..localize.outputs import write_json_atomic
-    from ..models.model import BEVLocModel
-    from .plots import plot_all
-    from .report import render_markdown
+    from ..models.model import BEVLocModel  # torch: only when evaluating
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -170,9 +166,7 @@ def evaluate(data_dir: str | Path, out: str | Path, methods: list[Method], cfg: 
         results["heldout_vs_test"] = heldout_loss(results["worlds"]["test"], results["worlds"]["heldout"], semi, first)
     results["plots"] = [str(p.relative_to(out)) for p in plot_all(results, found, out)]
     write_json_atomic(out / "results.json", _finite(results))
-    from .._atomic import write_bytes_atomic
-
-    write_bytes_atomic(out / "results.md", render_markdown(results).encode())
+    write_text_atomic(out / "results.md", render_markdown(results))
     return results
 
 

@@ -8,6 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_path
+from ..fusion import FusionConfig
+from ..localize.plots import plot_trajectory
+from ..maps import load_map
+from ..trajectory import odom_in_world, read_tum
+from .aggregate import nees_values
 from .data import EvalWorld
 from .metrics import CHI2_2DOF_95
 from .runs import gt_at, read_registrations, run_dir
@@ -36,7 +42,6 @@ def _method_cycle():
 
 
 def _save(fig, path: Path) -> Path:
-    from .._atomic import atomic_path
 
     with atomic_path(Path(path)) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -95,8 +100,6 @@ def plot_errors(path: Path, errors: dict[str, tuple[np.ndarray, np.ndarray]], ti
 
 
 def _odometry_track(csv_path: Path) -> tuple[np.ndarray, np.ndarray]:
-    from ..trajectory import odom_in_world
-
     with csv_path.open(newline="") as f:
         rows = list(csv.DictReader(f))
     t = np.array([float(r["stamp"]) for r in rows])
@@ -107,12 +110,6 @@ def _odometry_track(csv_path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def plot_all(results: dict, worlds: list[EvalWorld], out: Path) -> list[Path]:
     """Every plot of an evaluation into ``out``/plots/; returns the paths."""
-    from ..fusion import FusionConfig
-    from ..localize.outputs import read_tum
-    from ..localize.plots import plot_trajectory
-    from ..maps import load_map
-    from .aggregate import nees_values
-
     pdir = Path(out) / "plots"
     paths: list[Path] = []
     methods = [m["name"] for m in results["methods"]]

@@ -25,6 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import write_json_atomic
+from ..fusion import FusionConfig
+from ..localize.localizer import LocalizerConfig
+from ..localize.run import localize_bag
+from ..models.config import to_dict
 from .config import EvalConfig, Method
 from .data import EvalTrajectory
 
@@ -48,16 +53,11 @@ def code_fingerprint() -> str:
 
 
 def _localizer_config(gps_mode: str):
-    from ..fusion import FusionConfig
-    from ..localize.localizer import LocalizerConfig
-
     return LocalizerConfig(fusion=dataclasses.replace(FusionConfig(), gps_mode=gps_mode))
 
 
 def run_key(traj: EvalTrajectory, method: Method, gps_mode: str, cfg: EvalConfig) -> dict:
     """What a run depends on: a complete run is reused only while this matches."""
-    from ..models.config import to_dict
-
     ck = Path(method.checkpoint) if method.checkpoint else None
     return {"bag": str(traj.bag), "gt": str(traj.gt), "method": method.name, "checkpoint": str(ck) if ck else None,
             "checkpoint_mtime": ck.stat().st_mtime if ck else None, "gps_mode": gps_mode, "max_frames": cfg.max_frames,
@@ -67,14 +67,10 @@ def run_key(traj: EvalTrajectory, method: Method, gps_mode: str, cfg: EvalConfig
 def ensure_run(out_dir: Path, traj: EvalTrajectory, map_tif: Path, method: Method, model, gps_mode: str, cfg: EvalConfig) -> tuple[dict, bool]:
     """(the run's summary, whether it was computed now): reuses a complete run folder
     (``summary.json`` written) whose ``eval_key.json`` matches ``run_key``; else runs it again."""
-    from ..localize.outputs import write_json_atomic
-
     done, key_file = out_dir / "summary.json", out_dir / "eval_key.json"
     key = run_key(traj, method, gps_mode, cfg)
     if done.is_file() and key_file.is_file() and json.loads(key_file.read_text()) == key:
         return json.loads(done.read_text()), False
-    from ..localize.run import localize_bag
-
     key_file.unlink(missing_ok=True)
     done.unlink(missing_ok=True)
     lcfg = _localizer_config(gps_mode)

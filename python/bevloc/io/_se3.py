@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InvalidValueError, ShapeError
+from ..types import wrap_angle
 
 __all__ = [
     "quat_to_matrix",
@@ -74,8 +75,6 @@ def invert(T: np.ndarray) -> np.ndarray:
 
 def yaw_of(R: np.ndarray) -> float:
     """Heading (rad, CCW about +z, in (-pi, pi]) of a rotation matrix: atan2(R[1, 0], R[0, 0])."""
-    from ..types import wrap_angle
-
     return float(wrap_angle(np.arctan2(R[1, 0], R[0, 0])))  # atan2(-0.0, -1) is -pi
 
 

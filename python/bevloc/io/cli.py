@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 import numpy as np
+
+from .reader import BagReader
+from .summary import bag_summary
+from .topics import TopicConfig, format_topic_table
 
 __all__ = ["add_arguments", "run"]
 
@@ -23,12 +28,6 @@ def _fmt_matrix(M: np.ndarray, indent: str = "    ") -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    import logging
-
-    from .reader import BagReader
-    from .summary import bag_summary
-    from .topics import TopicConfig, format_topic_table
-
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     bag = args.bag[0] if len(args.bag) == 1 else args.bag
     s = bag_summary(bag, lenient=args.lenient)

@@ -17,10 +17,10 @@ import numpy as np
 
 from .._atomic import write_json_atomic
 from .._paths import output_dir
+from ..backends import load_backend
 from ..errors import ConfigError, TopicNotFoundError
 from ..io import BagReader, TopicConfig
 from ..io.topics import format_topic_table
-from ..backends import load_backend
 from ..maps import AerialMap, load_map
 from ..trajectory import odom_in_world, read_tum, trajectory_errors
 from .localizer import Localizer, LocalizerConfig

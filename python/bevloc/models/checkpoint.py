@@ -31,6 +31,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .._atomic import atomic_path
 from ..errors import CheckpointError
 from .config import ModelConfig, diff_configs, from_dict, to_dict
@@ -61,8 +63,6 @@ def _refuse_pickle(path: Path) -> CheckpointError:
 
 # -- the JSON tree codec ----------------------------------------------------------------------
 def _encode(value: Any, tensors: dict, where: str) -> Any:
-    import numpy as np
-
     if value is None or isinstance(value, bool | int | float | str):
         return value
     if type(value).__module__.startswith("torch") and hasattr(value, "detach"):
@@ -100,8 +100,6 @@ def _decode(value: Any, tensors: Any, where: str) -> Any:
             raise CheckpointError(f"checkpoint: {where} refers to a missing tensor {key!r}")
         t = tensors[key]
         if "$ndarray" in value:
-            import numpy as np
-
             arr = t.numpy() if hasattr(t, "numpy") else np.asarray(t)
             return arr.astype(np.dtype(str(value.get("dtype"))))
         return t

@@ -10,6 +10,10 @@ converted ``checkpoint.pt`` can be renamed ``checkpoint.safetensors`` and resume
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+from ..errors import CheckpointError
+from .checkpoint import convert_pickled
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -20,11 +24,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from ..errors import CheckpointError
-    from .checkpoint import convert_pickled
-
     if not args.trust_pickle:
         raise CheckpointError(f"convert: unpickling {args.old} can run arbitrary code; pass --trust-pickle if you trust its origin")
     out = convert_pickled(args.old, args.new)

@@ -14,6 +14,7 @@ import torch
 from torch import nn
 
 from ..errors import ShapeError
+from ..lift import lift_to_bev_batch, temporal_stack_torch
 from .backbones import build_backbone
 from .config import GroundConfig
 from .heads import BevEncoder, EmbeddingHead
@@ -44,8 +45,6 @@ class GroundEncoder(nn.Module):
 
         Each frame's BEV depends only on that frame, so an online localizer computes it once per
         frame and keeps the last ``frames`` of them (see ``encode``)."""
-        from ..lift import lift_to_bev_batch
-
         m, _, h, w = images.shape
         ds = self.cfg.image_downsample
         s = self.backbone.stride * ds
@@ -65,8 +64,6 @@ class GroundEncoder(nn.Module):
     def stack(self, bevs: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:
         """Warp a window's per-frame BEVs [N x B x C x nx x ny] into its last frame by the odometry
         poses [N x B x 3] and stack them channel-wise -> BEV_G [N x (B*C) x nx x ny]."""
-        from ..lift import temporal_stack_torch
-
         if bevs.shape[1] != self.cfg.frames:
             raise ShapeError(f"bevs: expected {self.cfg.frames} frames per window (GroundConfig.frames), got {bevs.shape[1]}")
         return torch.stack([temporal_stack_torch(bevs[i], poses[i].to(torch.float64), self.cfg.grid) for i in range(len(bevs))])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from ..errors import CheckpointError
 from .aerial import AerialEncoder
 from .checkpoint import load_checkpoint, save_checkpoint
 from .config import ModelConfig
@@ -50,8 +51,6 @@ class BEVLocModel(nn.Module):
         model = cls(cfg)
         missing, unexpected = model.load_state_dict(payload["model"], strict=False)
         if missing or unexpected:
-            from ..errors import CheckpointError
-
             raise CheckpointError(f"checkpoint: {path} weights do not fit: missing {missing[:5]}, unexpected {unexpected[:5]}")
         model.calibration = dict(payload.get("calibration") or {})
         return model

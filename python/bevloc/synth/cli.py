@@ -3,7 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import json
 from dataclasses import replace
+from pathlib import Path
+
+from .._paths import output_dir
+from ..errors import ConfigError
+from .config import RealConfig, preset
+from .landcover import resolve_landcover, shared_data_dir
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,13 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run_real(args: argparse.Namespace) -> int:
-    import json
-    from pathlib import Path
-
-    from ..errors import ConfigError
-    from .config import RealConfig, preset
-    from .realpipeline import aerial_sources, generate_real
-    from .textures import shared_data_dir
+    from .realpipeline import aerial_sources, generate_real  # see run
 
     for flag in ("world_size", "trajectories", "test_frames"):
         if getattr(args, flag) is not None:
@@ -63,8 +64,6 @@ def _run_real(args: argparse.Namespace) -> int:
 
 def config_from_args(args: argparse.Namespace):
     """The ``SynthConfig`` the parsed ``bevloc synth`` arguments ask for."""
-    from .config import preset
-
     cfg = preset(args.preset, seed=args.seed, ros2=args.ros2)
     cfg = replace(cfg, world=replace(cfg.world, landcover=args.landcover))
     if args.world_size is not None:
@@ -78,10 +77,8 @@ def config_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
-    from .._paths import output_dir
-    from .landcover import resolve_landcover
+    # the generator loads scipy.ndimage/sparse, OpenCV and the renderer (~1.5 s): not to build
+    # the ``bevloc`` parser, which imports this module
     from .pipeline import generate
 
     output_dir(args.out_dir, "OUT_DIR")

@@ -20,6 +20,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .. import trajectory
+from ..io.topics import TopicConfig
+from ..io.writer import BagWriter
+from ..maps import AerialMap, save_map
 from .config import SynthConfig
 from .sensors import T_base_cam, gps_fixes, imu, noisy_depth, odometry, s21_intrinsics
 from .splits import PlannedTrajectory
@@ -34,8 +37,6 @@ START_STAMP = 1_690_000_000.0  #: ROS time of the first trajectory's start (July
 def write_map(world: World, scene, out_dir: Path) -> dict:
     """Render the map day orthographically over the whole world and save ``map.tif``,
     ``map.yaml`` and ``map.png``. Returns the map's description for ``splits.json``."""
-    from ..maps import AerialMap, save_map
-
     cfg = world.config
     res = cfg.gap.map_resolution
     n = int(round(world.size / res))
@@ -68,9 +69,6 @@ class TrajectoryOutput:
 def write_trajectory(world: World, scene, plan: PlannedTrajectory, out_dir: Path, index: int,
                      on_frame: Callable[[], None] | None = None) -> TrajectoryOutput:
     """Render and write one trajectory's bag and ground truth; ``on_frame`` is called per image."""
-    from ..io.topics import TopicConfig
-    from ..io.writer import BagWriter
-
     cfg: SynthConfig = world.config
     topics = TopicConfig()
     tr = plan.traj

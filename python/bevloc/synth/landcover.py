@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..errors import ConfigError
 
-__all__ = ["ENV", "LandCover", "resolve_landcover", "naip_tiles"]
+__all__ = ["ENV", "LandCover", "resolve_landcover", "naip_tiles", "shared_data_dir"]
 
 ENV = "BEVLOC_LANDCOVER"  #: environment variable read when no ``--landcover`` is given
 PROCEDURAL = "procedural"
@@ -81,9 +81,21 @@ def _from_dir(spec: str, origin: str) -> LandCover:
     return LandCover(naip.resolve(), hag.resolve() if hag.is_file() else None, origin)
 
 
-def _shared_data_dir() -> tuple[Path, str]:
-    from .textures import shared_data_dir
+def shared_data_dir() -> Path:
+    """``$BEVLOC_SHARED_DATA``, else ``<repo>/../shared/data`` (the project's real geodata),
+    looked up from the repository's parent upwards so git worktrees nested one level deeper
+    find it too."""
+    env = os.environ.get("BEVLOC_SHARED_DATA")
+    if env:
+        return Path(env)
+    repo = Path(__file__).resolve().parents[3]
+    for up in (repo.parent, *repo.parent.parents[:2]):
+        if (up / "shared" / "data").is_dir():
+            return up / "shared" / "data"
+    return repo.parent / "shared" / "data"
 
+
+def _shared_data_dir() -> tuple[Path, str]:
     if os.environ.get("BEVLOC_SHARED_DATA"):
         return shared_data_dir(), "$BEVLOC_SHARED_DATA"
     return shared_data_dir(), "the project's shared data next to the checkout"

@@ -18,8 +18,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter, maximum_filter, uniform_filter
 from scipy.spatial import cKDTree
 
+from .landcover import shared_data_dir
 from .terrain import sample_bilinear
-from .textures import shared_data_dir
 
 __all__ = ["TreeStats", "tree_statistics", "place_objects", "TREE", "ELLIPSOID", "BUILDING"]
 

@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError, MapError
+from ..maps import load_map
 
 __all__ = ["LOCAL_CRS", "LOCAL_ORIGIN", "PlaceImage", "Place", "parse_source", "discover_places", "read_image"]
 
@@ -155,8 +156,6 @@ def _check_metric(crs, path: Path) -> None:
 
 def read_image(path: Path, resolution: float | None = None) -> PlaceImage:
     """One orthophoto as a ``PlaceImage`` (module docstring)."""
-    from ..maps import load_map
-
     suf = path.suffix.lower()
     if suf in _PICTURE and resolution is not None:
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)

@@ -8,10 +8,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from .._progress import progress as progress_bar
 
-from .config import SynthConfig
 from .._atomic import write_text_atomic
+from .._progress import progress as progress_bar
+from .config import SynthConfig
 from .export import write_map, write_trajectory
 from .landcover import resolve_landcover
 from .splits import overlap_fraction, plan_trajectories

@@ -33,11 +33,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .._atomic import write_text_atomic
 from .._progress import progress as progress_bar
 from ..errors import ConfigError
+from ..maps import AerialMap, save_map
 from .config import RealConfig, SynthConfig
-from .._atomic import write_text_atomic
 from .export import write_trajectory
+from .objects import tree_statistics
 from .ortho import Place, PlaceImage, discover_places, read_image
 from .realroutes import plan_fitting_trajectory
 from .realworld import appearance_change, build_real_world, make_real_scene
@@ -109,8 +111,6 @@ def _same_grid(a: PlaceImage, b: PlaceImage) -> bool:
 
 def _place(place: Place, split: str, cfg: SynthConfig, real: RealConfig, stats, seed: int, out: Path,
            index0: int, bar) -> dict:
-    from ..maps import AerialMap, save_map
-
     t0 = time.perf_counter()
     rng = np.random.default_rng([seed, 23, *[ord(c) for c in place.name]])
     dates = sorted(place.dates)
@@ -195,8 +195,6 @@ def generate_real(cfg: SynthConfig, real: RealConfig, sources: list[str], out_di
                   progress: bool = True) -> Path:
     """Generate one world per orthophoto place into ``out_dir`` (module docstring); returns the
     path of the top-level ``splits.json``."""
-    from .objects import tree_statistics
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0, c0 = time.perf_counter(), time.process_time()

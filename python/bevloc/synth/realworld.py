@@ -23,17 +23,18 @@ CRS position of that corner, so world ``(x, y)`` is ``crs_origin + (x, y)`` in t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 from scipy.ndimage import binary_erosion
 
+from .. import _core
 from .config import RealConfig, SynthConfig
 from .objects import TREE, TreeStats
 from .ortho import PlaceImage
 from .shadows import cast_shadow, sun_vector
-from .terrain import make_height
+from .terrain import make_height, sample_bilinear
 from .textures import FOREST_FLOOR, season_shift
 
 __all__ = ["RealWorld", "vegetation", "place_trees", "appearance_change", "build_real_world", "make_real_scene", "SKY"]
@@ -183,8 +184,6 @@ def place_trees(rng: np.random.Generator, tree: np.ndarray, res: float, stats: T
 def tree_objects(rng: np.random.Generator, crowns: np.ndarray, offset: float, height: np.ndarray,
                  height_res: float, light_gain: float) -> np.ndarray:
     """Renderer rows (N, 12) for crowns [x, y, a, top, r, g, b] (image metres; ``offset`` = pad)."""
-    from .terrain import sample_bilinear
-
     n = len(crowns)
     if n == 0:
         return np.zeros((0, 12), np.float32)
@@ -277,8 +276,6 @@ def build_real_world(cfg: SynthConfig, real: RealConfig, ground: PlaceImage, map
                      stats: TreeStats, seed: int) -> tuple[RealWorld, np.ndarray]:
     """The world of one place seen on ``ground``'s date; ``map_valid`` (H, W) is the map date's
     valid mask on the same grid. Returns the world and its crowns (N, 7) in image metres."""
-    from dataclasses import replace
-
     rng = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)]
     valid = ground.valid & map_valid
     ores = ground.resolution
@@ -335,8 +332,6 @@ def build_real_world(cfg: SynthConfig, real: RealConfig, ground: PlaceImage, map
 
 def make_real_scene(world: RealWorld):
     """The Rust renderer (``bevloc._core.Scene``) of a real-orthophoto world."""
-    from .. import _core
-
     r = world.real
     return _core.Scene(world.height, r.height_res, world.albedo, world.albedo_res, world.objects,
                        sky=SKY, sun_dir=world.sun.astype(np.float64), ambient=r.ambient,

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..types import wrap_angle
 from .config import CameraConfig, GpsConfig, OdometryConfig
-from .trajectory import Trajectory
+from .trajectory import Trajectory, rotation_zyx
 
 __all__ = ["S21_NATIVE", "s21_intrinsics", "T_base_cam", "noisy_depth", "odometry", "gps_fixes", "imu"]
 
@@ -130,8 +130,6 @@ def imu(rng: np.random.Generator, traj: Trajectory, rate: float = 100.0) -> dict
     """IMU samples in base_link at ``rate``: ``t``, ``gyro`` (K, 3) rad/s, ``accel`` (K, 3) m/s^2
     (specific force, gravity included), ``quat`` (K, 4) xyzw of R_world_base; consumer-grade
     noise (0.01 rad/s, 0.05 m/s^2) and small constant biases."""
-    from .trajectory import rotation_zyx
-
     t = np.arange(0.0, traj.t[-1] + 1e-9, 1.0 / rate)
     yaw, pitch, roll = (np.interp(t, traj.t, a) for a in (traj.yaw, traj.pitch, traj.roll))
     pos = np.stack([np.interp(t, traj.t, traj.xy[:, 0]), np.interp(t, traj.t, traj.xy[:, 1]),

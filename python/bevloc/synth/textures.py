@@ -21,9 +21,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .landcover import naip_tiles, resolve_landcover
 from .terrain import fbm
 
-__all__ = ["shared_data_dir", "NaipWindow", "load_naip_window", "paint_albedo", "season_shift"]
+__all__ = ["NaipWindow", "load_naip_window", "paint_albedo", "season_shift"]
 
 log = logging.getLogger(__name__)
 
@@ -32,20 +33,6 @@ DIRT = np.array([0.43, 0.35, 0.25], np.float32)
 GRAVEL = np.array([0.56, 0.53, 0.48], np.float32)
 MUD = np.array([0.27, 0.22, 0.16], np.float32)
 WATER = np.array([0.09, 0.14, 0.16], np.float32)
-
-
-def shared_data_dir() -> Path:
-    """``$BEVLOC_SHARED_DATA``, else ``<repo>/../shared/data`` (the project's real geodata),
-    looked up from the repository's parent upwards so git worktrees nested one level deeper
-    find it too."""
-    env = os.environ.get("BEVLOC_SHARED_DATA")
-    if env:
-        return Path(env)
-    repo = Path(__file__).resolve().parents[3]
-    for up in (repo.parent, *repo.parent.parents[:2]):
-        if (up / "shared" / "data").is_dir():
-            return up / "shared" / "data"
-    return repo.parent / "shared" / "data"
 
 
 @dataclass(frozen=True)
@@ -69,8 +56,6 @@ def _year_of(p: Path) -> int | None:
 def _naip_path(year: int, d: Path | None) -> Path | None:
     """The tile of ``year`` in folder ``d`` (None: no folder); a year missing there takes the
     nearest year present (the first tile when no name carries a year)."""
-    from .landcover import naip_tiles
-
     if d is None:
         return None
     hits = sorted(d.glob(f"m_*_{year}*.tif"))
@@ -86,8 +71,6 @@ def _naip_path(year: int, d: Path | None) -> Path | None:
 
 
 def _default_naip_dir() -> Path | None:
-    from .landcover import resolve_landcover
-
     return resolve_landcover(None).naip_dir
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .. import _core
 from .config import SynthConfig
 from .landcover import LandCover, resolve_landcover
 from .objects import ELLIPSOID, TREE, TreeStats, place_objects, tree_statistics
@@ -134,8 +135,6 @@ def build_world(cfg: SynthConfig) -> World:
 
 def make_scene(world: World, day: Day):
     """The Rust renderer (``bevloc._core.Scene``) for one day of ``world``."""
-    from .. import _core
-
     w = world.config.world
     return _core.Scene(world.height, w.height_res, day.albedo, w.albedo_res, day.objects,
                        sky=SKY, sun_dir=day.sun.astype(np.float64), ambient=0.35,

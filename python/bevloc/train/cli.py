@@ -8,6 +8,13 @@ CPU, nccl on CUDA): ``torchrun --nproc_per_node 2 -m bevloc train world/ --out r
 from __future__ import annotations
 
 import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from .._paths import output_dir
+from ..errors import ConfigError
+from ..models.config import from_dict
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,16 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-    from dataclasses import replace
-    from pathlib import Path
-
     import torch.distributed as dist
 
-    from .._paths import output_dir
-    from ..errors import ConfigError
-    from ..models.config import from_dict
-    from .run import RunConfig, build_config, read_overrides, train
+    from .run import RunConfig, build_config, read_overrides, train  # torch: only to train, not to build the parser
 
     output_dir(args.out)  # a file there is a one-line error, before any work
     saved = Path(args.out) / "config.json"

@@ -15,6 +15,12 @@ checkpoint (that is how ``python/bevloc/models/default-small.onnx`` was made).
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
+
+from .._paths import output_file
+from ..errors import ConfigError
+from ..models.config import from_dict
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,13 +37,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-    from pathlib import Path
-
-    from .._paths import output_file
-    from ..errors import ConfigError
+    # torch: imported to run the command, not to build the ``bevloc`` parser (the base install has no torch)
     from ..models.model import BEVLocModel
-    from ..models.config import from_dict
+    from .calibrate import calibrate_temperature
+    from .loop import run_checkpoint
     from .run import RunConfig, _samples
 
     if (args.run_dir is None) == (args.checkpoint is None):
@@ -50,7 +53,6 @@ def run(args: argparse.Namespace) -> int:
     if args.out is None:
         raise ConfigError("export RUN_DIR: --out MODEL is required")
     output_file(args.out)
-    from .loop import run_checkpoint
 
     run_dir = Path(args.run_dir)
     ckpt, cfg_path = run_checkpoint(run_dir), run_dir / "config.json"
@@ -63,8 +65,6 @@ def run(args: argparse.Namespace) -> int:
         rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
         meta = {"trained_steps": rows[-1].get("step") if rows else None, "validation": rows}
     if args.data is not None:
-        from .calibrate import calibrate_temperature
-
         cfg = from_dict(RunConfig, json.loads(cfg_path.read_text()), "config")
         res = calibrate_temperature(model, _samples(Path(args.data), "val", cfg), max_queries=args.queries)
         model.calibration = {"temperature": res.temperature, "split": "val", "queries": res.queries, "used": res.used,
@@ -81,9 +81,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write_onnx(model, out_dir: str) -> None:
-    from pathlib import Path
-
-    from ..backends.onnx_export import OPSET, export_onnx
+    from ..backends.onnx_export import OPSET, export_onnx  # torch (see run)
 
     folder = export_onnx(model, out_dir)
     size = sum(f.stat().st_size for f in Path(folder).iterdir()) / 1e6

@@ -25,7 +25,8 @@ from typing import Any
 import torch
 import torch.distributed as dist
 
-from ..errors import BevlocError
+from .._progress import progress
+from ..errors import BevlocError, CheckpointError
 from ..models.model import BEVLocModel
 from .config import TrainConfig
 from .state import build_optimizer, build_scheduler, load_training, save_training, set_rng_state
@@ -106,8 +107,6 @@ class Trainer:
         if not self.checkpoint_path.is_file():
             legacy = self.run_dir / LEGACY_CHECKPOINT_NAME
             if legacy.is_file():
-                from ..errors import CheckpointError
-
                 raise CheckpointError(f"--resume: {legacy} is an old pickled checkpoint, which bevloc no longer loads (unpickling can "
                                       f"run code); if you trust it: bevloc convert --trust-pickle {legacy} {self.checkpoint_path}")
             return False
@@ -150,8 +149,6 @@ class Trainer:
         return metrics
 
     def run(self) -> TrainResult:
-        from .._progress import progress
-
         self.run_dir.mkdir(parents=True, exist_ok=True)
         t0 = time.time()
         last: dict[str, float] = {}

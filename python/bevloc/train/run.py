@@ -32,12 +32,11 @@ from ..data import SampleConfig, SynthDataset
 from ..errors import ConfigError
 from ..losses import LossConfig
 from ..mining import MiningConfig
+from ..models.config import ModelConfig, from_dict, merge_overrides as _merge, read_overrides, to_dict
 from ..models.model import BEVLocModel
-from ..models.config import ModelConfig, from_dict, read_overrides, to_dict
-from ..models.config import merge_overrides as _merge
 from .augment import AugmentConfig
 from .config import TrainConfig
-from .loop import Trainer, TrainResult
+from .loop import Trainer, TrainResult, run_checkpoint
 from .objective import BEVLocObjective
 from .samples import TrainSamples, collate
 from .validate import ValidationConfig, validate
@@ -149,8 +148,6 @@ def train(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, resume: boo
     """Train (or, with ``resume``, continue) a run; rank 0 writes ``config.json``, ``log.csv``,
     ``validation.jsonl`` and ``checkpoint.safetensors`` into ``run_dir``."""
     run_dir = Path(run_dir)
-    from .loop import run_checkpoint
-
     if not resume and run_checkpoint(run_dir).is_file():
         raise ConfigError(f"--out: {run_dir} already holds a checkpoint; pass --resume to continue it or choose another folder")
     trainer, val_set = make_trainer(data_dir, run_dir, cfg, progress)

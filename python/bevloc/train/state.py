@@ -11,8 +11,8 @@ import numpy as np
 import torch
 
 from ..models.checkpoint import load_checkpoint, save_checkpoint
+from ..models.config import ModelConfig, to_dict
 from ..models.model import BEVLocModel
-from ..models.config import ModelConfig
 from .config import TrainConfig
 
 __all__ = ["build_optimizer", "build_scheduler", "rng_state", "set_rng_state", "save_training", "load_training"]
@@ -54,8 +54,6 @@ def save_training(
     path: Path, model: BEVLocModel, opt: torch.optim.Optimizer, sched: Any, step: int, train_cfg: TrainConfig, extra: dict | None = None
 ) -> Path:
     """A checkpoint that both ``bevloc localize`` (model + config) and ``--resume`` can read."""
-    from ..models.config import to_dict
-
     return save_checkpoint(
         path,
         model.cfg,
