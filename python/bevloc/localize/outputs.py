@@ -24,7 +24,6 @@ import io
 import math
 import os
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 

@@ -13,7 +13,6 @@ cover is used instead (``bevloc synth`` says which it used).
 from __future__ import annotations
 
 import logging
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
