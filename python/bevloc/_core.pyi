@@ -14,13 +14,37 @@ and runs on the bevloc thread pool (see ``set_num_threads``), which is safe to u
 ``torch.utils.data.DataLoader`` workers.
 """
 
+from typing import Self, TypeAlias, final
+
 import numpy as np
 import numpy.typing as npt
 
+__all__ = [
+    "__version__",
+    "set_num_threads",
+    "get_num_threads",
+    "unproject",
+    "voxelize",
+    "pool_bev",
+    "voxel_segments",
+    "lift_bev",
+    "warp_bev",
+    "relative_poses",
+    "temporal_stack",
+    "extract_chips",
+    "extract_cells",
+    "rotate_crop",
+    "dense_scan",
+    "chip_scores",
+    "volume_stats",
+    "Scene",
+]
+
 __version__: str
 
-Voxel3 = tuple[float, float, float]
-Shape3 = tuple[int, int, int]
+# stub-only aliases (private: not in the extension)
+_Voxel3: TypeAlias = tuple[float, float, float]
+_Shape3: TypeAlias = tuple[int, int, int]
 
 def set_num_threads(n: int) -> None:
     """Use ``n >= 1`` threads for the kernels in this process (overrides ``BEVLOC_NUM_THREADS``)."""
@@ -61,9 +85,9 @@ def unproject(
 def voxelize(
     points: npt.NDArray[np.float32],
     T_grid_cam: npt.NDArray[np.float64],
-    voxel_size: Voxel3,
-    shape: Shape3,
-    origin: Voxel3,
+    voxel_size: _Voxel3,
+    shape: _Shape3,
+    origin: _Voxel3,
     valid: npt.NDArray[np.bool_] | None = None,
 ) -> npt.NDArray[np.int64]:
     """Camera-frame points (N, 3) float32 -> flat voxel index (N,) int64 of ``T_grid_cam @ p``.
@@ -76,7 +100,7 @@ def voxelize(
     """
 
 def pool_bev(
-    features: npt.NDArray[np.float32], voxel_idx: npt.NDArray[np.int64], shape: Shape3
+    features: npt.NDArray[np.float32], voxel_idx: npt.NDArray[np.int64], shape: _Shape3
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]:
     """Per-voxel mean of point features, then max over each z pillar -> BEV.
 
@@ -103,9 +127,9 @@ def lift_bev(
     depth: npt.NDArray[np.float32],
     K: npt.NDArray[np.float64],
     T_grid_cam: npt.NDArray[np.float64],
-    voxel_size: Voxel3,
-    shape: Shape3,
-    origin: Voxel3,
+    voxel_size: _Voxel3,
+    shape: _Shape3,
+    origin: _Voxel3,
     stride: int = 1,
     min_depth: float = 0.0,
     max_depth: float = float("inf"),
@@ -210,6 +234,7 @@ def rotate_crop(
 # [r, c] sits at x = (c + 0.5) * res, y = (rows - r - 0.5) * res; bilinear between samples,
 # clamped to the edge sample outside them.
 
+@final
 class Scene:
     """An immutable scene (thread-safe; every method releases the GIL and runs on the pool).
 
@@ -247,8 +272,8 @@ class Scene:
         EmptyInputError: an empty height/albedo/shadow raster.
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         height: npt.NDArray[np.float32],
         height_res: float,
         albedo: npt.NDArray[np.uint8],
@@ -261,7 +286,7 @@ class Scene:
         shadow_res: float | None = None,
         haze: float = 0.006,
         ground_detail: float = 1.0,
-    ) -> None: ...
+    ) -> Self: ...
     @property
     def num_objects(self) -> int:
         """Number of objects."""
