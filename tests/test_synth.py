@@ -167,9 +167,9 @@ def test_gps_rate_noise_and_outages():
 
 # ---------------------------------------------------------------- world pieces
 def test_tum_ground_truth_round_trip(tmp_path: Path):
-    from bevloc.trajectory import read_tum
     from bevloc.synth.export import write_tum
     from bevloc.synth.trajectory import rotation_zyx
+    from bevloc.trajectory import read_tum
 
     rng = np.random.default_rng(0)
     n = 50
@@ -179,9 +179,8 @@ def test_tum_ground_truth_round_trip(tmp_path: Path):
     T[:, :3, 3] = rng.uniform(0, 500, (n, 3))
     stamps = 1.69e9 + np.arange(n) * 0.1
     write_tum(tmp_path / "a.gt.tum", stamps, T, (585000.0, 4476000.0))
-    rows = read_tum(tmp_path / "a.gt.tum")
-    st, pose = rows[:, 0], rows[:, 1:]
-    np.testing.assert_allclose(st, stamps, atol=1e-6)
+    st, pose = np.split(read_tum(tmp_path / "a.gt.tum"), [1], axis=1)  # (N, 1) stamps, (N, 3) poses
+    np.testing.assert_allclose(st[:, 0], stamps, atol=1e-6)
     np.testing.assert_allclose(pose[:, :2], T[:, :2, 3] + [585000.0, 4476000.0], atol=1e-4)
     np.testing.assert_allclose(np.angle(np.exp(1j * (pose[:, 2] - yaw))), 0.0, atol=1e-6)
     R = rotation_zyx(yaw[:1], pitch[:1], roll[:1])[0]

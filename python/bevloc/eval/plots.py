@@ -42,7 +42,6 @@ def _method_cycle():
 
 
 def _save(fig, path: Path) -> Path:
-
     with atomic_path(Path(path)) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     _plt().close(fig)
