@@ -23,7 +23,8 @@ import numpy as np
 
 from bevloc._progress import progress
 from bevloc.synth.config import preset
-from bevloc.synth.export import atomic_write_text, write_trajectory
+from bevloc._atomic import write_text_atomic
+from bevloc.synth.export import write_trajectory
 from bevloc.synth.splits import PlannedTrajectory, plan_trajectories
 from bevloc.synth.world import build_world, make_scene
 
@@ -67,7 +68,7 @@ def main() -> None:
            "route_seed": cfg.seed + DEV_SEED_OFFSET, "frames_per_test_trajectory": args.frames,
            "world": {"dir": ".", "map": wmap, "trajectories": info, "test": [p.name for p in plans]},
            "generation_s": round(time.perf_counter() - t0, 1)}
-    atomic_write_text(args.out / "splits.json", json.dumps(doc, indent=2) + "\n")
+    write_text_atomic(args.out / "splits.json", json.dumps(doc, indent=2) + "\n")
     print(json.dumps({k: {"length_m": v["length_m"], "frames": v["frames"]} for k, v in info.items()}))
 
 
