@@ -14,13 +14,13 @@ loads on its own, without a lazy ``__getattr__`` to break an import cycle.
 from __future__ import annotations
 
 import ast
+import importlib.util
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "python" / "bevloc"
 
@@ -183,10 +183,13 @@ def _import_alone(name: str) -> tuple[str, int, str]:
 
 
 def test_each_package_imports_in_a_fresh_interpreter():
-    pytest.importorskip("torch")  # train, data and the torch backend need the bevloc[train] extra
+    """Without torch (the base install), the packages that need it (train, data, ...) may fail on
+    exactly that; everything else must load."""
+    torch_missing = importlib.util.find_spec("torch") is None
     with ThreadPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(_import_alone, _subpackages()))
-    failed = [f"{name}:\n{err}" for name, rc, err in results if rc != 0]
+    failed = [f"{name}:\n{err}" for name, rc, err in results
+              if rc != 0 and not (torch_missing and "No module named 'torch'" in err)]
     assert not failed, "packages that do not import on their own:\n" + "\n".join(failed)
 
 

@@ -167,7 +167,7 @@ def test_gps_rate_noise_and_outages():
 
 # ---------------------------------------------------------------- world pieces
 def test_tum_ground_truth_round_trip(tmp_path: Path):
-    from bevloc.synth.export import write_tum
+    from bevloc.synth.export import write_ground_truth
     from bevloc.synth.trajectory import rotation_zyx
     from bevloc.trajectory import read_tum
 
@@ -178,7 +178,7 @@ def test_tum_ground_truth_round_trip(tmp_path: Path):
     T[:, :3, :3] = rotation_zyx(yaw, pitch, roll)
     T[:, :3, 3] = rng.uniform(0, 500, (n, 3))
     stamps = 1.69e9 + np.arange(n) * 0.1
-    write_tum(tmp_path / "a.gt.tum", stamps, T, (585000.0, 4476000.0))
+    write_ground_truth(tmp_path / "a.gt.tum", stamps, T, (585000.0, 4476000.0))
     st, pose = np.split(read_tum(tmp_path / "a.gt.tum"), [1], axis=1)  # (N, 1) stamps, (N, 3) poses
     np.testing.assert_allclose(st[:, 0], stamps, atol=1e-6)
     np.testing.assert_allclose(pose[:, :2], T[:, :2, 3] + [585000.0, 4476000.0], atol=1e-4)

@@ -28,7 +28,7 @@ from .sensors import T_base_cam, gps_fixes, imu, noisy_depth, odometry, s21_intr
 from .splits import PlannedTrajectory
 from .world import World
 
-__all__ = ["CAMERA_FRAME", "START_STAMP", "write_map", "write_trajectory", "write_tum"]
+__all__ = ["CAMERA_FRAME", "START_STAMP", "write_map", "write_trajectory", "write_ground_truth"]
 
 CAMERA_FRAME = "multisense/left_camera_optical_frame"  #: frame id of the colour and depth images
 START_STAMP = 1_690_000_000.0  #: ROS time of the first trajectory's start (July 2023), s
@@ -50,7 +50,7 @@ def write_map(world: World, scene, out_dir: Path) -> dict:
             "domain_gap_strength": cfg.gap.strength}
 
 
-def write_tum(path: Path, stamps: np.ndarray, T_world_base: np.ndarray, crs_origin: tuple[float, float]) -> None:
+def write_ground_truth(path: Path, stamps: np.ndarray, T_world_base: np.ndarray, crs_origin: tuple[float, float]) -> None:
     """TUM trajectory file (atomic): ``stamp x y z qx qy qz qw`` in the map CRS."""
     q = Rotation.from_matrix(T_world_base[:, :3, :3]).as_quat()  # x y z w
     T = T_world_base
@@ -114,5 +114,5 @@ def write_trajectory(world: World, scene, plan: PlannedTrajectory, out_dir: Path
                 if on_frame is not None:
                     on_frame()
     tum = out_dir / f"{plan.name}.gt.tum"
-    write_tum(tum, t0 + tr.t[cam_idx], T_wb[cam_idx], cfg.world.crs_origin)
+    write_ground_truth(tum, t0 + tr.t[cam_idx], T_wb[cam_idx], cfg.world.crs_origin)
     return TrajectoryOutput(bag, tum, len(cam_idx), gps["outages"].tolist())
