@@ -1,0 +1,65 @@
+"""bevloc.trajectory: the one TUM reader and writer, and the localizer's GPS projection rules."""
+
+import math
+
+import numpy as np
+import pytest
+
+from bevloc.errors import ConfigError, InvalidValueError, ShapeError
+from bevloc.io.frame import GpsFix
+from bevloc.localize.stream import gps_in_world
+from bevloc.trajectory import odom_in_world, read_tum, tum_line, write_tum
+
+
+def test_planar_and_full_lines_keep_their_formats():
+    # the localizer's planar line: z, qx, qy as the literal 0.0 (trajectory.tum's bytes)
+    assert tum_line([12.5, 1.0, -2.0, math.pi / 2]) == "12.500000000 1.0000 -2.0000 0.0 0.0 0.0 0.707106781 0.707106781\n"
+    assert tum_line([0.0, 1.0, 2.0, 0.0], position_digits=9).split()[1] == "1.000000000"
+    # synth's ground-truth line: every number with its decimals
+    full = tum_line([1.0, 2.0, 3.0, 4.0, 0.0, 0.0, 0.0, 1.0], stamp_digits=6, quaternion_digits=8)
+    assert full == "1.000000 2.0000 3.0000 4.0000 0.00000000 0.00000000 0.00000000 1.00000000\n"
+    with pytest.raises(ShapeError, match="4 .* or 8"):
+        tum_line([1.0, 2.0, 3.0])
+
+
+def test_write_then_read_round_trips(tmp_path):
+    rows = np.array([[1.0, 10.0, 20.0, 0.3], [1.1, 10.5, 20.5, -3.0]])
+    path = write_tum(tmp_path / "t.tum", rows, "stamp x y z qx qy qz qw (test)")
+    assert path.read_text().startswith("# stamp x y z qx qy qz qw (test)\n")
+    np.testing.assert_allclose(read_tum(path), rows, atol=1e-8)
+    (tmp_path / "bad.tum").write_text("1 2 3 4\n")
+    with pytest.raises(ConfigError, match="expected 8 columns"):
+        read_tum(tmp_path / "bad.tum")
+
+
+def test_odometry_is_anchored_at_the_first_estimate():
+    odom = np.array([[5.0, 5.0, 0.0], [6.0, 5.0, 0.0]])
+    w = odom_in_world(odom, np.array([100.0, 200.0, math.pi / 2]), odom[0])
+    np.testing.assert_allclose(w, [[100.0, 200.0, math.pi / 2], [100.0, 201.0, math.pi / 2]], atol=1e-12)
+
+
+class _Map:
+    def __init__(self, crs):
+        self.crs = crs
+
+    def latlon_to_world(self, lat, lon):
+        if abs(lat) > 90:
+            raise InvalidValueError("lat, lon: expected finite degrees with |lat| <= 90")
+        if lat == 1.0:
+            raise RuntimeError("something unexpected")
+        return np.array([[lon * 10.0, lat * 10.0]])
+
+
+def _fix(lat, status=0):
+    return GpsFix(0.0, lat, 2.0, 0.0, np.zeros((3, 3)), status)
+
+
+def test_gps_projection_skips_only_what_is_expected():
+    m = _Map("EPSG:32617")
+    np.testing.assert_allclose(gps_in_world(m, _fix(3.0)), [20.0, 30.0])
+    assert gps_in_world(m, None) is None
+    assert gps_in_world(m, _fix(3.0, status=-1)) is None  # no fix
+    assert gps_in_world(m, _fix(95.0)) is None  # an invalid fix is skipped
+    assert gps_in_world(_Map(None), _fix(3.0)) is None  # a local map frame has no lat/lon
+    with pytest.raises(RuntimeError):  # anything else is reported, not swallowed
+        gps_in_world(m, _fix(1.0))
