@@ -26,9 +26,13 @@ import torch
 from torch.utils.data import Dataset
 
 from .errors import ConfigError
+from .io import BagReader
+from .maps import load_map
+from .maps.tiling import extract_cells, extract_chips, rotate_crop
+from .trajectory import read_tum
 from .types import wrap_angle
 
-__all__ = ["SampleConfig", "FrameCache", "read_tum", "BagMapDataset", "SynthDataset", "PlacesDataset"]
+__all__ = ["SampleConfig", "FrameCache", "BagMapDataset", "SynthDataset", "PlacesDataset"]
 
 _CACHE_VERSION = 1
 
@@ -52,17 +56,6 @@ class SampleConfig:
             raise ConfigError(f"SampleConfig.cell_size: expected <= crop_size {self.crop_size}, got {self.cell_size}")
 
 
-def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """A TUM file -> (stamps (N,), poses (N, 3) [x, y, yaw]) with yaw from the quaternion."""
-    from scipy.spatial.transform import Rotation
-
-    a = np.loadtxt(path, comments="#", ndmin=2)
-    if a.shape[1] != 8:
-        raise ConfigError(f"{path}: expected 8 columns (stamp x y z qx qy qz qw), got {a.shape[1]}")
-    R = Rotation.from_quat(a[:, 4:8]).as_matrix()
-    return a[:, 0], np.column_stack([a[:, 1], a[:, 2], wrap_angle(np.arctan2(R[:, 1, 0], R[:, 0, 0]))])
-
-
 class FrameCache:
     """Decoded frames of one bag on disk (see the module docstring); build once, read many."""
 
@@ -79,8 +72,6 @@ class FrameCache:
         self._depth: np.ndarray | None = None
 
     def _build(self) -> None:
-        from .io import BagReader
-
         self.dir.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{self.dir.name}.", dir=self.dir.parent))
         try:
@@ -135,8 +126,6 @@ class BagMapDataset(Dataset):
 
     def __init__(self, sequences: list[tuple[str | Path, str | Path]], map_path: str | Path,
                  cache_dir: str | Path, config: SampleConfig = SampleConfig()) -> None:
-        from .maps import load_map
-
         if not sequences:
             raise ConfigError("sequences: expected at least one (bag, tum) pair")
         self.config = config
@@ -146,7 +135,8 @@ class BagMapDataset(Dataset):
             if not Path(tum).is_file():
                 raise ConfigError(f"ground truth {tum} not found for bag {bag}")
             cache = FrameCache(bag, Path(cache_dir) / Path(bag).stem)
-            ts, poses = read_tum(tum)
+            rows = read_tum(tum)
+            ts, poses = rows[:, 0], rows[:, 1:]
             st = cache.meta["stamps"]
             j = np.clip(np.searchsorted(ts, st), 1, len(ts) - 1)
             j -= (st - ts[j - 1]) < (ts[j] - st)
@@ -169,8 +159,6 @@ class BagMapDataset(Dataset):
         """Window ``k``; the crop (and its cells) is centred at the last ground-truth position plus
         ``crop_offset`` (m, world frame). At inference the crop is centred on the *estimate*, so the
         robot is anywhere in its cell: training samples draw this offset (``TrainSamples``)."""
-        from .maps.tiling import extract_cells, extract_chips, rotate_crop
-
         c = self.config
         s, i = self.index[k]
         idx = i + c.stride * np.arange(c.window)

@@ -11,12 +11,17 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from . import geometry
+from ._atomic import atomic_path
+from ._paths import output_dir
+from .demo_scene import Camera, render
+from .errors import ConfigError
+from .grid import GridSpec
 
 __all__ = ["add_arguments", "run", "run_demo", "demo_poses", "bev_image"]
 
@@ -37,15 +42,9 @@ def demo_poses(frames: int) -> np.ndarray:
 
 
 def _atomic_write(path: Path, write: Any) -> Path:
-    """Call ``write(tmp_path)`` on a temporary file next to ``path``, then rename it into place."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Call ``write(str(tmp_path))`` on a temporary file next to ``path`` (``atomic_path``)."""
+    with atomic_path(path) as tmp:
+        write(str(tmp))
     return path
 
 
@@ -78,10 +77,6 @@ def run_demo(out: Path, frames: int = 8) -> list[Path]:
     """Render, lift and stack; write the four PNGs into ``out``; return their paths."""
     import cv2
     from matplotlib.figure import Figure
-
-    from . import geometry
-    from .demo_scene import Camera, render
-    from .grid import GridSpec
 
     out.mkdir(parents=True, exist_ok=True)
     cam, grid = Camera(), GridSpec()
@@ -136,10 +131,6 @@ def _fail(tmp: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .errors import ConfigError
-
-    from ._paths import output_dir
-
     if args.frames < 1:
         raise ConfigError(f"--frames: expected >= 1, got {args.frames}")
     output_dir(args.out)

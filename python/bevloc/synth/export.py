@@ -12,8 +12,6 @@ drifting ``nav_msgs/Odometry`` (50 Hz), ``NavSatFix`` (50 Hz with outages), opti
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -21,35 +19,24 @@ from typing import Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .. import trajectory
+from ..io.topics import TopicConfig
+from ..io.writer import BagWriter
+from ..maps import AerialMap, save_map
 from .config import SynthConfig
 from .sensors import T_base_cam, gps_fixes, imu, noisy_depth, odometry, s21_intrinsics
 from .splits import PlannedTrajectory
 from .world import World
 
-__all__ = ["CAMERA_FRAME", "START_STAMP", "write_map", "write_trajectory", "write_tum", "atomic_write_text"]
+__all__ = ["CAMERA_FRAME", "START_STAMP", "write_map", "write_trajectory", "write_ground_truth"]
 
 CAMERA_FRAME = "multisense/left_camera_optical_frame"  #: frame id of the colour and depth images
 START_STAMP = 1_690_000_000.0  #: ROS time of the first trajectory's start (July 2023), s
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same directory + ``os.replace``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_map(world: World, scene, out_dir: Path) -> dict:
     """Render the map day orthographically over the whole world and save ``map.tif``,
     ``map.yaml`` and ``map.png``. Returns the map's description for ``splits.json``."""
-    from ..maps import AerialMap, save_map
-
     cfg = world.config
     res = cfg.gap.map_resolution
     n = int(round(world.size / res))
@@ -63,12 +50,12 @@ def write_map(world: World, scene, out_dir: Path) -> dict:
             "domain_gap_strength": cfg.gap.strength}
 
 
-def write_tum(path: Path, stamps: np.ndarray, T_world_base: np.ndarray, crs_origin: tuple[float, float]) -> None:
+def write_ground_truth(path: Path, stamps: np.ndarray, T_world_base: np.ndarray, crs_origin: tuple[float, float]) -> None:
     """TUM trajectory file (atomic): ``stamp x y z qx qy qz qw`` in the map CRS."""
     q = Rotation.from_matrix(T_world_base[:, :3, :3]).as_quat()  # x y z w
-    lines = [f"{s:.6f} {T[0, 3] + crs_origin[0]:.4f} {T[1, 3] + crs_origin[1]:.4f} {T[2, 3]:.4f} "
-             f"{a:.8f} {b:.8f} {c:.8f} {d:.8f}" for s, T, (a, b, c, d) in zip(stamps, T_world_base, q)]
-    atomic_write_text(path, "# timestamp x y z qx qy qz qw (base_link in the map CRS)\n" + "\n".join(lines) + "\n")
+    T = T_world_base
+    rows = np.column_stack([stamps, T[:, 0, 3] + crs_origin[0], T[:, 1, 3] + crs_origin[1], T[:, 2, 3], q])
+    trajectory.write_tum(path, rows, "timestamp x y z qx qy qz qw (base_link in the map CRS)", stamp_digits=6, quaternion_digits=8)
 
 
 @dataclass(frozen=True)
@@ -82,9 +69,6 @@ class TrajectoryOutput:
 def write_trajectory(world: World, scene, plan: PlannedTrajectory, out_dir: Path, index: int,
                      on_frame: Callable[[], None] | None = None) -> TrajectoryOutput:
     """Render and write one trajectory's bag and ground truth; ``on_frame`` is called per image."""
-    from ..io.topics import TopicConfig
-    from ..io.writer import BagWriter
-
     cfg: SynthConfig = world.config
     topics = TopicConfig()
     tr = plan.traj
@@ -130,5 +114,5 @@ def write_trajectory(world: World, scene, plan: PlannedTrajectory, out_dir: Path
                 if on_frame is not None:
                     on_frame()
     tum = out_dir / f"{plan.name}.gt.tum"
-    write_tum(tum, t0 + tr.t[cam_idx], T_wb[cam_idx], cfg.world.crs_origin)
+    write_ground_truth(tum, t0 + tr.t[cam_idx], T_wb[cam_idx], cfg.world.crs_origin)
     return TrajectoryOutput(bag, tum, len(cam_idx), gps["outages"].tolist())

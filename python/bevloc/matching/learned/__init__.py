@@ -12,7 +12,7 @@
    are the paper's outlier test.
 3. **Assessment** (``assess``): the volumes become one distribution over world positions,
    ``p ∝ w_k exp(score / T)`` over every cell's window, with ``T`` the temperature calibrated on
-   the validation split (``bevloc.matching.calibrate``); its mean is the registration and
+   the validation split (``bevloc.train.calibrate``); its mean is the registration and
    ``Sigma = sum_i p_i (x_i - mu)(x_i - mu)^T`` (plus a floor) its covariance, in the world frame.
    Beyond the paper, the rotated chips also measure the heading, axes the scores do not constrain
    (a trail) are marked unobserved, and the outlier tests reject.

@@ -3,7 +3,7 @@ fusion, the heading measurement, the unobserved (ridge) axes and the outlier tes
 
 Fusion: the volumes become one distribution over world positions: ``p ∝ w_k exp(score / T)`` over
 every window's unrotated lattice, with ``T`` the temperature calibrated on the validation split
-(``bevloc.matching.calibrate``); its mean is the registration and
+(``bevloc.train.calibrate``); its mean is the registration and
 ``Sigma = sum_i p_i (x_i - mu)(x_i - mu)^T`` (plus a floor) its covariance, in the world frame.
 
 Heading (beyond the paper, ``yaw_mode="estimate"``, the default): the rotated chips near the peak

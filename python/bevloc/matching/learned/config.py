@@ -144,6 +144,6 @@ class LearnedConfig:
 
 def learned_temperature(cfg: LearnedConfig, calibrated: float | None = None) -> float:
     """The softmax temperature the learned matcher runs at: ``cfg.temperature`` when set, else the
-    checkpoint's calibrated one (``calibrated``, ``bevloc.matching.calibrate``), else
+    checkpoint's calibrated one (``calibrated``, ``bevloc.train.calibrate``), else
     ``DEFAULT_TEMPERATURE``. (``bevloc.localize.resolve_config`` writes it into the config.)"""
     return float(cfg.temperature or calibrated or DEFAULT_TEMPERATURE)
