@@ -61,7 +61,8 @@ class FakeMatcher:
 def test_both_matchers_and_windows_satisfy_the_protocols():
     torch = pytest.importorskip("torch")  # noqa: F841 - the learned side needs a model
     from bevloc.matching.learned import LearnedGround, LearnedMatcher
-    from bevloc.models import BEVLocModel, ModelConfig
+    from bevloc.models import ModelConfig
+    from bevloc.models.model import BEVLocModel
 
     m = _map()
     model = BEVLocModel(ModelConfig.small()).eval()
