@@ -169,7 +169,7 @@ def test_convert_needs_trust_and_converts(tmp_path, capsys):
     assert "--trust-pickle" in err
     # a genuine version-1 checkpoint (what torch.save wrote before) converts with every entry kept
     model = BEVLocModel(ModelConfig.small())
-    from bevloc.models.config import to_dict
+    from bevloc.config import to_dict
 
     old = tmp_path / "old.pt"
     torch.save({"format": "bevloc-checkpoint", "version": 1, "config": to_dict(model.cfg), "model": model.state_dict(),

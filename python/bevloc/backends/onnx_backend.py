@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import geometry
+from ..config import from_dict
 from ..errors import CheckpointError, ConfigError, ShapeError
-from ..models.config import ModelConfig, from_dict
+from ..models.config import ModelConfig
 from . import EmbeddingBackend
 
 __all__ = ["OnnxBackend", "read_manifest"]

@@ -56,7 +56,7 @@ def _localizer_config(gps_mode: str):
 
 def run_key(traj: Trajectory, method: Method, gps_mode: str, cfg: EvalConfig) -> dict:
     """What a run depends on: a complete run is reused only while this matches."""
-    from ..models.config import to_dict
+    from ..config import to_dict
 
     ck = Path(method.checkpoint) if method.checkpoint else None
     return {"bag": str(traj.bag), "gt": str(traj.gt), "method": method.name, "checkpoint": str(ck) if ck else None,

@@ -1,4 +1,5 @@
-"""``bevloc localize BAG --map MAP --out DIR [--checkpoint CKPT | --classical]``: localize a bag in an aerial map."""
+"""``bevloc localize BAG --map MAP --out DIR [--checkpoint CKPT | --classical] [--preset NAME] [--config FILE]``:
+localize a bag in an aerial map."""
 
 from __future__ import annotations
 
@@ -21,9 +22,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
                    help="learned mode: run the networks with torch or ONNX Runtime (CPU); auto = torch when it is installed, "
                         "else onnx (an ONNX export given as --checkpoint always runs on onnx)")
+    from ..config import preset_names
+
+    p.add_argument("--preset", metavar="NAME", choices=preset_names(), default=None,
+                   help=f"named LocalizerConfig preset: {' | '.join(preset_names())} (default: the defaults, i.e. 'default'; "
+                        "README 'Configuration' says what each changes)")
     p.add_argument("--config", metavar="FILE", default=None,
-                   help="YAML/JSON overrides of LocalizerConfig ({classical: ..., learned: ..., fusion: ...}); "
-                        "the fusion flags below win over it")
+                   help="YAML/JSON overrides of LocalizerConfig ({classical: ..., learned: ..., fusion: ...}), applied on top "
+                        "of --preset; the fusion flags below win over both")
     p.add_argument("--rgb-topic", help="colour image topic (Image or CompressedImage; default TartanDrive's)")
     p.add_argument("--depth-topic", help="depth topic registered to the colour image (32FC1 m, 16UC1 mm, compressedDepth)")
     p.add_argument("--camera-info-topic", help="CameraInfo of the colour image")
@@ -56,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
                                           odometry=args.odom_topic, gps=args.gps_topic)
     if args.odom_topic == "none":
         topics = dataclasses.replace(topics, odometry=None)
-    base = load_localizer_config(args.config) if args.config else LocalizerConfig()
+    base = load_localizer_config(args.config, preset=args.preset) if args.config or args.preset else LocalizerConfig()
     cfg = dataclasses.replace(base, fusion=config_from_args(args, base.fusion))
     model = load_model_for(args)
     explicit = {"image": args.rgb_topic, "depth": args.depth_topic, "camera_info": args.camera_info_topic,

@@ -39,12 +39,19 @@ class LocalizerConfig:
     min_window_frames: int = 3  #: frames in the local BEV before the first registration
 
 
-def load_localizer_config(path) -> LocalizerConfig:
-    """A LocalizerConfig from a YAML/JSON file of partial overrides, nested like the dataclasses
-    (``{learned: {top_k: 5}, fusion: {registration_rate_hz: 2}}``); unknown keys raise ConfigError."""
-    from ..models.config import from_dict, merge_overrides, read_overrides, to_dict
+def load_localizer_config(path=None, preset: str | None = None) -> LocalizerConfig:
+    """A LocalizerConfig: the named preset (``bevloc.config.preset_names()``; None = the defaults)
+    with a YAML/JSON file of partial overrides on top, nested like the dataclasses
+    (``{learned: {top_k: 5}, fusion: {registration_rate_hz: 2}}``); unknown keys and unknown
+    preset names raise ConfigError."""
+    from ..config import from_dict, merge_overrides, read_overrides, read_preset, to_dict
 
-    return from_dict(LocalizerConfig, merge_overrides(to_dict(LocalizerConfig()), read_overrides(path)), "config")
+    tree = to_dict(LocalizerConfig())
+    if preset is not None:
+        tree = merge_overrides(tree, read_preset(preset))
+    if path is not None:
+        tree = merge_overrides(tree, read_overrides(path))
+    return from_dict(LocalizerConfig, tree, "config")
 
 
 @dataclass(frozen=True)

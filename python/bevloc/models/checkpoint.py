@@ -32,8 +32,9 @@ from pathlib import Path
 from typing import Any
 
 from .._atomic import atomic_path
+from ..config import diff_configs, from_dict, to_dict
 from ..errors import CheckpointError
-from .config import ModelConfig, diff_configs, from_dict, to_dict
+from .config import ModelConfig
 
 __all__ = ["FORMAT_VERSION", "save_checkpoint", "load_checkpoint", "read_checkpoint_meta", "convert_pickled", "is_pickle_file"]
 

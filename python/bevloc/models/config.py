@@ -1,20 +1,14 @@
-"""The model's configuration (backbones, ground and aerial encoders, the whole model), its presets,
-and (de)serialisation to plain dicts. Importing this module does not import torch."""
+"""The model's configuration (backbones, ground and aerial encoders, the whole model) and its
+presets; ``bevloc.config`` (de)serialises it. Importing this module does not import torch."""
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import typing
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
 from ..errors import ConfigError
 from ..grid import GridSpec
 
-__all__ = ["BACKBONES", "AerialConfig", "BackboneConfig", "GroundConfig", "ModelConfig", "to_dict", "from_dict", "diff_configs",
-           "merge_overrides", "read_overrides"]
+__all__ = ["BACKBONES", "AerialConfig", "BackboneConfig", "GroundConfig", "ModelConfig"]
 
 BACKBONES = (
     "resnet-small",
@@ -117,68 +111,3 @@ class ModelConfig:
             coarse=AerialConfig(backbone=bb, embedding_dim=128, chip_px=64),
             fine=AerialConfig(backbone=bb, embedding_dim=128, chip_px=64),
         )
-
-
-def to_dict(obj: Any) -> Any:
-    """A nested dataclass as plain dicts/lists (JSON-compatible)."""
-    if dataclasses.is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, tuple | list):
-        return [to_dict(v) for v in obj]
-    return obj
-
-
-def from_dict(cls: type, data: dict[str, Any], path: str = "") -> Any:
-    """Rebuild dataclass ``cls`` from ``to_dict`` output; unknown keys raise ConfigError."""
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path or cls.__name__}: expected a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - names
-    if unknown:
-        raise ConfigError(f"{path or cls.__name__}: unknown field(s) {sorted(unknown)}; known: {sorted(names)}")
-    kwargs = {}
-    for name, value in data.items():
-        t = hints[name]
-        sub = f"{path}.{name}" if path else name
-        if dataclasses.is_dataclass(t):
-            kwargs[name] = from_dict(t, value, sub)
-        elif isinstance(value, list):
-            kwargs[name] = tuple(value)
-        else:
-            kwargs[name] = value
-    return cls(**kwargs)
-
-
-def diff_configs(a: Any, b: Any, path: str = "") -> list[str]:
-    """Dotted names of the fields where two (dict-form) configs differ, with both values."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        out: list[str] = []
-        for k in sorted(set(a) | set(b)):
-            out += diff_configs(a.get(k), b.get(k), f"{path}.{k}" if path else k)
-        return out
-    return [] if a == b else [f"{path}: {a!r} != {b!r}"]
-
-
-def merge_overrides(base: dict[str, Any], over: dict[str, Any], path: str = "") -> dict[str, Any]:
-    """``base`` (a ``to_dict`` tree) with the nested partial ``over`` applied; an unknown key
-    raises ConfigError naming it."""
-    out = dict(base)
-    for k, v in over.items():
-        if k not in base:
-            raise ConfigError(f"config: unknown field {path + k!r}; known: {sorted(base)}")
-        out[k] = merge_overrides(base[k], v, f"{path}{k}.") if isinstance(v, dict) and isinstance(base[k], dict) and base[k] else v
-    return out
-
-
-def read_overrides(path: str | Path) -> dict[str, Any]:
-    """A YAML or JSON file of config overrides -> dict."""
-    import yaml
-
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"--config: no such file {p}")
-    doc = json.loads(p.read_text()) if p.suffix == ".json" else yaml.safe_load(p.read_text())
-    if not isinstance(doc, dict):
-        raise ConfigError(f"--config: {p} must hold a mapping, got {type(doc).__name__}")
-    return doc

@@ -31,7 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..backends.onnx_backend import MANIFEST_FORMAT, MANIFEST_VERSION
-from .config import to_dict
+from ..config import to_dict
 
 __all__ = ["OPSET", "MANIFEST_FORMAT", "MANIFEST_VERSION", "export_onnx"]
 

@@ -33,8 +33,8 @@ def run(args: argparse.Namespace) -> int:
 
     from .._paths import output_dir
     from ..errors import ConfigError
-    from ..models.config import from_dict
-    from .run import RunConfig, build_config, read_overrides, train
+    from ..config import from_dict, read_overrides
+    from .run import RunConfig, build_config, train
 
     output_dir(args.out)  # a file there is a one-line error, before any work
     saved = Path(args.out) / "config.json"

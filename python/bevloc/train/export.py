@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from .._paths import output_file
     from ..errors import ConfigError
     from ..models import BEVLocModel
-    from ..models.config import from_dict
+    from ..config import from_dict
     from .run import RunConfig, _samples
 
     if (args.run_dir is None) == (args.checkpoint is None):

@@ -28,13 +28,12 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
 
+from ..config import from_dict, merge_overrides, to_dict
 from ..data import SampleConfig, SynthDataset
 from ..errors import ConfigError
 from ..losses import LossConfig
 from ..mining import MiningConfig
 from ..models import BEVLocModel, ModelConfig
-from ..models.config import from_dict, read_overrides, to_dict
-from ..models.config import merge_overrides as _merge
 from .augment import AugmentConfig
 from .config import TrainConfig
 from .loop import Trainer, TrainResult
@@ -75,7 +74,7 @@ def build_config(preset: str = "small", overrides: dict[str, Any] | None = None)
     if preset not in ("small", "paper"):
         raise ConfigError(f"preset: expected 'small' or 'paper', got {preset!r}")
     base = RunConfig(model=ModelConfig.small() if preset == "small" else ModelConfig())
-    return from_dict(RunConfig, _merge(to_dict(base), overrides or {}), "config") if overrides else base
+    return from_dict(RunConfig, merge_overrides(to_dict(base), overrides or {}), "config") if overrides else base
 
 
 def write_config(cfg: RunConfig, path: Path) -> None:

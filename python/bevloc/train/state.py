@@ -53,7 +53,7 @@ def save_training(
     path: Path, model: BEVLocModel, opt: torch.optim.Optimizer, sched: Any, step: int, train_cfg: TrainConfig, extra: dict | None = None
 ) -> Path:
     """A checkpoint that both ``bevloc localize`` (model + config) and ``--resume`` can read."""
-    from ..models.config import to_dict
+    from ..config import to_dict
 
     return save_checkpoint(
         path,

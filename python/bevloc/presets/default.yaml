@@ -1,0 +1,2 @@
+# default: the package's defaults, LocalizerConfig() unchanged (the recommended settings).
+{}
