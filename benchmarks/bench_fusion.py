@@ -13,12 +13,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from bevloc.fusion import FusionConfig, FusionGraph, WorldFix
-from bevloc.fusion.simulate import dead_reckoning, position_rmse, simulate_drive, simulate_registration
+# the test oracles live in the repository's tests/reference/, outside the package
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from reference.fusion_sim import dead_reckoning, position_rmse, simulate_drive, simulate_registration  # noqa: E402
 
 
 def main() -> None:

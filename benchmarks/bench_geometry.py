@@ -18,8 +18,11 @@ import argparse
 import json
 import os
 import statistics
+import sys
 import time
 from collections.abc import Callable
+
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -28,7 +31,9 @@ import bevloc
 from bevloc import GridSpec, _core, lift
 from bevloc.demo import demo_poses
 from bevloc.demo_scene import Camera, render
-from bevloc.reference import geometry as ref
+# the test oracles live in the repository's tests/reference/, outside the package
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from reference import geometry as ref  # noqa: E402
 
 
 def median_ms(fn: Callable[[], object], repeats: int) -> float:

@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import statistics
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -26,7 +27,9 @@ import numpy as np
 
 import bevloc
 from bevloc import _core
-from bevloc.reference.tiling import chip_affine
+# the test oracles live in the repository's tests/reference/, outside the package
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from reference.tiling import chip_affine  # noqa: E402
 
 DATA = Path(os.environ.get("BEVLOC_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
 

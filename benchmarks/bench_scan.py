@@ -14,15 +14,20 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
 from collections.abc import Callable
+
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as tf
 
 from bevloc import _core
-from bevloc.reference.scan import FLAT_REL, OVERLAP_TOL, centre_features, rotate_template
+# the test oracles live in the repository's tests/reference/, outside the package
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from reference.scan import FLAT_REL, OVERLAP_TOL, centre_features, rotate_template  # noqa: E402
 
 # (name, channels, template side, target side, yaws in degrees)
 CASES = [

@@ -262,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.eval_results:
         results = json.loads(Path(a.eval_results).read_text())
     else:
-        cmd = _bevloc("eval", str(data), "--out", str(out), *sum((["--checkpoint", c] for c in a.checkpoint), []))
+        cmd = _bevloc("eval", str(data), "--out", str(out), "--targets", str(ROOT / "tools" / "eval_targets.yaml"), *sum((["--checkpoint", c] for c in a.checkpoint), []))
         if a.quick:
             cmd += ["--max-frames", "12", "--max-queries", "2", "--quiet"]
         subprocess.run(cmd, check=True, env=_env(), cwd=ROOT)

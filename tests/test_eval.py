@@ -15,12 +15,13 @@ import pytest
 
 from bevloc import _core
 from bevloc.errors import ConfigError
-from bevloc.eval.aggregate import check_targets, registration_stats, trajectory_stats
+from bevloc.eval.aggregate import Target, check_targets, read_targets, registration_stats, trajectory_stats
 from bevloc.eval.config import EvalConfig
 from bevloc.eval.metrics import coarse_hits, in_cell, recall_at_k
 from bevloc.eval.runs import RegistrationSet, gt_at, read_registrations
 
 ROOT = Path(__file__).resolve().parent.parent
+TARGETS = ROOT / "tools" / "eval_targets.yaml"  #: the project's targets (outside the package)
 needs_renderer = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="the synthetic-world renderer is not built")
 
 
@@ -115,12 +116,36 @@ def test_targets_are_checked_with_their_bounds():
         "registration": {"m": {"fine_rmse_m": 3.5, "nees_fused_mean": 2.2, "nees_fused_inside_95": 0.8}},
         "trajectory": {"odometry": {"first": {"ape_rmse_m": 50.0}}, "m": {"first": {"ape_rmse_m": 9.0}}},
     }
-    t = check_targets(world, "semi", "first")["m"]
+    t = check_targets(world, "semi", "first", read_targets(TARGETS))["m"]
     met = {k: v["met"] for k, v in t.items()}
     assert met == {"recall@1 / classical recall@1 >= 3": True, "recall@10 >= 0.9": True,
                    "APE (GPS first only) / odometry APE <= 0.2": True, "fine RMSE <= 3 m": False,
                    "NEES mean in [1, 4]": True, "NEES share inside the 95 % bound >= 0.9": False}
     assert t["recall@1 / classical recall@1 >= 3"]["value"] == pytest.approx(3.5)
+    assert t["recall@10 >= 0.9"]["op"] == ">=" and t["NEES mean in [1, 4]"]["target"] == [1.0, 4.0]
+
+
+def test_target_operators_come_from_the_spec_not_the_label():
+    world = {"recall": {"m": {"recall": {"1": 0.5}}}, "registration": {"m": {"fine_rmse_m": 2.0}}}
+    spec = (Target(label="anything >= 9", metric="fine_rmse_m", op="<=", bound=2.5),
+            Target(label="r1", metric="recall@1", op="in", bound=(0.4, 0.6)),
+            Target(label="missing", metric="nees_fused_mean", op=">=", bound=0.0))
+    t = check_targets(world, "semi", "first", spec)["m"]
+    assert t["anything >= 9"]["met"] and t["r1"]["met"] and not t["missing"]["met"]
+    assert check_targets(world, "semi", "first", ())["m"] == {}
+
+
+def test_bad_targets_are_refused(tmp_path):
+    with pytest.raises(ConfigError, match="op must be one of"):
+        Target(label="x", metric="recall@1", op="<", bound=1.0)
+    with pytest.raises(ConfigError, match=r"\[lo, hi\]"):
+        Target(label="x", metric="recall@1", op="in", bound=1.0)
+    bad = tmp_path / "t.yaml"
+    bad.write_text("targets:\n  - {label: x, metric: recall@1, op: '>=', bound: 1, weight: 2}\n")
+    with pytest.raises(ConfigError, match="weight"):
+        read_targets(bad)
+    with pytest.raises(ConfigError, match="no such file"):
+        read_targets(tmp_path / "none.yaml")
 
 
 def test_bad_configuration_is_refused(tmp_path):
@@ -174,7 +199,7 @@ def evaluated(world, checkpoint, tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("eval") / "out"
     rc = main(["eval", str(world), "--out", str(out), "--checkpoint", str(checkpoint), "--max-frames", "12",
-               "--max-queries", "2", "--quiet"])
+               "--max-queries", "2", "--quiet", "--targets", str(TARGETS)])
     assert rc == 0
     return out
 

@@ -32,7 +32,7 @@ from bevloc.fusion.factors import (
     world_to_body_covariance,
     yaw_factor,
 )
-from bevloc.fusion.simulate import E0, N0, dead_reckoning, position_rmse, simulate_drive, simulate_registration
+from reference.fusion_sim import E0, N0, dead_reckoning, position_rmse, simulate_drive, simulate_registration
 from bevloc.types import Registration, wrap_angle
 
 

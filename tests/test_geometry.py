@@ -15,7 +15,7 @@ from geometry_cases import (
 
 from bevloc import GridSpec, _core
 from bevloc import errors as E
-from bevloc.reference import geometry as ref
+from reference import geometry as ref
 
 GRID_ARGS = SMALL_GRID.core_args()
 

@@ -68,7 +68,7 @@ def test_warp_and_stack_shapes():
 
 def test_temporal_stack_with_full_and_partial_channel_blocks_matches_the_reference():
     # 21 channels: one full block of 16 shares the taps, then a block of 4, then a single channel.
-    from bevloc.reference import geometry as ref
+    from reference import geometry as ref
 
     bevs = np.random.default_rng(3).standard_normal((3, 21, 30, 20)).astype(np.float32)
     poses = np.array([[0.0, 0.0, 0.0], [0.7, -0.4, 0.3], [1.1, 0.2, -0.2]])

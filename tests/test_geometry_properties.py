@@ -12,7 +12,7 @@ from hypothesis.extra import numpy as hnp
 
 from bevloc import GridSpec, _core
 from bevloc.errors import BevlocError
-from bevloc.reference import geometry as ref
+from reference import geometry as ref
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from bevloc import errors
 from bevloc._core import Scene
-from bevloc.reference.render import bilinear_height, look_at, plane_depth
+from reference.render import bilinear_height, look_at, plane_depth
 
 W, H = 96, 64
 K = np.array([[80.0, 0.0, (W - 1) / 2], [0.0, 80.0, (H - 1) / 2], [0.0, 0.0, 1.0]])

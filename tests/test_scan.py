@@ -19,7 +19,7 @@ from bevloc.matching import (
     volume_stats,
     volume_stats_from_prob,
 )
-from bevloc.reference import scan as ref
+from reference import scan as ref
 
 F = np.float32
 YAWS_90 = np.array([0.0, np.pi / 2, np.pi, -np.pi / 2, np.pi / 2 + 1e-3, np.pi / 2 - 1e-3, np.pi / 4, -np.pi / 4,

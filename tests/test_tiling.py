@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 import bevloc
 from bevloc import _core, errors
 from bevloc.maps import AerialMap, extract_cells, extract_chips, rotate_crop
-from bevloc.reference.tiling import (
+from reference.tiling import (
     chip_positions,
     cv2_quantizes_positions,
     extract_cells_cv2,

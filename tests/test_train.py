@@ -59,9 +59,9 @@ def world(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def samples(world):
-    from bevloc.train.run import _samples
+    from bevloc.train.run import load_samples
 
-    return _samples(world, "train", tiny_config())
+    return load_samples(world, "train", tiny_config())
 
 
 def test_sample_geometry_and_determinism(samples):
@@ -147,10 +147,10 @@ def test_training_lowers_the_loss(samples):
 
 def test_validation_metrics(world, samples):
     from bevloc.models import BEVLocModel
-    from bevloc.train.run import _samples
+    from bevloc.train.run import load_samples
     from bevloc.train.validate import ValidationConfig, query_indices, validate
 
-    val = _samples(world, "val", tiny_config())
+    val = load_samples(world, "val", tiny_config())
     model = BEVLocModel(tiny_config().model).train()
     m = validate(model, val, ValidationConfig(max_queries=3, fine_step_m=1.5))
     assert model.training  # the mode is restored
@@ -198,10 +198,10 @@ def test_far_offsets_and_init_from(world, tmp_path):
     from a saved model's weights (and refuses a model of another shape)."""
     from bevloc.errors import CheckpointError
     from bevloc.models import BEVLocModel
-    from bevloc.train.run import _samples, make_trainer
+    from bevloc.train.run import load_samples, make_trainer
 
     cfg = tiny_config()
-    far = _samples(world, "train", replace(cfg, mining=replace(cfg.mining, far_offsets=3, far_radius_m=8.0)))
+    far = load_samples(world, "train", replace(cfg, mining=replace(cfg.mining, far_offsets=3, far_radius_m=8.0)))
     s = far[0]
     assert s["offset_chips"].shape[0] == cfg.mining.n_offsets + 3 and s["offset_labels"][-3:].sum() == 0
     d_m = s["offset_dist_px"][-3:].numpy() * far.map.resolution
@@ -314,7 +314,7 @@ def test_augmented_samples_keep_their_geometry(world, samples):
     """With ``augment`` on, a sample has the same geometry (offsets, rotations, GT) and deterministic
     colours; the ground frames and every aerial chip are jittered; validation is never jittered."""
     from bevloc.train.augment import AugmentConfig
-    from bevloc.train.run import _samples
+    from bevloc.train.run import load_samples
 
     aug = AugmentConfig(brightness=0.3, contrast=0.3, saturation=0.3, hue_deg=20.0)
     jittered = replace(samples, augment=aug)
@@ -326,5 +326,5 @@ def test_augmented_samples_keep_their_geometry(world, samples):
         assert a[k].dtype == plain[k].dtype and a[k].shape == plain[k].shape
         assert not torch.equal(a[k], plain[k]), k
     cfg = replace(tiny_config(), augment=aug)
-    assert _samples(world, "train", cfg).augment == aug
-    assert not _samples(world, "val", cfg).augment.enabled
+    assert load_samples(world, "train", cfg).augment == aug
+    assert not load_samples(world, "val", cfg).augment.enabled

@@ -1,4 +1,4 @@
-"""Pooling per-trajectory numbers into a world's tables, and the issue's targets.
+"""Pooling per-trajectory numbers into a world's tables, and checking targets on them.
 
 * Fine RMSE: one true RMSE over every accepted registration of the world (all trajectories pooled).
 * NEES: pooled over the same registrations, with the matcher's covariance (``nees``) and with the
@@ -7,18 +7,25 @@
 * APE RMSE: pooled exactly, ``sqrt(sum_i n_i rmse_i^2 / sum_i n_i)`` over trajectories with n_i
   matched poses. RPE RMSE: the mean over the trajectories where the distance fits (evo's RPE
   pairs are not reported per trajectory, so no exact pooling).
+* Targets: data, not code: ``Target(label, metric, op, bound)`` records, passed in or read from a
+  YAML/JSON file (``read_targets``; ``bevloc eval --targets FILE``); the package ships none (the
+  project's are in the repository's ``tools/eval_targets.yaml``).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from ..errors import ConfigError
 from .metrics import CHI2_2DOF_95, fine_rmse, nees_observed, nees_summary
 from .runs import RegistrationSet
 
-__all__ = ["registration_stats", "trajectory_stats", "check_targets", "heldout_loss", "nees_values"]
+__all__ = ["registration_stats", "trajectory_stats", "TARGET_OPS", "Target", "read_targets", "target_value", "check_targets",
+           "heldout_loss", "nees_values"]
 
 
 def nees_values(sets: list[RegistrationSet], floor_m: float = 0.0) -> np.ndarray:
@@ -72,35 +79,83 @@ def _ratio(a: float, b: float) -> float:
     return a / b if b and math.isfinite(a) and math.isfinite(b) else math.nan
 
 
-def check_targets(world: dict, semi: str, first: str) -> dict:
-    """The issue's targets for every learned method of a world's results (value, target, met)."""
-    out: dict = {}
+#: the comparison operators a ``Target`` can use; ``in``: ``lo <= value <= hi``
+TARGET_OPS = ("<=", ">=", "in")
+
+
+@dataclass(frozen=True)
+class Target:
+    """One target on a learned method's results: ``metric op bound`` (``target_value`` says how
+    a metric name is read: ``recall@K``, ``recall@K/classical``, ``ape_first/odometry``,
+    ``ape_semi/odometry`` or a key of ``registration_stats``, e.g. ``fine_rmse_m``)."""
+
+    label: str  #: the name shown in results.json / results.md (free text, never parsed)
+    metric: str  #: which quantity is compared
+    op: str  #: one of TARGET_OPS
+    bound: float | tuple[float, float]  #: the limit; a (lo, hi) pair for ``in``
+
+    def __post_init__(self) -> None:
+        if self.op not in TARGET_OPS:
+            raise ConfigError(f"target {self.label!r}: op must be one of {', '.join(TARGET_OPS)}, got {self.op!r}")
+        pair = isinstance(self.bound, tuple | list)
+        if (self.op == "in") != pair or (pair and len(self.bound) != 2):
+            raise ConfigError(f"target {self.label!r}: op 'in' takes a [lo, hi] bound, '<=' and '>=' one number; got {self.op!r} {self.bound!r}")
+        if pair:
+            object.__setattr__(self, "bound", (float(self.bound[0]), float(self.bound[1])))
+
+    def met(self, value: float) -> bool:
+        """Whether a finite ``value`` satisfies the target (NaN never does)."""
+        if not math.isfinite(value):
+            return False
+        if self.op == "in":
+            return self.bound[0] <= value <= self.bound[1]
+        return value <= self.bound if self.op == "<=" else value >= self.bound
+
+
+def read_targets(path: str | Path) -> tuple[Target, ...]:
+    """The targets of a YAML/JSON file ``{targets: [{label, metric, op, bound}, ...]}``."""
+    from ..config import from_dict, read_mapping
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"--targets: no such file {p}")
+    doc = read_mapping(p.read_text(), f"--targets: {p}", json_format=p.suffix == ".json")
+    if set(doc) != {"targets"} or not isinstance(doc["targets"], list):
+        raise ConfigError(f"--targets: {p} must hold one key, 'targets', with a list of {{label, metric, op, bound}}")
+    return tuple(from_dict(Target, t, f"targets[{k}]") for k, t in enumerate(doc["targets"]))
+
+
+def target_value(world: dict, method: str, metric: str, semi: str, first: str) -> float:
+    """The value of ``metric`` (see ``Target``) for ``method`` in a world's results; NaN when the
+    world lacks it."""
     rec = world.get("recall", {})
-    classical_r1 = rec.get("classical", {}).get("recall", {}).get("1", math.nan)
-    odo = world.get("trajectory", {}).get("odometry", {}).get(first, {}).get("ape_rmse_m", math.nan)
-    for name, r in rec.items():
+    traj = world.get("trajectory", {})
+    if metric.startswith("recall@"):
+        k, _, over = metric[len("recall@"):].partition("/")
+        r = rec.get(method, {}).get("recall", {}).get(k, math.nan)
+        if not over:
+            return r
+        if over != "classical":
+            raise ConfigError(f"target metric {metric!r}: recall is compared only to 'classical'")
+        return _ratio(r, rec.get("classical", {}).get("recall", {}).get(k, math.nan))
+    settings = {"ape_first/odometry": first, "ape_semi/odometry": semi}
+    if metric in settings:
+        s = settings[metric]
+        return _ratio(traj.get(method, {}).get(s, {}).get("ape_rmse_m", math.nan), traj.get("odometry", {}).get(s, {}).get("ape_rmse_m", math.nan))
+    return float(world.get("registration", {}).get(method, {}).get(metric, math.nan))
+
+
+def check_targets(world: dict, semi: str, first: str, targets: tuple[Target, ...] | list[Target]) -> dict:
+    """``targets`` checked for every learned method of a world's results: per method, per target
+    label, its value, bound, operator and whether it is met."""
+    out: dict = {}
+    for name in world.get("recall", {}):
         if name.startswith("classical"):
             continue
-        fine = world.get("registration", {}).get(name, {})
-        ape_first = world.get("trajectory", {}).get(name, {}).get(first, {}).get("ape_rmse_m", math.nan)
-        r1, r10 = r["recall"].get("1", math.nan), r["recall"].get("10", math.nan)
-        t = {
-            "recall@1 / classical recall@1 >= 3": (_ratio(r1, classical_r1), 3.0),
-            "recall@10 >= 0.9": (r10, 0.9),
-            "APE (GPS first only) / odometry APE <= 0.2": (_ratio(ape_first, odo), 0.2),
-            "fine RMSE <= 3 m": (fine.get("fine_rmse_m", math.nan), 3.0),
-            "NEES mean in [1, 4]": (fine.get("nees_fused_mean", math.nan), (1.0, 4.0)),
-            "NEES share inside the 95 % bound >= 0.9": (fine.get("nees_fused_inside_95", math.nan), 0.9),
-        }
         res = {}
-        for label, (v, target) in t.items():
-            if isinstance(target, tuple):
-                met = bool(math.isfinite(v) and target[0] <= v <= target[1])
-            elif "<=" in label:
-                met = bool(math.isfinite(v) and v <= target)
-            else:
-                met = bool(math.isfinite(v) and v >= target)
-            res[label] = {"value": v, "target": list(target) if isinstance(target, tuple) else target, "met": met}
+        for t in targets:
+            v = target_value(world, name, t.metric, semi, first)
+            res[t.label] = {"value": v, "op": t.op, "target": list(t.bound) if isinstance(t.bound, tuple) else t.bound, "met": t.met(v)}
         out[name] = res
     return out
 

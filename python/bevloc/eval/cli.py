@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-trajectories", type=int, help="only the first N test trajectories of each world")
     p.add_argument("--max-queries", type=int, help="coarse-recall query windows per world (default 200)")
     p.add_argument("--cells-per-axis", type=int, help="recall crop side in cells (default 11, the paper's 378 / 32)")
+    p.add_argument("--targets", metavar="FILE", default=None,
+                   help="YAML/JSON targets to check on the learned methods ({targets: [{label, metric, op, bound}, ...]}, "
+                        "e.g. the repository's tools/eval_targets.yaml); default: none")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -58,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from .._paths import output_dir
+    from .aggregate import read_targets
     from .config import EvalConfig
     from .pipeline import evaluate
     from .report import error_table, recall_table
@@ -69,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
                               "max_queries": args.max_queries, "cells_per_axis": args.cells_per_axis}.items() if v is not None}
     cfg = dataclasses.replace(EvalConfig(), **over)
     worlds = tuple(s.strip() for s in args.splits.split(",") if s.strip()) if args.splits else None
-    res = evaluate(args.data, args.out, methods, cfg, worlds, progress=not args.quiet, skipped=notes)
+    targets = read_targets(args.targets) if args.targets else ()
+    res = evaluate(args.data, args.out, methods, cfg, worlds, progress=not args.quiet, skipped=notes, targets=targets)
     settings = list(res["settings"])
     for name, w in res["worlds"].items():
         print(f"\n== {name} world: coarse recall (%) ==\n{recall_table(w)}")

@@ -141,10 +141,12 @@ def _mode_notes(results: dict) -> list[str]:
 
 
 def evaluate(data_dir: str | Path, out: str | Path, methods: list[Method], cfg: EvalConfig = EvalConfig(),
-             worlds: tuple[str, ...] | None = None, progress: bool = True, log=print, skipped: list[str] = ()) -> dict:
+             worlds: tuple[str, ...] | None = None, progress: bool = True, log=print, skipped: list[str] = (),
+             targets: tuple = ()) -> dict:
     """Run the evaluation (module docstring); returns what ``results.json`` holds. ``worlds``:
     ``test`` and/or ``heldout`` (default: those the folder has). ``skipped``:
-    notes on methods left out (e.g. the shipped model is not installed), reported as such."""
+    notes on methods left out (e.g. the shipped model is not installed), reported as such.
+    ``targets``: ``aggregate.Target`` records checked on every learned method (none: no check)."""
     from ..localize.outputs import write_json_atomic
     from ..models import BEVLocModel
     from .plots import plot_all
@@ -165,7 +167,7 @@ def evaluate(data_dir: str | Path, out: str | Path, methods: list[Method], cfg: 
         results["worlds"][w.name] = _world(w, methods, models, cfg, out, progress, log)
     results["skipped"] += _mode_notes(results)
     semi, first = list(cfg.settings)[0], list(cfg.settings)[-1]
-    results["targets"] = {name: check_targets(wr, semi, first) for name, wr in results["worlds"].items()}
+    results["targets"] = {name: check_targets(wr, semi, first, targets) for name, wr in results["worlds"].items()} if targets else {}
     if "test" in results["worlds"] and "heldout" in results["worlds"]:
         results["heldout_vs_test"] = heldout_loss(results["worlds"]["test"], results["worlds"]["heldout"], semi, first)
     results["plots"] = [str(p.relative_to(out)) for p in plot_all(results, found, out)]

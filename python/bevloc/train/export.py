@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import ConfigError
     from ..models import BEVLocModel
     from ..config import from_dict
-    from .run import RunConfig, _samples
+    from .run import RunConfig, load_samples
 
     if (args.run_dir is None) == (args.checkpoint is None):
         raise ConfigError("export: give either RUN_DIR (with --out) or --checkpoint MODEL (with --onnx)")
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         from ..matching.calibrate import calibrate_temperature
 
         cfg = from_dict(RunConfig, json.loads(cfg_path.read_text()), "config")
-        res = calibrate_temperature(model, _samples(Path(args.data), "val", cfg), max_queries=args.queries)
+        res = calibrate_temperature(model, load_samples(Path(args.data), "val", cfg), max_queries=args.queries)
         model.calibration = {"temperature": res.temperature, "split": "val", "queries": res.queries, "used": res.used,
                              "inside_95": dict(zip(map(str, res.temperatures), res.inside_95)),
                              "fine_rmse_m": res.fine_rmse_m}

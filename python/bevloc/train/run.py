@@ -41,7 +41,7 @@ from .objective import BEVLocObjective
 from .samples import TrainSamples, collate
 from .validate import ValidationConfig, validate
 
-__all__ = ["RunConfig", "build_config", "write_config", "setup_distributed", "make_trainer", "train"]
+__all__ = ["RunConfig", "build_config", "write_config", "setup_distributed", "load_samples", "make_trainer", "train"]
 
 
 @dataclass(frozen=True)
@@ -102,7 +102,10 @@ def setup_distributed(device: str) -> tuple[int, int, str]:
     return dist.get_rank(), world, device
 
 
-def _samples(root: Path, split: str, cfg: RunConfig) -> TrainSamples:
+def load_samples(root: str | Path, split: str, cfg: RunConfig) -> TrainSamples:
+    """The training samples of one split (``train``, ``val``) of a ``bevloc synth`` folder under ``cfg``
+    (photometric augmentation on the train split only)."""
+    root = Path(root)
     doc = json.loads((root / "splits.json").read_text()) if (root / "splits.json").is_file() else {}
     res = doc.get("world", {}).get("map", {}).get("resolution", doc.get("map_resolution"))  # real-orthophoto folders: one for all places
     if res is None:
@@ -118,7 +121,7 @@ def make_trainer(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, prog
     root = Path(data_dir)
     rank, world, device = setup_distributed(cfg.train.device)
     tc = replace(cfg.train, device=device)
-    train_set = _samples(root, "train", cfg)
+    train_set = load_samples(root, "train", cfg)
     if len(train_set) < tc.batch_size * world:
         raise ConfigError(f"train split: {len(train_set)} windows, fewer than batch_size {tc.batch_size} x {world} process(es)")
     try:

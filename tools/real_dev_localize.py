@@ -3,7 +3,7 @@ with ``bevloc localize BAG --map MAP --out DIR --classical --gps first --gt GT``
 APE RMSE of the classical mode against odometry alone, per trajectory, per place and pooled
 (RMSE over all poses). Resumable: a trajectory whose ``summary.json`` exists is not run again.
 
-    python scripts/real_dev_localize.py data/real --out out/real_dev [--mode classical|learned]
+    python tools/real_dev_localize.py data/real --out out/real_dev [--mode classical|learned]
 
 Writes ``OUT/results.json`` and ``OUT/results.md``. Only the dev places are run; nothing here is
 tuned on them.

@@ -8,7 +8,7 @@ the test trajectories. The routes use their own seed stream, so they differ from
 share no trail edge with the test split. The map files are linked from the source folder, whose
 world is rebuilt from its seed (the world does not depend on the split settings).
 
-    python scripts/synth_dev.py data/standard data/dev --trajectories 4 --frames 600
+    python tools/synth_dev.py data/standard data/dev --trajectories 4 --frames 600
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from bevloc._progress import progress
 from bevloc.synth.config import preset
 from bevloc.synth.export import atomic_write_text, write_trajectory
 from bevloc.synth.splits import PlannedTrajectory, plan_trajectories
@@ -56,7 +56,7 @@ def main() -> None:
     if png.exists() and not (args.out / "map.png").exists():
         (args.out / "map.png").symlink_to(png.resolve())
     info = {}
-    with progress(total=args.frames * len(plans), unit="frame", desc="dev set") as bar:
+    with tqdm(total=args.frames * len(plans), unit="frame", desc="dev set") as bar:
         for k, plan in enumerate(plans):
             res = write_trajectory(world, scene, plan, args.out, DEV_INDEX0 + k, bar.update)
             step = np.hypot(*np.diff(plan.traj.xy, axis=0).T)

@@ -1,10 +1,10 @@
-"""Localize every trajectory of a development set (``scripts/synth_dev.py``) with GPS at the start
+"""Localize every trajectory of a development set (``tools/synth_dev.py``) with GPS at the start
 only, under a localizer config, and print APE RMSE per trajectory and pooled (JSON last line).
 
 This is the loop that localization settings are chosen with; the test trajectories are only
 evaluated afterwards, with ``bevloc eval``.
 
-    python scripts/dev_localize.py data/dev --out out/dev/base [--config FILE] [--classical]
+    python tools/dev_localize.py data/dev --out out/dev/base [--config FILE] [--classical]
 """
 
 from __future__ import annotations

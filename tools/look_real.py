@@ -3,8 +3,8 @@ ground photo with the tree crowns, drivable cells and a planned drive drawn on t
 camera frames along the drive next to the map crop around the robot at that moment (map-aligned,
 north up, robot heading drawn).
 
-    python scripts/look_real.py out/look PLACE_SOURCE [PLACE_SOURCE ...] [--frames 200]
-    python scripts/look_real.py out/look --data data/real PLACE [PLACE ...]
+    python tools/look_real.py out/look PLACE_SOURCE [PLACE_SOURCE ...] [--frames 200]
+    python tools/look_real.py out/look --data data/real PLACE [PLACE ...]
 
 PLACE_SOURCE as for ``bevloc synth --orthophotos`` (a folder, a GeoTIFF, ``IMAGE.jpg:RES``);
 with ``--data`` the PLACEs of a generated set are read back instead (the bag's camera frames,

@@ -5,7 +5,7 @@ measurement's error, for priors drawn around the ground truth with a given headi
 This is what the learned registration's error model (``LearnedConfig.covariance_floor_m``,
 ``along_track_floor_m``) is chosen from; it reads validation windows only.
 
-    python scripts/val_registration_errors.py data/standard [--checkpoint CKPT] [--yaw-errors 0,5,10]
+    python tools/val_registration_errors.py data/standard [--checkpoint CKPT] [--yaw-errors 0,5,10]
         [--config FILE] [--queries 80] [--prior-sigma 2]
 
 Prints one line per heading error and a JSON object last.
@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from bevloc.config import from_dict, to_dict
 from bevloc.localize.localizer import LocalizerConfig, load_localizer_config
 from bevloc.matching.learned import LearnedMatcher
 from bevloc.models import BEVLocModel, default_checkpoint
-from bevloc.models.config import from_dict, to_dict
-from bevloc.train.run import RunConfig, _samples
+from bevloc.train.run import RunConfig, load_samples
 from bevloc.train.samples import collate
 from bevloc.train.validate import query_indices
 from bevloc.types import wrap_angle
@@ -50,7 +50,7 @@ def main() -> None:
     model = BEVLocModel.from_checkpoint(str(args.checkpoint or default_checkpoint())).eval()
     lcfg = (load_localizer_config(args.config) if args.config else LocalizerConfig()).learned
     run_cfg = from_dict(RunConfig, {**to_dict(RunConfig()), "model": to_dict(model.cfg)}, "config")
-    samples = _samples(args.data, "val", run_cfg)
+    samples = load_samples(args.data, "val", run_cfg)
     matcher = LearnedMatcher(samples.map, model, replace(lcfg, chip_cache=0), temperature=model.calibration.get("temperature"))
     rng = np.random.default_rng(args.seed)
     idx = query_indices(len(samples), args.queries)

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from ..types import Registration, wrap_angle
-from .config import FusionConfig
-from .factors import configured_odometry_covariance
+from bevloc.types import Registration, wrap_angle
+from bevloc.fusion.config import FusionConfig
+from bevloc.fusion.factors import configured_odometry_covariance
 
 __all__ = ["SimulatedDrive", "simulate_drive", "simulate_registration", "dead_reckoning", "position_rmse"]
 

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import DtypeError, EmptyInputError, InvalidValueError, OutOfBoundsError, ShapeError
+from bevloc.errors import DtypeError, EmptyInputError, InvalidValueError, OutOfBoundsError, ShapeError
 
 __all__ = [
     "unproject",
