@@ -4,7 +4,7 @@ only, under a localizer config, and print APE RMSE per trajectory and pooled (JS
 This is the loop that localization settings are chosen with; the test trajectories are only
 evaluated afterwards, with ``bevloc eval``.
 
-    python tools/dev_localize.py data/dev --out out/dev/base [--config FILE] [--classical]
+    python tools/dev_localize.py data/dev --out out/dev/base [--preset NAME] [--config FILE] [--classical]
 """
 
 from __future__ import annotations
@@ -23,13 +23,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("data", type=Path)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--config", type=Path, help="YAML/JSON LocalizerConfig overrides")
+    ap.add_argument("--preset", help="named LocalizerConfig preset (bevloc.config.preset_names())")
+    ap.add_argument("--config", type=Path, help="YAML/JSON LocalizerConfig overrides (on top of --preset)")
     ap.add_argument("--checkpoint", help="model (default: the shipped one)")
     ap.add_argument("--classical", action="store_true")
     ap.add_argument("--max-trajectories", type=int)
     ap.add_argument("--only", help="comma-separated trajectory names (default: all)")
     args = ap.parse_args()
-    cfg = load_localizer_config(args.config) if args.config else LocalizerConfig()
+    cfg = load_localizer_config(args.config, preset=args.preset) if args.config or args.preset else LocalizerConfig()
     cfg = replace(cfg, fusion=replace(cfg.fusion, gps_mode="first"))
     model = None
     if not args.classical:

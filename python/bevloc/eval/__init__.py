@@ -4,7 +4,7 @@ Modules: ``metrics`` (recall@k with the containment rule, fine RMSE, NEES, evo A
 ``config`` (EvalConfig, Method, the two GPS settings), ``data`` (a ``bevloc synth`` folder's test
 trajectories per world), ``runs`` (resumable ``localize_bag`` runs and their registrations),
 ``coarse`` (recall of learned checkpoints and of the classical NCC baseline), ``aggregate``
-(pooling over trajectories, the issue's targets), ``report`` (Markdown tables), ``plots``,
+(pooling over trajectories, target checks), ``report`` (Markdown tables), ``plots``,
 ``pipeline`` (``evaluate``) and ``cli``.
 """
 

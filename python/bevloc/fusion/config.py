@@ -63,9 +63,8 @@ class FusionConfig:
     odom_sigma_yaw_per_rad: float = 0.05  #: yaw sigma per radian turned (rad/rad)
     #: yaw sigma per metre travelled (rad/m): heading drift while driving straight. A random walk
     #: of 0.01 rad per sqrt(m)-step is 3.6 deg over 100 m at 0.4 m a step; a gyro or wheel bias
-    #: makes the drift systematic, which a tighter model holds against the registrations
-    #: (development set, GPS first: APE pooled 0.50 -> 0.39 m classical, 5.37 -> 4.98 m learned
-    #: from 0.002; 0.005 and 0.02 were no better, configs/dev/README.md)
+    #: makes the drift systematic, which a tighter model holds against the registrations' yaw
+    #: (how 0.01 was chosen: docs/experiments.md)
     odom_sigma_yaw_per_m: float = 0.01
     odom_sigma_floor_m: float = 0.005  #: translation sigma added to every increment (m)
     odom_sigma_floor_rad: float = 0.001  #: yaw sigma added to every increment (rad)

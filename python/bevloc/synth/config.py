@@ -31,7 +31,7 @@ __all__ = [
 class WorldConfig:
     """Layout and appearance of one world."""
 
-    size: float = 1000.0  #: edge length of the square world, m (issue: about 1 km x 1 km)
+    size: float = 1000.0  #: edge length of the square world, m
     height_res: float = 2.0  #: terrain height raster resolution, m/px (the real DTM's 2 m)
     albedo_res: float = 0.3  #: ground albedo raster resolution, m/px (the map's 0.3 m; the renderer adds finer detail)
     shadow_res: float = 0.5  #: cast-shadow raster resolution, m/px
@@ -91,7 +91,7 @@ class CameraConfig:
     mount_xyz: tuple[float, float, float] = (0.6, 0.0, 1.55)  #: camera in base_link, m
     pitch_deg: float = 6.0  #: downward tilt of the optical axis, deg
     max_range: float = 80.0  #: render range, m
-    depth_min: float = 2.5  #: valid depth range, m (issue 3)
+    depth_min: float = 2.5  #: valid depth range, m
     depth_max: float = 40.0  #: m
     disparity_noise_px: float = 0.12  #: stereo matching noise in full-resolution pixels
     dropout_fraction: float = 0.03  #: fraction of pixels lost in blob-shaped dropouts
@@ -137,7 +137,7 @@ class SplitConfig:
     val: int = 2  #: validation trajectories (2)
     test: int = 3  #: test trajectories (3)
     heldout_test: int = 3  #: test trajectories in the held-out world (0 = no held-out world)
-    frames: int = 200  #: images per train/val trajectory (10 Hz -> 20 s; sized for the 20 min budget)
+    frames: int = 200  #: images per train/val trajectory (10 Hz -> 20 s; sized for a short CPU training run)
     #: images per test trajectory (both worlds; 0 = ``frames``): longer, so that odometry drift
     #: has time to grow and the GPS-denied trajectory error means something (60 s)
     test_frames: int = 600
@@ -239,7 +239,7 @@ class RealConfig:
     gap_blur_m: float = 0.45  #: blur sigma at strength 1, m (resolution loss)
     gap_tree_removal: float = 0.15  #: fraction of crowns painted out of the map at strength 1
     gap_tree_added: float = 0.08  #: crowns copied onto other ground of the map at strength 1
-    frames_train: int = 30  #: images per train/val trajectory (3 s: many places rather than long clips, for the 30 min budget)
+    frames_train: int = 30  #: images per train/val trajectory (3 s: many places rather than long clips, for a short generation)
     frames_dev: int = 150  #: images per development trajectory (15 s: long enough for odometry drift to matter)
     frames_min: int = 30  #: a place too cramped for the full drive gets a shorter one, down to this (else it fails)
     area_per_trajectory_m2: float = 15000.0  #: one trajectory per this much drivable ground (1..max)
