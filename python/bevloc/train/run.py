@@ -125,7 +125,7 @@ def make_trainer(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, prog
     if len(train_set) < tc.batch_size * world:
         raise ConfigError(f"train split: {len(train_set)} windows, fewer than batch_size {tc.batch_size} x {world} process(es)")
     try:
-        val_set: TrainSamples | None = _samples(root, "val", cfg)
+        val_set: TrainSamples | None = load_samples(root, "val", cfg)
     except ConfigError:
         val_set = None
 
