@@ -30,8 +30,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..config import to_dict
 from ..errors import ConfigError
-from ..models.config import to_dict
 from .onnx_backend import MANIFEST_FORMAT, MANIFEST_VERSION
 
 __all__ = ["OPSET", "MANIFEST_FORMAT", "MANIFEST_VERSION", "export_onnx"]

@@ -29,7 +29,7 @@ from .._atomic import write_json_atomic
 from ..fusion import FusionConfig
 from ..localize.localizer import LocalizerConfig
 from ..localize.run import localize_bag
-from ..models.config import to_dict
+from ..config import to_dict
 from .config import EvalConfig, Method
 from .data import EvalTrajectory
 

@@ -13,8 +13,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from .._paths import output_dir
+from ..config import from_dict
 from ..errors import ConfigError
-from ..models.config import from_dict
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,7 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch.distributed as dist
 
-    from .run import RunConfig, build_config, read_overrides, train  # torch: only to train, not to build the parser
+    from ..config import read_overrides
+    from .run import RunConfig, build_config, train  # torch: only to train, not to build the parser
 
     output_dir(args.out)  # a file there is a one-line error, before any work
     saved = Path(args.out) / "config.json"

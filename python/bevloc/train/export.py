@@ -19,8 +19,8 @@ import json
 from pathlib import Path
 
 from .._paths import output_file
+from ..config import from_dict
 from ..errors import ConfigError
-from ..models.config import from_dict
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from ..models.model import BEVLocModel
     from .calibrate import calibrate_temperature
     from .loop import run_checkpoint
-    from .run import RunConfig, _samples
+    from .run import RunConfig, load_samples
 
     if (args.run_dir is None) == (args.checkpoint is None):
         raise ConfigError("export: give either RUN_DIR (with --out) or --checkpoint MODEL (with --onnx)")
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         meta = {"trained_steps": rows[-1].get("step") if rows else None, "validation": rows}
     if args.data is not None:
         cfg = from_dict(RunConfig, json.loads(cfg_path.read_text()), "config")
-        res = calibrate_temperature(model, _samples(Path(args.data), "val", cfg), max_queries=args.queries)
+        res = calibrate_temperature(model, load_samples(Path(args.data), "val", cfg), max_queries=args.queries)
         model.calibration = {"temperature": res.temperature, "split": "val", "queries": res.queries, "used": res.used,
                              "inside_95": dict(zip(map(str, res.temperatures), res.inside_95)),
                              "fine_rmse_m": res.fine_rmse_m}

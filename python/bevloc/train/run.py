@@ -28,11 +28,12 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
 
 from .._atomic import write_text_atomic
+from ..config import from_dict, merge_overrides, to_dict
 from ..data import SampleConfig, SynthDataset
 from ..errors import ConfigError
 from ..losses import LossConfig
 from ..mining import MiningConfig
-from ..models.config import ModelConfig, from_dict, merge_overrides as _merge, read_overrides, to_dict
+from ..models.config import ModelConfig
 from ..models.model import BEVLocModel
 from .augment import AugmentConfig
 from .config import TrainConfig
@@ -41,7 +42,7 @@ from .objective import BEVLocObjective
 from .samples import TrainSamples, collate
 from .validate import ValidationConfig, validate
 
-__all__ = ["RunConfig", "build_config", "write_config", "setup_distributed", "make_trainer", "train"]
+__all__ = ["RunConfig", "build_config", "write_config", "setup_distributed", "load_samples", "make_trainer", "train"]
 
 
 @dataclass(frozen=True)
@@ -74,7 +75,7 @@ def build_config(preset: str = "small", overrides: dict[str, Any] | None = None)
     if preset not in ("small", "paper"):
         raise ConfigError(f"preset: expected 'small' or 'paper', got {preset!r}")
     base = RunConfig(model=ModelConfig.small() if preset == "small" else ModelConfig())
-    return from_dict(RunConfig, _merge(to_dict(base), overrides or {}), "config") if overrides else base
+    return from_dict(RunConfig, merge_overrides(to_dict(base), overrides or {}), "config") if overrides else base
 
 
 def write_config(cfg: RunConfig, path: Path) -> None:
@@ -98,7 +99,10 @@ def setup_distributed(device: str) -> tuple[int, int, str]:
     return dist.get_rank(), world, device
 
 
-def _samples(root: Path, split: str, cfg: RunConfig) -> TrainSamples:
+def load_samples(root: str | Path, split: str, cfg: RunConfig) -> TrainSamples:
+    """The training samples of one split (``train``, ``val``) of a ``bevloc synth`` folder under ``cfg``
+    (photometric augmentation on the train split only)."""
+    root = Path(root)
     doc = json.loads((root / "splits.json").read_text()) if (root / "splits.json").is_file() else {}
     res = doc.get("world", {}).get("map", {}).get("resolution", doc.get("map_resolution"))  # real-orthophoto folders: one for all places
     if res is None:
@@ -114,11 +118,11 @@ def make_trainer(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, prog
     root = Path(data_dir)
     rank, world, device = setup_distributed(cfg.train.device)
     tc = replace(cfg.train, device=device)
-    train_set = _samples(root, "train", cfg)
+    train_set = load_samples(root, "train", cfg)
     if len(train_set) < tc.batch_size * world:
         raise ConfigError(f"train split: {len(train_set)} windows, fewer than batch_size {tc.batch_size} x {world} process(es)")
     try:
-        val_set: TrainSamples | None = _samples(root, "val", cfg)
+        val_set: TrainSamples | None = load_samples(root, "val", cfg)
     except ConfigError:
         val_set = None
 

@@ -11,7 +11,8 @@ import numpy as np
 import torch
 
 from ..models.checkpoint import load_checkpoint, save_checkpoint
-from ..models.config import ModelConfig, to_dict
+from ..config import to_dict
+from ..models.config import ModelConfig
 from ..models.model import BEVLocModel
 from .config import TrainConfig
 
