@@ -105,3 +105,25 @@ def test_resolve_config_fills_the_mode_defaults():
     assert out.fusion.confirm_travel_m == 7.0 and out.learned.temperature == 0.2
     assert resolve_config(base, "learned", {}).learned.temperature == DEFAULT_TEMPERATURE
     assert out.classical == base.classical and out.min_window_frames == base.min_window_frames
+
+
+def test_learned_search_windows_that_reach_past_the_map_edge_are_left_out():
+    """Near the map's edge the fine lattice of a window can reach past it: such a window is left
+    out, and a registration with none left is refused (it raised OutOfBoundsError before)."""
+    pytest.importorskip("torch")
+    from bevloc.matching.learned import LearnedMatcher
+    from bevloc.models import ModelConfig
+    from bevloc.models.model import BEVLocModel
+
+    m = _map()  # 120 m x 120 m
+    model = BEVLocModel(ModelConfig.small()).eval()
+    matcher = LearnedMatcher(m, model, LearnedConfig(coarse="tracking"))
+    d = model.cfg.ground.embedding_dim
+    e_g = np.ones(d, np.float32) / np.sqrt(d)
+    edge = np.array([0.5, 60.0])  # on the map, half a metre from its west edge
+    wins, how = matcher.windows(e_g, edge, 0.0, prior_sigma=0.5)
+    assert how == "tracking" and wins == []
+    reg = matcher.assess(1.0, wins, how, 1.0, edge, 0.0)
+    assert not reg.accepted and reg.reason == "no search window lies on the map"
+    inside = matcher.windows(e_g, np.array([60.0, 60.0]), 0.0, prior_sigma=0.5)[0]
+    assert len(inside) == 1

@@ -98,7 +98,7 @@ def assess(cfg: LearnedConfig, temperature: float, stamp: float, wins: list[Fine
     """The registration the scanned ``wins`` give: fusion, the outlier tests and the diagnostics
     (the best window's volume; ``chip_geometry`` cuts its chip for pictures)."""
     if not wins:
-        return Registration.rejected(stamp, prior_xy, prior_yaw, "no coarse cell on the map")
+        return Registration.rejected(stamp, prior_xy, prior_yaw, "no search window lies on the map")
     mu, cov, unobserved = fuse_windows(wins, temperature, cfg)
     pts = np.concatenate([w.points[0].reshape(-1, 2) for w in wins])
     sc = np.concatenate([w.scores[0].ravel() for w in wins])

@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 
 from ...backends import EmbeddingBackend, as_backend
+from ...errors import OutOfBoundsError
 from ...maps import AerialMap
 from ...types import Estimate, Registration
 from ..volume import paper_weights
@@ -71,15 +72,27 @@ class LearnedMatcher:
         cfg = self.cfg
         if cfg.coarse == "tracking" and prior_sigma is not None and prior_sigma <= cfg.track_sigma_m:
             radius = min(cfg.max_track_radius_m, max(cfg.min_track_radius_m, 3.0 * prior_sigma + cfg.track_margin_m))
-            return [self.fine_window(e_g, prior_xy, prior_yaw, radius)], "tracking"
+            return self._on_map([(prior_xy, radius, 1.0)], e_g, prior_yaw), "tracking"
         centers, scores = self.coarse(e_g, prior_xy)
         order = np.argsort(-scores)[: cfg.top_k]
         order = order[np.isfinite(scores[order])]
         w = paper_weights(len(order), cfg.top3_mass) if len(order) else np.zeros(0)
         half = cfg.fine_half_width_m if cfg.fine_half_width_m is not None else self.cell_m / 2
-        wins = [self.fine_window(e_g, centers[i], prior_yaw, half, float(wk)) for i, wk in zip(order, w)
-                if self.map.contains(centers[i][None])[0]]
-        return wins, "coarse"
+        return self._on_map([(centers[i], half, float(wk)) for i, wk in zip(order, w)], e_g, prior_yaw), "coarse"
+
+    def _on_map(self, specs: list[tuple[np.ndarray, float, float]], e_g: np.ndarray, yaw: float) -> list[FineWindow]:
+        """The fine windows of ``(centre, radius, weight)`` whose centre and chips lie on the map: near
+        the map's edge part of a window's lattice can reach past it, and such a window is left out
+        (when none is left, the registration is refused as having no cell on the map)."""
+        wins = []
+        for center, radius, weight in specs:
+            if not self.map.contains(np.asarray(center)[None])[0]:
+                continue
+            try:
+                wins.append(self.fine_window(e_g, center, yaw, radius, weight))
+            except OutOfBoundsError:
+                continue
+        return wins
 
     def floor(self, yaw: float) -> np.ndarray:
         """The covariance floor (2, 2) m^2 at heading ``yaw`` (``assess.covariance_floor``)."""
