@@ -206,3 +206,13 @@ def test_public_api_resolves_without_torch():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert int(r.stdout) >= 10
+
+
+def test_the_tests_mirror_the_source_tree():
+    """A test folder per package of ``bevloc`` (``tests/maps`` tests ``bevloc.maps``); top-level
+    modules are tested at the top; ``tests/reference`` holds the numpy oracles, not tests."""
+    tests = Path(__file__).resolve().parent
+    packages = {p.name for p in ROOT.iterdir() if (p / "__init__.py").is_file()}
+    folders = {p.name for p in tests.iterdir() if p.is_dir() and not p.name.startswith((".", "_")) and p.name != "reference"}
+    assert folders <= packages, f"test folders without a package: {sorted(folders - packages)}"
+    assert not list((tests / "reference").glob("test_*.py")), "tests/reference holds oracles, not tests"

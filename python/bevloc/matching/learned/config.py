@@ -35,9 +35,8 @@ class LearnedConfig:
     max_track_radius_m: float = 8.0  #: largest tracking window radius, m (a wider need means "lost")
     fine_half_width_m: float | None = None  #: fine scan half-width around a coarse match; None = G/2
     fine_step_m: float = 1.0  #: fine lattice step (paper: 1 m)
-    #: rotated volumes at +-this (paper: [-20, 20]); wider by default because with
-    #: yaw_mode="estimate" the range bounds the heading correction one registration can measure
-    #: (development set, GPS first: APE pooled 13.3 m at 20, 7.2 m at 30, 7.2 m at 40)
+    #: rotated volumes at +-this, deg (paper: [-20, 20]); with yaw_mode="estimate" it bounds the
+    #: heading correction one registration can measure (measurements: docs/experiments.md)
     yaw_range_deg: float = 30.0
     yaw_step_deg: float = 5.0  #: step between the scanned yaws (the paper's test needs only +-10, +-20; the estimate is finer at 5)
     fine_mode: Literal["dense", "chips"] = "chips"  #: how fine scores are computed (module doc)
@@ -65,12 +64,8 @@ class LearnedConfig:
     #: variance plus ``yaw_sigma_floor_deg`` (so a drifting odometry heading can be corrected)
     yaw_mode: Literal["test", "estimate"] = "estimate"
     #: with yaw_mode="estimate": also hand the measured yaw to the fusion (``yaw_variance`` set, a
-    #: yaw factor when ``FusionConfig.use_registration_yaw``). The shipped model's yaw measurement
-    #: is pulled towards the prior's heading (on the validation split a 20 deg heading error is
-    #: measured as about 15 deg), but it still corrects a drifting odometry heading: development
-    #: set, GPS first, APE pooled 5.28 m without it, 5.10 m with it (and 4.98 m with ``ridge_ratio``,
-    #: whose across-trail constraints need the heading). False: the measurement only picks the
-    #: yaw of the position volume (the rescan)
+    #: yaw factor when ``FusionConfig.use_registration_yaw``), which corrects a drifting odometry
+    #: heading. False: the measurement only picks the yaw of the position volume (the rescan)
     yaw_factor: bool = True
     yaw_sigma_floor_deg: float = 5.0  #: std-dev added to the yaw measurement (the rotation loss's +-10 deg plateau)
     #: rescan the position volume at the measured yaw when it is this far from the prior's, deg
@@ -85,9 +80,8 @@ class LearnedConfig:
     mode_separation_m: float = 6.0
     #: a second local maximum is another mode only when a valley separates it from the best: on
     #: the straight line between them (same window) the scores fall at least this far below the
-    #: lower of the two. Ripples along one broad ridge (a trail) are not two modes: on the
-    #: validation split, counting them rejected 50 of 60 registrations, which were more accurate
-    #: than the 9 kept (``scripts/val_registration_errors.py``); 0 counts every far maximum
+    #: lower of the two, so ripples along one broad ridge (a trail) are not two modes; 0 counts
+    #: every far maximum
     mode_valley: float = 0.1
     max_sigma_m: float = 6.0  #: reject when the covariance's largest std-dev exceeds this, m
     #: an axis of the volume's covariance is *unobserved* when its variance is at least this share
@@ -95,19 +89,17 @@ class LearnedConfig:
     #: ``r``): the scores do not fall off inside the window (a trail scores alike along its
     #: length), so the softmax mean on that axis is only the window's centre, i.e. the prior.
     #: Such an axis gets ``ridge_sigma_m`` (the registration constrains the other axis only,
-    #: like a degenerate scan match); both axes unobserved rejects. 0 = off. Development set (GPS
-    #: first, with ``yaw_factor``): APE pooled 5.10 m without, 4.98 m at 0.5
+    #: like a degenerate scan match); both axes unobserved rejects. 0 = off
     ridge_ratio: float = 0.5
     ridge_sigma_m: float = 50.0  #: std-dev given to an unobserved axis, m
     #: reject when the best score lies on the border of its window's lattice: the scores still rise
     #: beyond the scanned area (typically a ridge along a trail), so the window may not contain the
-    #: match. Off by default: on the development set (GPS first) it rejected about half of the
-    #: registrations and raised the pooled APE from 7.2 m to 21.6 m
+    #: match
     reject_edge_peak: bool = False
     covariance_floor_m: float = 0.75  #: std-dev added in quadrature (lattice step, residual bias)
     #: extra std-dev along the robot's forward axis, in quadrature: the ground BEV is a forward
     #: wedge, so the fine scores change less along-track than across it and the peak's along-track
-    #: error is the larger one (``scripts/val_registration_errors.py`` measures both on the
+    #: error is the larger one (``tools/val_registration_errors.py`` measures both on the
     #: validation split), m
     along_track_floor_m: float = 0.0
     #: multiplies the reported covariance and yaw variance (not the tests): registrations a fraction

@@ -21,7 +21,7 @@ from bevloc.trajectory import read_tum
 from bevloc.maps import AerialMap, load_map, save_geotiff
 from bevloc.maps.crs import PoseConverter, working_crs
 
-DATA_DIR = Path(os.environ.get("BEVLOC_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
+DATA_DIR = Path(os.environ.get("BEVLOC_DATA") or Path(__file__).resolve().parents[2].parent / "shared" / "data")
 ORTHO = sorted((DATA_DIR / "aerial" / "ortho").glob("*.tif")) if (DATA_DIR / "aerial" / "ortho").is_dir() else []
 NAIP_CA = sorted((DATA_DIR / "aerial" / "naip-ca").glob("*_2018_*.tif"))[:3] if (DATA_DIR / "aerial" / "naip-ca").is_dir() else []
 needs_ortho = pytest.mark.skipif(not ORTHO, reason=f"real orthophotos not found in {DATA_DIR / 'aerial' / 'ortho'}")

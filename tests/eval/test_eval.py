@@ -20,7 +20,7 @@ from bevloc.eval.config import EvalConfig
 from bevloc.eval.metrics import coarse_hits, in_cell, recall_at_k
 from bevloc.eval.runs import RegistrationSet, gt_at, read_registrations
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TARGETS = ROOT / "tools" / "eval_targets.yaml"  #: the project's targets (outside the package)
 needs_renderer = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="the synthetic-world renderer is not built")
 

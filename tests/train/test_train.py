@@ -259,7 +259,7 @@ def test_ddp_two_processes_keep_identical_replicas(world, tmp_path):
 def test_cli_smoke_and_resume(world, tmp_path):
     cfg_file = tmp_path / "tiny.json"
     cfg_file.write_text(json.dumps(TINY))
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "python")}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "python")}
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "bevloc", "train", str(world), "--out", str(run), "--config", str(cfg_file), "--no-progress"]
     r = subprocess.run([*cmd, "--steps", "2"], capture_output=True, text=True, env=env, timeout=120)

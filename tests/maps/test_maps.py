@@ -16,7 +16,7 @@ from bevloc import errors
 from bevloc.maps import AerialMap, load_map, save_geotiff, save_map, save_yaml_map
 
 # The shared data lives next to the repository (<repo>/../shared/data); BEVLOC_DATA overrides it.
-DATA_DIR = Path(os.environ.get("BEVLOC_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
+DATA_DIR = Path(os.environ.get("BEVLOC_DATA") or Path(__file__).resolve().parents[2].parent / "shared" / "data")
 NAIP_DIR = DATA_DIR / "naip"
 NAIP = sorted(NAIP_DIR.glob("*.tif")) if NAIP_DIR.is_dir() else []
 needs_naip = pytest.mark.skipif(not NAIP, reason=f"real NAIP GeoTIFFs not found in {NAIP_DIR}")
