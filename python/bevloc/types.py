@@ -50,7 +50,8 @@ class RegistrationDiagnostics:
     (nothing here feeds the estimate)."""
 
     #: wall seconds of the matcher's stages inside ``register``, by the stage names the run
-    #: summary reports (``timings_ms``): "register" and, learned, "ground_window" (the embedding)
+    #: summary reports (``timings_ms``): "register" and, classical, "bev_render" (the window
+    #: stacked into one BEV) or, learned, "ground_window" (the embedding)
     seconds: dict[str, float] = field(default_factory=dict)
     scan: ScanVolume | None = None  #: the scanned volume (None when refused before any scan)
 

@@ -84,3 +84,26 @@ def test_without_gps_the_initial_pose_must_be_given(world, tmp_path, capsys):
     np.testing.assert_allclose(online[0, 1:3], [round(gt[0, 1], 2), round(gt[0, 2], 2)], atol=2e-4)
     assert main([*args, "--out", str(tmp_path / "c"), "--initial-position", "12;4"]) == 2
     assert "--initial-position" in capsys.readouterr().err
+
+
+def test_stage_timings_add_up_to_the_wall_time(world, tmp_path):
+    """summary.json accounts for the run's wall time: the loop's parts per frame (bag reading, the
+    localizer's stages, outputs, pictures, progress, ...) add up to the loop's time per frame, the
+    run's parts (setup, loop, smoothing, metrics, plot) to the whole run; what no stage measured is
+    reported as "other" / "step_other" and is under 10 % of it."""
+    bag = _bag(world)
+    rc = main(["localize", "--classical", str(bag), "--map", str(world / "map.tif"), "--out", str(tmp_path), "--gt", str(bag)[:-4] + ".gt.tum", "--gps", "first"])
+    assert rc == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    per_frame = s["stage_ms_per_frame"]
+    assert {"read", "odometry", "graph", "colour_bev", "bev_render", "register", "gate", "estimate", "step_other",
+            "recorder", "outputs", "pictures", "progress", "close", "other"} <= set(per_frame)
+    assert all(v >= 0.0 for v in per_frame.values())
+    assert s["ms_per_frame"] == pytest.approx(1e3 * s["seconds"] / s["frames"], rel=0.01)
+    assert sum(per_frame.values()) == pytest.approx(s["ms_per_frame"], rel=0.01)
+    assert per_frame["other"] + per_frame["step_other"] < 0.1 * s["ms_per_frame"]
+    run = s["run_seconds"]
+    assert set(run) == {"setup", "loop", "smooth", "metrics", "plot", "other"}
+    assert run["loop"] == pytest.approx(s["seconds"], abs=0.01)
+    assert sum(run.values()) == pytest.approx(s["wall_seconds"], rel=0.01)
+    assert run["other"] < 0.1 * s["wall_seconds"]

@@ -11,6 +11,7 @@ the graph gates and adds the registration. The configuration the localizer runs 
 from __future__ import annotations
 
 import time
+from array import array
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
@@ -118,7 +119,9 @@ class Localizer:
         #: the scanned volume of the latest registration that scanned one (for pictures), or None
         self.last_scan: ScanVolume | None = None
         self._checked_start = False
-        self._times: dict[str, list[float]] = {}
+        self._times: dict[str, array] = {}  # stage -> seconds of each call (8 bytes a call)
+        self._totals: dict[str, float] = {}  # stage -> seconds summed over the calls
+        self._totals_step = 0.0  # seconds spent in step()
 
     @property
     def mode(self) -> str:
@@ -133,6 +136,17 @@ class Localizer:
     def timings(self) -> dict[str, float]:
         """Median milliseconds per call of each stage so far."""
         return {k: round(float(np.median(v)) * 1e3, 3) for k, v in self._times.items() if v}
+
+    def stage_seconds(self) -> dict[str, float]:
+        """Wall seconds spent in each stage so far, summed over its calls; with ``"step_other"``,
+        the part of ``step`` outside the named stages, they add up to the time spent in ``step``."""
+        out = dict(self._totals)
+        out["step_other"] = max(0.0, self._totals_step - sum(self._totals.values()))
+        return out
+
+    def _add_time(self, name: str, seconds: float) -> None:
+        self._times.setdefault(name, array("d")).append(seconds)
+        self._totals[name] = self._totals.get(name, 0.0) + seconds
 
     def _to_world(self, lat: float, lon: float) -> np.ndarray:
         return self.map.latlon_to_world(lat, lon).reshape(-1)[:2]
@@ -150,7 +164,7 @@ class Localizer:
     def _timed(self, name: str, fn, *args, **kwargs):
         t = time.perf_counter()
         out = fn(*args, **kwargs)
-        self._times.setdefault(name, []).append(time.perf_counter() - t)
+        self._add_time(name, time.perf_counter() - t)
         return out
 
     def _check_start(self) -> None:
@@ -165,15 +179,22 @@ class Localizer:
 
     def _register(self) -> Registration:
         """Register the window around the current estimate, keeping the matcher's stage timings."""
-        reg = self.matcher.register(self.window, self.graph.estimate())
+        reg = self.matcher.register(self.window, self._timed("estimate", self.graph.estimate))
         for name, seconds in reg.diagnostics.seconds.items():
-            self._times.setdefault(name, []).append(seconds)
+            self._add_time(name, seconds)
         if reg.diagnostics.scan is not None:
             self.last_scan = reg.diagnostics.scan
         return reg
 
     def step(self, frame: Frame) -> StepResult:
         """Process one frame: odometry, the graph, the window and, when due, a registration."""
+        t = time.perf_counter()
+        try:
+            return self._step(frame)
+        finally:
+            self._totals_step += time.perf_counter() - t
+
+    def _step(self, frame: Frame) -> StepResult:
         odom, odom_cov, inc_cov, fallback = self._timed("odometry", self._odometry, frame)
         key = self._timed("graph", self.graph.add_frame, frame.stamp, odom, odom_covariance=odom_cov, gps=frame.gps,
                           increment_covariance=inc_cov)
@@ -185,8 +206,8 @@ class Localizer:
         reg = status = None
         if self.window.ready() and self.graph.registration_due(frame.stamp):
             reg = self._register()
-            status = self.graph.add_registration(reg).reason
-        return StepResult(self.graph.estimate(), reg, status, odom, fallback)
+            status = self._timed("gate", self.graph.add_registration, reg).reason
+        return StepResult(self._timed("estimate", self.graph.estimate), reg, status, odom, fallback)
 
     def save_volume_picture(self, path, title: str) -> None:
         """A picture of the latest scan's correlation volume (and what was matched)."""

@@ -15,6 +15,14 @@
   ``held: ...`` with ``reg_accepted`` 0; at the end the file is rewritten atomically with the final
   outcome (``ok: confirmed later``, or ``unconfirmed: ...``), see ``finalize_registrations``.
 * ``summary.json`` (atomic): counts, timings, metrics when ground truth or GPS is available.
+  Timings: ``timings_ms`` the median milliseconds per call of each localizer stage;
+  ``stage_ms_per_frame`` the frame loop's wall time per frame (means) split into ``read`` (bag
+  reading, decoding, synchronisation), the localizer's stages (``odometry``, ``graph``, the
+  window, ``bev_render``/``ground_window``, ``register``, ``gate``, ``estimate`` and
+  ``step_other``, the rest of ``Localizer.step``), ``recorder``, ``outputs``, ``pictures``,
+  ``progress``, ``close`` (the final flush) and ``other``: they add up to ``ms_per_frame``
+  (= ``seconds`` / ``frames``, the loop); ``run_seconds`` splits ``wall_seconds``, the whole run
+  up to writing the summary, into ``setup``, ``loop``, ``smooth``, ``metrics``, ``plot``, ``other``.
 """
 
 from __future__ import annotations

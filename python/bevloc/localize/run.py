@@ -10,6 +10,7 @@ a user runs. See ``outputs`` for the files written and when.
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ from .localizer import Localizer, LocalizerConfig
 from .outputs import TrajectoryWriter, convert_rows, finalize_registrations, write_trajectory_tum
 from .plots import plot_trajectory
 from .recording import open_recorder
-from .stream import StreamResult, stream_frames
+from .stream import StreamResult, loop_stages_ms, stream_frames
 
 __all__ = ["localize_bag", "load_model_for"]
 
@@ -119,6 +120,7 @@ def localize_bag(
     Metrics are in working-frame metres.
     ``rerun``: also write a rerun recording of the run there (``recording``; None: nothing, no import).
     """
+    t_start = time.perf_counter()
     out = output_dir(out, "out")
     m = load_map(map_path)
     cfg = _initial_pose_in_working_crs(config or LocalizerConfig(), m)
@@ -131,13 +133,17 @@ def localize_bag(
     recorder = open_recorder(rerun, m, loc.mode, gt=g, bag=bag)
     writer = TrajectoryWriter(out, to_out)
     (out / "volumes").mkdir(exist_ok=True)
+    clock = {"setup": time.perf_counter() - t_start}
     run = stream_frames(reader.frames(), loc, m, writer, recorder, out, max_frames, volumes, progress)
+    clock["loop"] = run.seconds
     if not run.est_rows:
         raise ConfigError(
             f"{bag}: no pose could be estimated ({run.frames} frames read): the initial pose needs a GPS fix "
             "(check --gps-topic and --gps) and a heading (ENU odometry, --initial-yaw, or a GPS track)"
         )
+    t = time.perf_counter()
     final, reg_xy = _finish_trajectories(out, loc, to_out)
+    t = _lap(clock, "smooth", t)
     assert run.first is not None  # set with the first estimate
     odom_w = odom_in_world(np.asarray(run.odoms), *run.first)
     summary = _summary(bag, map_path, m, to_out, reader, loc, run)
@@ -147,9 +153,21 @@ def localize_bag(
         summary["metrics_vs_ground_truth"] = _metrics(final, np.asarray(run.est_rows), odom_w, g)
     elif run.gps_xy:
         tracks = {"GPS": np.asarray(run.gps_xy), **tracks}
+    t = _lap(clock, "metrics", t)
     plot_trajectory(out / "trajectory.png", m, tracks, np.asarray(reg_xy) if reg_xy else None)
+    _lap(clock, "plot", t)
+    wall = time.perf_counter() - t_start
+    clock["other"] = max(0.0, wall - sum(clock.values()))
+    summary["wall_seconds"] = round(wall, 3)
+    summary["run_seconds"] = {k: round(v, 3) for k, v in clock.items()}
     write_json_atomic(out / "summary.json", summary)
     return summary
+
+
+def _lap(clock: dict[str, float], name: str, since: float) -> float:
+    now = time.perf_counter()
+    clock[name] = now - since
+    return now
 
 
 def _finish_trajectories(out: Path, loc: Localizer, to_out: Any) -> tuple[np.ndarray, list[list[float]]]:
@@ -180,6 +198,7 @@ def _summary(bag: Any, map_path: Any, m: AerialMap, to_out: Any, reader: BagRead
     return {
         "bag": str(bag), "map": str(map_path), "mode": loc.mode, "frames": n, "seconds": round(elapsed, 2),
         "frames_per_second": round(n / max(elapsed, 1e-9), 2),
+        "ms_per_frame": round(1e3 * elapsed / max(n, 1), 3), "stage_ms_per_frame": loop_stages_ms(run, loc),
         "reader": dataclasses.asdict(reader.stats) if dataclasses.is_dataclass(reader.stats) else {},
         "fusion": loc.graph.stats(), "timings_ms": loc.timings(),
         "chip_cache": loc.matcher.cache_stats(),

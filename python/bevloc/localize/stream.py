@@ -20,7 +20,7 @@ from ..maps import AerialMap
 from .localizer import Localizer, StepResult
 from .outputs import TrajectoryWriter
 
-__all__ = ["StreamResult", "gps_in_world", "stream_frames", "VOLUME_EVERY"]
+__all__ = ["StreamResult", "gps_in_world", "stream_frames", "loop_stages_ms", "VOLUME_EVERY"]
 
 #: a volume picture is drawn for registration k when ``k % VOLUME_EVERY == 1`` (up to ``volumes``)
 VOLUME_EVERY = 25
@@ -38,6 +38,9 @@ class StreamResult:
     #: (first estimate [x, y, yaw], its odometry pose): anchors the odometry track in the world
     first: tuple[np.ndarray, np.ndarray] | None = None
     accepted: int = 0  #: registrations that became factors when tried (the progress bar's count)
+    #: wall seconds of the loop's parts: "read", "step", "recorder", "outputs", "pictures",
+    #: "progress", "close" (``loop_stages_ms`` splits "step" further)
+    stage_seconds: dict[str, float] = field(default_factory=dict)
 
 
 def gps_in_world(m: AerialMap, fix: GpsFix | None) -> np.ndarray | None:
@@ -61,39 +64,75 @@ def _save_volume(loc: Localizer, r: StepResult, out: Path, volumes: int) -> None
         loc.save_volume_picture(out / "volumes" / f"reg_{k:05d}.png", f"t = {r.estimate.stamp:.1f} s: {r.registration_status}")
 
 
+def _lap(seconds: dict[str, float], name: str, since: float) -> float:
+    """Add the time since ``since`` (``time.perf_counter``) to ``seconds[name]``; returns now."""
+    now = time.perf_counter()
+    seconds[name] = seconds.get(name, 0.0) + now - since
+    return now
+
+
 def stream_frames(frames: Any, loc: Localizer, m: AerialMap, writer: TrajectoryWriter, recorder: Any, out: Path,
                   max_frames: int | None = None, volumes: int = 4, progress: bool = True) -> StreamResult:
     """Run ``loc`` over ``frames`` (at most ``max_frames``), writing each estimate with ``writer``
     and each frame to ``recorder``; the writer and the recorder are closed at the end, also on
-    error."""
+    error. The loop's wall time is split into ``StreamResult.stage_seconds``."""
     res = StreamResult()
-    t0 = time.time()
+    sec = res.stage_seconds
+    t0 = t = time.perf_counter()
     bar = progress_bar(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
+    it = iter(frames)
     try:
-        for frame in frames:
-            if max_frames is not None and res.frames >= max_frames:
+        t = _lap(sec, "progress", t)
+        while max_frames is None or res.frames < max_frames:
+            frame = next(it, None)
+            t = _lap(sec, "read", t)
+            if frame is None:
                 break
             res.frames += 1
             r = loc.step(frame)
+            t = _lap(sec, "step", t)
             recorder.frame(frame, r, loc)
-            bar.update(1)
+            t = _lap(sec, "recorder", t)
             xy = gps_in_world(m, frame.gps)
             if xy is not None:
                 res.gps_xy.append(xy)
-            if r.estimate is None:
-                continue
-            e = r.estimate
-            if res.first is None:
-                res.first = (np.array([e.x, e.y, e.yaw]), np.asarray(r.odom, dtype=np.float64))
-            res.odoms.append(r.odom)
-            res.est_rows.append([e.stamp, e.x, e.y, e.yaw])
-            writer.write(e, r.odom, r.registration, r.registration_status)
-            res.accepted += r.registration_status == "ok"
-            _save_volume(loc, r, out, volumes)
-            bar.set_postfix(fps=f"{res.frames / max(1e-9, time.time() - t0):.1f}", reg=res.accepted)
+            if r.estimate is not None:
+                e = r.estimate
+                if res.first is None:
+                    res.first = (np.array([e.x, e.y, e.yaw]), np.asarray(r.odom, dtype=np.float64))
+                res.odoms.append(r.odom)
+                res.est_rows.append([e.stamp, e.x, e.y, e.yaw])
+                writer.write(e, r.odom, r.registration, r.registration_status)
+                res.accepted += r.registration_status == "ok"
+            t = _lap(sec, "outputs", t)
+            if r.estimate is not None:
+                _save_volume(loc, r, out, volumes)
+                t = _lap(sec, "pictures", t)
+            bar.update(1)
+            if r.estimate is not None:
+                bar.set_postfix(fps=f"{res.frames / max(1e-9, time.perf_counter() - t0):.1f}", reg=res.accepted)
+            t = _lap(sec, "progress", t)
     finally:
         bar.close()
+        t = _lap(sec, "progress", t)
         writer.close()
         recorder.close()
-    res.seconds = time.time() - t0
+        _lap(sec, "close", t)
+        res.seconds = time.perf_counter() - t0
     return res
+
+
+def loop_stages_ms(res: StreamResult, loc: Localizer) -> dict[str, float]:
+    """Milliseconds per frame (means) of each part of the loop: ``read`` (bag reading, decoding,
+    synchronisation), the localizer's stages (``Localizer.stage_seconds``), ``recorder``,
+    ``outputs`` (trajectory files, in-memory rows), ``pictures``, ``progress``, ``close`` (the
+    final flush and fsync) and ``other``, the rest of the loop's wall time; they add up to
+    ``1000 * res.seconds / res.frames``."""
+    sec = dict(res.stage_seconds)
+    step = sec.pop("step", 0.0)
+    inner = {k: v for k, v in loc.stage_seconds().items() if k != "step_other"}
+    inner["step_other"] = max(0.0, step - sum(inner.values()))  # step as the loop timed it, less its stages
+    parts = {"read": sec.pop("read", 0.0), **inner, **sec}
+    parts["other"] = max(0.0, res.seconds - sum(parts.values()))
+    n = max(res.frames, 1)
+    return {k: round(1e3 * v / n, 3) for k, v in parts.items()}

@@ -133,11 +133,12 @@ class ClassicalMatcher:
         xy = np.array([prior.x, prior.y])
         if not self.map.contains(xy[None])[0]:
             return Registration.rejected(prior.stamp, xy, prior.yaw, "estimate outside the map")
+        t0 = time.perf_counter()
         colour, weight = window.render()
         radius, yaw_range = self.search_window(prior.covariance[:2, :2], float(prior.covariance[2, 2]))
         t = time.perf_counter()
         reg = self.scan(prior.stamp, colour, weight, xy, prior.yaw, radius, yaw_range)
-        seconds = {"register": time.perf_counter() - t}
+        seconds = {"bev_render": t - t0, "register": time.perf_counter() - t}
         return replace(reg, diagnostics=replace(reg.diagnostics, seconds=seconds))
 
     def search_window(self, position_cov: np.ndarray | None, yaw_var: float | None) -> tuple[float, float]:
