@@ -97,7 +97,7 @@ def test_stage_timings_add_up_to_the_wall_time(world, tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     per_frame = s["stage_ms_per_frame"]
     assert {"read", "odometry", "graph", "colour_bev", "bev_render", "register", "gate", "estimate", "step_other",
-            "recorder", "outputs", "pictures", "progress", "close", "other"} <= set(per_frame)
+            "recorder", "outputs", "pictures", "memory", "progress", "close", "other"} <= set(per_frame)
     assert all(v >= 0.0 for v in per_frame.values())
     assert s["ms_per_frame"] == pytest.approx(1e3 * s["seconds"] / s["frames"], rel=0.01)
     assert sum(per_frame.values()) == pytest.approx(s["ms_per_frame"], rel=0.01)

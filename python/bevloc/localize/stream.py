@@ -5,6 +5,7 @@ the progress bar; what the rest of the run needs is gathered in a ``StreamResult
 
 from __future__ import annotations
 
+import ctypes
 import sys
 import time
 from dataclasses import dataclass, field
@@ -20,10 +21,33 @@ from ..maps import AerialMap
 from .localizer import Localizer, StepResult
 from .outputs import TrajectoryWriter
 
-__all__ = ["StreamResult", "gps_in_world", "stream_frames", "loop_stages_ms", "VOLUME_EVERY"]
+__all__ = ["StreamResult", "gps_in_world", "stream_frames", "loop_stages_ms", "release_free_heap", "VOLUME_EVERY", "RELEASE_EVERY"]
 
 #: a volume picture is drawn for registration k when ``k % VOLUME_EVERY == 1`` (up to ``volumes``)
 VOLUME_EVERY = 25
+#: frames between two ``release_free_heap`` calls
+RELEASE_EVERY = 10
+
+
+def _malloc_trim():
+    """glibc's ``malloc_trim``, or None off glibc."""
+    try:
+        return ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return None
+
+
+_TRIM = _malloc_trim()
+
+
+def release_free_heap() -> bool:
+    """Hand the heap memory that is free but still mapped back to the OS (glibc ``malloc_trim``;
+    False elsewhere). The learned mode's inference frees and reallocates large buffers in several
+    threads, and glibc keeps the freed pages: measured with ``tools/memory_profile.py`` (learned
+    mode, torch backend, first 100 frames of a synthetic drive) the resident heap grew from 377 to
+    1027 MB without it, and was 446 MB right after one call at frame 100. It frees nothing in
+    use, so no result changes; the loop calls it every ``RELEASE_EVERY`` frames ("memory")."""
+    return bool(_TRIM is not None and _TRIM(0) >= 0)
 
 
 @dataclass
@@ -39,7 +63,7 @@ class StreamResult:
     first: tuple[np.ndarray, np.ndarray] | None = None
     accepted: int = 0  #: registrations that became factors when tried (the progress bar's count)
     #: wall seconds of the loop's parts: "read", "step", "recorder", "outputs", "pictures",
-    #: "progress", "close" (``loop_stages_ms`` splits "step" further)
+    #: "memory", "progress", "close" (``loop_stages_ms`` splits "step" further)
     stage_seconds: dict[str, float] = field(default_factory=dict)
 
 
@@ -78,6 +102,7 @@ def stream_frames(frames: Any, loc: Localizer, m: AerialMap, writer: TrajectoryW
     error. The loop's wall time is split into ``StreamResult.stage_seconds``."""
     res = StreamResult()
     sec = res.stage_seconds
+    sec.update(dict.fromkeys(("read", "step", "recorder", "outputs", "pictures", "memory", "progress", "close"), 0.0))
     t0 = t = time.perf_counter()
     bar = progress_bar(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
     it = iter(frames)
@@ -108,6 +133,9 @@ def stream_frames(frames: Any, loc: Localizer, m: AerialMap, writer: TrajectoryW
             if r.estimate is not None:
                 _save_volume(loc, r, out, volumes)
                 t = _lap(sec, "pictures", t)
+            if res.frames % RELEASE_EVERY == 0:
+                release_free_heap()
+                t = _lap(sec, "memory", t)
             bar.update(1)
             if r.estimate is not None:
                 bar.set_postfix(fps=f"{res.frames / max(1e-9, time.perf_counter() - t0):.1f}", reg=res.accepted)
@@ -125,7 +153,8 @@ def stream_frames(frames: Any, loc: Localizer, m: AerialMap, writer: TrajectoryW
 def loop_stages_ms(res: StreamResult, loc: Localizer) -> dict[str, float]:
     """Milliseconds per frame (means) of each part of the loop: ``read`` (bag reading, decoding,
     synchronisation), the localizer's stages (``Localizer.stage_seconds``), ``recorder``,
-    ``outputs`` (trajectory files, in-memory rows), ``pictures``, ``progress``, ``close`` (the
+    ``outputs`` (trajectory files, in-memory rows), ``pictures``, ``memory`` (``release_free_heap``
+    every ``RELEASE_EVERY`` frames), ``progress``, ``close`` (the
     final flush and fsync) and ``other``, the rest of the loop's wall time; they add up to
     ``1000 * res.seconds / res.frames``."""
     sec = dict(res.stage_seconds)
