@@ -1,6 +1,8 @@
 """The frame loop of ``localize_bag``: each frame of the bag through the ``Localizer``, its outputs
 written as it goes (``outputs.TrajectoryWriter``, the rerun recorder, a few volume pictures), and
-the progress bar; what the rest of the run needs is gathered in a ``StreamResult``.
+the progress bar; what the rest of the run needs is gathered in a ``StreamResult``, with the
+loop's wall time split by part (``loop_stages_ms``). Every ``RELEASE_EVERY`` frames the heap that
+is free but still mapped goes back to the OS (``release_free_heap``).
 """
 
 from __future__ import annotations
