@@ -35,7 +35,7 @@ def _malloc_trim():
     """glibc's ``malloc_trim``, or None off glibc."""
     try:
         return ctypes.CDLL(None).malloc_trim
-    except (OSError, AttributeError):
+    except (OSError, AttributeError, TypeError):  # not glibc (macOS has no malloc_trim; Windows no CDLL(None))
         return None
 
 
