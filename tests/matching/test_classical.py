@@ -121,7 +121,7 @@ def test_register_scans_the_prior_search_window_and_reports_the_scan():
     scan = reg.diagnostics.scan
     assert scan.frame == "map" and scan.bev[0] is colour and scan.volume.shape[0] == len(scan.yaws)
     np.testing.assert_array_equal(scan.volume, ref.diagnostics.scan.volume)
-    assert set(reg.diagnostics.seconds) == {"register"} and reg.diagnostics.seconds["register"] >= 0
+    assert set(reg.diagnostics.seconds) == {"bev_render", "register"} and min(reg.diagnostics.seconds.values()) >= 0
     off = Estimate(2.0, m.bounds[0] - 50.0, truth[1], 0.0, cov)
     out = matcher.register(_Rendered(colour, weight), off)
     assert not out.accepted and out.reason == "estimate outside the map" and out.diagnostics.scan is None
