@@ -120,8 +120,6 @@ class Localizer:
         self.last_scan: ScanVolume | None = None
         self._checked_start = False
         self._times: dict[str, array] = {}  # stage -> seconds of each call (8 bytes a call)
-        self._totals: dict[str, float] = {}  # stage -> seconds summed over the calls
-        self._totals_step = 0.0  # seconds spent in step()
 
     @property
     def mode(self) -> str:
@@ -138,15 +136,12 @@ class Localizer:
         return {k: round(float(np.median(v)) * 1e3, 3) for k, v in self._times.items() if v}
 
     def stage_seconds(self) -> dict[str, float]:
-        """Wall seconds spent in each stage so far, summed over its calls; with ``"step_other"``,
-        the part of ``step`` outside the named stages, they add up to the time spent in ``step``."""
-        out = dict(self._totals)
-        out["step_other"] = max(0.0, self._totals_step - sum(self._totals.values()))
-        return out
+        """Wall seconds spent in each stage so far, summed over its calls (the caller that times
+        ``step`` has the rest of it, ``loop_stages_ms``'s "step_other")."""
+        return {k: sum(v) for k, v in self._times.items()}
 
     def _add_time(self, name: str, seconds: float) -> None:
         self._times.setdefault(name, array("d")).append(seconds)
-        self._totals[name] = self._totals.get(name, 0.0) + seconds
 
     def _to_world(self, lat: float, lon: float) -> np.ndarray:
         return self.map.latlon_to_world(lat, lon).reshape(-1)[:2]
@@ -188,13 +183,6 @@ class Localizer:
 
     def step(self, frame: Frame) -> StepResult:
         """Process one frame: odometry, the graph, the window and, when due, a registration."""
-        t = time.perf_counter()
-        try:
-            return self._step(frame)
-        finally:
-            self._totals_step += time.perf_counter() - t
-
-    def _step(self, frame: Frame) -> StepResult:
         odom, odom_cov, inc_cov, fallback = self._timed("odometry", self._odometry, frame)
         key = self._timed("graph", self.graph.add_frame, frame.stamp, odom, odom_covariance=odom_cov, gps=frame.gps,
                           increment_covariance=inc_cov)

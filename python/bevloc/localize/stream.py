@@ -161,7 +161,7 @@ def loop_stages_ms(res: StreamResult, loc: Localizer) -> dict[str, float]:
     ``1000 * res.seconds / res.frames``."""
     sec = dict(res.stage_seconds)
     step = sec.pop("step", 0.0)
-    inner = {k: v for k, v in loc.stage_seconds().items() if k != "step_other"}
+    inner = loc.stage_seconds()
     inner["step_other"] = max(0.0, step - sum(inner.values()))  # step as the loop timed it, less its stages
     parts = {"read": sec.pop("read", 0.0), **inner, **sec}
     parts["other"] = max(0.0, res.seconds - sum(parts.values()))
