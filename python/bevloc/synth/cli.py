@@ -30,7 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="number of TRAINING trajectories (val/test keep the preset's counts)")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="images per train/val trajectory")
     p.add_argument("--test-frames", type=int, default=None, metavar="N",
-                   help="images per test trajectory (0 = as --frames; standard preset: 600)")
+                   help="images per test trajectory (0 = as --frames; standard preset: 600); "
+                        "real-orthophoto worlds: per development trajectory (default 150)")
     p.add_argument("--landcover", metavar="DIR", default=None,
                    help="real land cover for the ground and map albedo: a folder of NAIP GeoTIFF tiles "
                         "(m_<quad>_<YYYYMMDD>.tif, R G B NIR; crown statistics from ../elevation/hag.tif when "
@@ -43,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _run_real(args: argparse.Namespace) -> int:
     from .realpipeline import aerial_sources, generate_real  # see run
 
-    for flag in ("world_size", "trajectories", "test_frames"):
+    for flag in ("world_size", "trajectories"):
         if getattr(args, flag) is not None:
             raise ConfigError(f"--{flag.replace('_', '-')}: not used by real-orthophoto worlds (one world per place)")
     cfg = preset("standard", seed=args.seed, ros2=args.ros2)
@@ -52,6 +53,10 @@ def _run_real(args: argparse.Namespace) -> int:
         if args.frames < 2:
             raise ConfigError(f"--frames: expected >= 2, got {args.frames}")
         real = RealConfig(frames_train=args.frames, frames_dev=max(args.frames, real.frames_dev))
+    if args.test_frames is not None:
+        if args.test_frames < 2:
+            raise ConfigError(f"--test-frames: expected >= 2 development frames, got {args.test_frames}")
+        real = replace(real, frames_dev=args.test_frames)
     sources = args.orthophotos or aerial_sources(Path(shared_data_dir()) / "aerial")
     path = generate_real(cfg, real, sources, args.out_dir, progress=not args.no_progress)
     doc = json.loads(path.read_text())
