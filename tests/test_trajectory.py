@@ -8,7 +8,7 @@ import pytest
 from bevloc.errors import ConfigError, InvalidValueError, ShapeError
 from bevloc.io.frame import GpsFix
 from bevloc.localize.stream import gps_in_world
-from bevloc.trajectory import odom_in_world, read_tum, tum_line, write_tum
+from bevloc.trajectory import odom_in_world, read_tum, registration_integrity, tum_line, write_tum
 
 
 def test_planar_and_full_lines_keep_their_formats():
@@ -63,3 +63,24 @@ def test_gps_projection_skips_only_what_is_expected():
     assert gps_in_world(_Map(None), _fix(3.0)) is None  # a local map frame has no lat/lon
     with pytest.raises(RuntimeError):  # anything else is reported, not swallowed
         gps_in_world(m, _fix(1.0))
+
+
+def test_registration_integrity_counts_errors_beyond_three_sigma():
+    gt_t = np.array([0.0, 10.0])
+    gt_xy = np.array([[0.0, 0.0], [10.0, 0.0]])  # 1 m/s east
+    t = np.array([1.0, 2.0, 5.0, 9.0, 20.0])
+    xy = np.array([[1.0, 0.5], [2.0, 0.0], [5.0, 4.0], [9.0, -2.9], [0.0, 0.0]])
+    cov = np.array([np.eye(2)] * 4 + [np.eye(2)])
+    r = registration_integrity(t, xy, cov, gt_t, gt_xy)
+    # errors 0.5, 0, 4 (beyond 3 sigma), 2.9 (inside); the last one lies outside the truth's span
+    assert r["registrations"] == 4 and r["beyond"] == 1 and r["beyond_share"] == pytest.approx(0.25)
+    assert r["median_error_m"] == pytest.approx((0.5 + 2.9) / 2)
+    assert r["mean_mahalanobis2"] == pytest.approx((0.25 + 0 + 16 + 2.9**2) / 4)
+    # a wider covariance along y takes the 4 m error inside 3 sigma
+    wide = cov.copy()
+    wide[2] = np.diag([1.0, 4.0])
+    assert registration_integrity(t, xy, wide, gt_t, gt_xy)["beyond"] == 0
+    empty = registration_integrity(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2, 2)), gt_t, gt_xy)
+    assert empty["registrations"] == 0 and math.isnan(empty["beyond_share"])
+    with pytest.raises(ShapeError):
+        registration_integrity(t, xy[:2], cov, gt_t, gt_xy)

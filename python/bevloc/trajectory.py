@@ -12,7 +12,8 @@ literal ``0.0 0.0 0.0`` for z, qx, qy) or full rows ``[stamp, x, y, z, qx, qy, q
 ``odom_in_world`` re-anchors an odometry track at the first estimate (to draw or score it).
 
 Metrics: ``trajectory_errors`` (APE RMSE and RPE over travelled distances, with the ``evo``
-library) and ``fine_rmse`` (the root-mean-square 2-D position error).
+library), ``fine_rmse`` (the root-mean-square 2-D position error) and ``registration_integrity``
+(how many registrations lie further from the truth than their own covariance allows).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from ._atomic import write_bytes_atomic
 from .errors import ConfigError, ShapeError
 from .types import wrap_angle
 
-__all__ = ["read_tum", "tum_line", "write_tum", "odom_in_world", "trajectory_errors", "fine_rmse"]
+__all__ = ["read_tum", "tum_line", "write_tum", "odom_in_world", "trajectory_errors", "fine_rmse", "registration_integrity"]
 
 
 def read_tum(path: str | Path) -> np.ndarray:
@@ -82,6 +83,34 @@ def fine_rmse(est_xy: np.ndarray, gt_xy: np.ndarray) -> float:
     if e.ndim != 2 or e.shape[1] != 2:
         raise ShapeError(f"est_xy: expected shape (N, 2), got {e.shape}")
     return float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) if len(e) else float("nan")
+
+
+def registration_integrity(stamps: np.ndarray, xy: np.ndarray, cov: np.ndarray, gt_stamps: np.ndarray, gt_xy: np.ndarray,
+                           sigmas: float = 3.0, max_dt: float = 0.05) -> dict[str, float]:
+    """The integrity of registrations against ground truth: ``beyond_share`` is the share of them
+    whose error ``e`` (registration minus the ground truth at its stamp, linearly interpolated)
+    exceeds ``sigmas`` standard deviations of their own covariance, i.e. ``e^T C^-1 e > sigmas^2``;
+    also their count, the median and 95th-percentile error (m) and the mean squared Mahalanobis
+    error (2 when the covariances are calibrated). ``xy`` (N, 2) and ``cov`` (N, 2, 2) in the
+    ground truth's metric frame; a registration more than ``max_dt`` s outside the ground truth's
+    time span is left out."""
+    t = np.asarray(stamps, dtype=np.float64).reshape(-1)
+    p, c = np.asarray(xy, dtype=np.float64).reshape(-1, 2), np.asarray(cov, dtype=np.float64).reshape(-1, 2, 2)
+    gs, g = np.asarray(gt_stamps, dtype=np.float64), np.asarray(gt_xy, dtype=np.float64)
+    if not (len(t) == len(p) == len(c)) or g.shape != (len(gs), 2):
+        raise ShapeError(f"registration_integrity: {len(t)} stamps, {len(p)} positions, {len(c)} covariances; ground truth {g.shape}")
+    keep = (t >= gs[0] - max_dt) & (t <= gs[-1] + max_dt) if len(gs) else np.zeros(len(t), bool)
+    t, p, c = t[keep], p[keep], c[keep]
+    if not len(t):
+        return {"registrations": 0, "beyond_share": float("nan"), "beyond": 0, "median_error_m": float("nan"),
+                "p95_error_m": float("nan"), "mean_mahalanobis2": float("nan")}
+    e = p - np.column_stack([np.interp(t, gs, g[:, 0]), np.interp(t, gs, g[:, 1])])
+    d2 = np.einsum("ni,nij,nj->n", e, np.linalg.inv(c), e)
+    norm = np.linalg.norm(e, axis=1)
+    beyond = int(np.sum(d2 > sigmas**2))
+    return {"registrations": int(len(t)), "beyond_share": beyond / len(t), "beyond": beyond,
+            "median_error_m": float(np.median(norm)), "p95_error_m": float(np.percentile(norm, 95)),
+            "mean_mahalanobis2": float(np.mean(d2))}
 
 
 def _to_evo(stamps: np.ndarray, xyyaw: np.ndarray):

@@ -636,3 +636,43 @@ def test_finalize_registrations_rewrites_held_rows(tmp_path):
     stuck = [r for r in tried if abs(float(r["reg_x"]) - (E0 + 2.0)) < 1e-3 and float(r["stamp"]) > 7.9]
     assert stuck and all(r["reg_accepted"] == "0" and (r["reg_status"] == UNCONFIRMED or r["reg_status"].startswith("gate")) for r in stuck)
     assert sum(r["reg_accepted"] == "1" for r in tried) == sum(r.accepted for r in graph.registrations)
+
+
+def test_sources_have_their_own_motion_confirmation_and_a_shared_record(tmp_path):
+    import csv
+
+    from bevloc.localize.outputs import TrajectoryWriter, finalize_registrations, write_registrations
+
+    graph = FusionGraph(FusionConfig(gps_mode="first", confirm_travel_m=None))
+    writer = TrajectoryWriter(tmp_path)
+    for k in range(100):
+        t = 0.1 * k
+        fix = WorldFix(0.0, np.array([E0, N0]), np.eye(2) * 0.25) if k == 0 else None
+        graph.add_frame(t, np.array([t, 0.0, 0.0]), gps=fix)
+        shown = (None, None, None)
+        if k % 2:
+            tried = []
+            for source, travel in (("classical", 0.0), ("learned", 5.0)):
+                reg = Registration(t, E0 + t, N0, 0.0, np.eye(2) * 0.5, None, 1.0, True)
+                tried.append((source, reg, graph.add_registration(reg, source, travel).reason))
+            shown = next((x for x in tried if x[2] == "ok"), tried[-1])
+        writer.write(graph.estimate(), np.array([t, 0.0, 0.0]), shown[1], shown[2], shown[0])
+    writer.close()
+    cl = [r for r in graph.registrations if r.source == "classical"]
+    le = [r for r in graph.registrations if r.source == "learned"]
+    assert len(cl) == len(le) == 50 and all(r.accepted and r.reason == "ok" for r in cl)  # used at once
+    assert le[0].reason.startswith("held") or le[0].reason == "ok: confirmed later"  # held until 5 m later
+    assert any(r.reason == "ok: confirmed later" for r in le)
+    floor = FusionConfig().registration_sigma_floor_m ** 2
+    assert cl[0].covariance == pytest.approx((0.5 + floor, 0.0, 0.5 + floor))
+    # trajectory.csv shows one registration per row (the accepted classical one); finalize matches
+    # each row with its source's record
+    finalize_registrations(tmp_path / "trajectory.csv", graph.registrations)
+    rows = [r for r in csv.DictReader((tmp_path / "trajectory.csv").open(newline="")) if r["reg_tried"] == "1"]
+    assert len(rows) == 50 and all(r["reg_source"] == "classical" and r["reg_status"] == "ok" for r in rows)
+    write_registrations(tmp_path / "registrations.csv", graph.registrations)
+    out = list(csv.DictReader((tmp_path / "registrations.csv").open(newline="")))
+    assert [r["source"] for r in out] == [r.source for r in graph.registrations]
+    assert [r["accepted"] for r in out] == [str(int(r.accepted)) for r in graph.registrations]
+    assert float(out[0]["x"]) == pytest.approx(graph.registrations[0].x) and float(out[0]["cov_xx"]) == pytest.approx(0.5 + floor)
+    assert graph.stats()["unconfirmed_registrations"] == sum(r.reason.startswith("held") for r in le)  # the last few, never confirmed

@@ -8,7 +8,8 @@ import pytest
 
 from bevloc.fusion import FusionConfig
 from bevloc.io.frame import Frame
-from bevloc.localize.localizer import LEARNED_CONFIRM_TRAVEL_M, Localizer, LocalizerConfig, resolve_config
+from bevloc.errors import ConfigError
+from bevloc.localize.localizer import LEARNED_CONFIRM_TRAVEL_M, Localizer, LocalizerConfig, confirm_travel_for, resolve_config
 from bevloc.maps import AerialMap
 from bevloc.matching.base import GroundWindow, Matcher
 from bevloc.matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
@@ -78,7 +79,8 @@ def test_a_fake_matcher_drives_the_localizer():
     start = (60.0, 60.0)
     cfg = LocalizerConfig(fusion=FusionConfig(gps_mode="none", initial_position=start, initial_yaw=0.0, registration_rate_hz=5.0))
     loc = Localizer(cfg, m)
-    loc.window, loc.matcher = FakeWindow(), FakeMatcher()
+    loc.window = loc.sources[0].window = FakeWindow()
+    loc.matcher = loc.sources[0].matcher = FakeMatcher()
     results = [loc.step(_frame(k, [0.1 * k, 0.0, 0.0])) for k in range(10)]
     assert len(loc.window) == 10  # every frame reaches the window
     regs = [r for r in results if r.registration is not None]
@@ -92,6 +94,66 @@ def test_a_fake_matcher_drives_the_localizer():
     assert loc.last_volume.shape == (1, 3, 3)
     e = results[-1].estimate
     assert e.x > start[0] + 0.9  # odometry plus the pull of the registrations east
+
+
+class StuckMatcher(FakeMatcher):
+    """Registers confidently at one fixed place, wherever the robot is."""
+
+    def register(self, window, prior) -> Registration:
+        self.calls.append((window, prior))
+        return Registration(prior.stamp, 40.0, 80.0, 0.0, np.eye(2) * 0.04, None, 1.0, True, "ok",
+                            diagnostics=RegistrationDiagnostics(seconds={"register": 0.001}))
+
+
+def test_the_combined_mode_gates_each_source_on_its_own():
+    from bevloc.localize.localizer import _Source
+
+    m = _map()
+    start = (60.0, 60.0)
+    cfg = LocalizerConfig(fusion=FusionConfig(gps_mode="none", initial_position=start, initial_yaw=0.0, registration_rate_hz=5.0))
+    loc = Localizer(cfg, m)
+    good, stuck = FakeMatcher(), StuckMatcher()
+    loc.sources = [_Source("classical", FakeWindow(), good, "colour_bev", 0.0), _Source("learned", FakeWindow(), stuck, "ground_frame", 5.0)]
+    results = [loc.step(_frame(k, [0.1 * k, 0.0, 0.0])) for k in range(40)]
+    tried = [r for r in results if r.registrations]
+    assert tried and all([s for s, _, _ in r.registrations] == ["classical", "learned"] for r in tried)
+    for r in tried:  # both registered against the same prior, and the accepted one is shown
+        (_, prior_a), (_, prior_b) = good.calls[tried.index(r)], stuck.calls[tried.index(r)]
+        assert prior_a is prior_b
+        assert r.registration_source == "classical" and r.registration_status == "ok"
+    by_source = {s: [x for x in loc.graph.registrations if x.source == s] for s in ("classical", "learned")}
+    assert all(x.accepted and x.covariance is not None for x in by_source["classical"])
+    assert not any(x.accepted for x in by_source["learned"])  # 20+ m off: gated, or held and never confirmed
+    e = results[-1].estimate
+    assert abs(e.y - start[1]) < 0.5 and e.x > start[0] + 3.0  # the stuck registrations did not pull it
+
+
+def test_modes_and_their_models():
+    m = _map()
+    with pytest.raises(ConfigError, match="needs a model"):
+        Localizer(LocalizerConfig(), m, None, mode="combined")
+    with pytest.raises(ConfigError, match="mode"):
+        Localizer(LocalizerConfig(), m, None, mode="both")
+    assert Localizer(LocalizerConfig(), m).mode == "classical"
+    assert resolve_config(LocalizerConfig(), "combined").fusion.confirm_travel_m is None  # per source
+    assert confirm_travel_for(LocalizerConfig(), "learned") == LEARNED_CONFIRM_TRAVEL_M
+    assert confirm_travel_for(LocalizerConfig(), "classical") == 0.0
+    assert confirm_travel_for(LocalizerConfig(fusion=FusionConfig(confirm_travel_m=3.0)), "classical") == 3.0
+
+
+def test_mode_from_the_command_line():
+    import argparse
+
+    from bevloc.localize.run import DEFAULT_MODE, mode_from_args
+
+    ns = argparse.Namespace
+    assert mode_from_args(ns(mode=None, classical=False, checkpoint=None)) == DEFAULT_MODE
+    assert mode_from_args(ns(mode=None, classical=True, checkpoint=None)) == "classical"
+    assert mode_from_args(ns(mode="combined", classical=False, checkpoint="m.safetensors")) == "combined"
+    with pytest.raises(ConfigError, match="contradicts"):
+        mode_from_args(ns(mode="learned", classical=True, checkpoint=None))
+    with pytest.raises(ConfigError, match="no model"):
+        mode_from_args(ns(mode="classical", classical=False, checkpoint="m.safetensors"))
 
 
 def test_resolve_config_fills_the_mode_defaults():

@@ -21,7 +21,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["HeldRegistration", "MahalanobisGate", "MotionConfirmation"]
+__all__ = ["HeldRegistration", "MahalanobisGate", "MotionConfirmation", "RegistrationRecord"]
+
+
+@dataclass(frozen=True)
+class RegistrationRecord:
+    """What the graph did with one registration."""
+
+    stamp: float  #: s
+    key: int | None  #: the keyframe it was attached to (None when it found none)
+    x: float  #: world m
+    y: float  #: world m
+    accepted: bool  #: True when it became a factor
+    reason: str  #: "ok", or why it was refused ("matcher: ...", "gate: ...", ...)
+    mahalanobis2: float | None  #: squared Mahalanobis distance to the prediction (None if not computed)
+    source: str = ""  #: the matcher that made it ("classical", "learned"; "" when the caller named none)
+    #: (xx, xy, yy) m^2: the position covariance its factor has (the matcher's plus the floor), or
+    #: None when it was refused before the gate
+    covariance: tuple[float, float, float] | None = None
 
 
 class MahalanobisGate:

@@ -34,24 +34,11 @@ from .factors import (
     position_factor,
     yaw_factor,
 )
-from .gate import HeldRegistration, MahalanobisGate, MotionConfirmation
+from .gate import HeldRegistration, MahalanobisGate, MotionConfirmation, RegistrationRecord
 from .initial import GpsLike, InitialPose, InitialPoseFinder, ToWorld, WorldFix, gps_to_world
 from .schedule import GpsSchedule, RateLimiter
 
 __all__ = ["FusionGraph", "RegistrationRecord"]
-
-
-@dataclass(frozen=True)
-class RegistrationRecord:
-    """What the graph did with one registration."""
-
-    stamp: float  #: s
-    key: int | None  #: the keyframe it was attached to (None when it found none)
-    x: float  #: world m
-    y: float  #: world m
-    accepted: bool  #: True when it became a factor
-    reason: str  #: "ok", or why it was refused ("matcher: ...", "gate: ...", ...)
-    mahalanobis2: float | None  #: squared Mahalanobis distance to the prediction (None if not computed)
 
 
 @dataclass
@@ -97,8 +84,7 @@ class FusionGraph:
         self._gate = MahalanobisGate(self.config.gate_threshold, self.config.gate_reset_after)
         self._odom: list[np.ndarray] = []  # odometry pose [x, y, yaw] of keyframe k
         self._travel: list[float] = []  # odometry path length from keyframe 0 to k (m)
-        c = self.config
-        self._confirm = MotionConfirmation(c.confirm_travel_m, c.confirm_max_travel_m, c.confirm_threshold, c.confirm_odom_drift)
+        self._confirms: dict[str, MotionConfirmation] = {}  # per registration source
         self._pending_odometry: tuple[gtsam.Pose2, np.ndarray] | None = None  # newest increment, its covariance
         self._prev_stamp: float | None = None
         self.initial_pose: InitialPose | None = None  #: P0 once known
@@ -167,13 +153,21 @@ class FusionGraph:
         """Whether the matcher should run for the frame at ``stamp`` (configured rate, after P0)."""
         return self.initialized and self._rate.due(float(stamp))
 
-    def add_registration(self, reg: Registration) -> RegistrationRecord:
-        """Gate a registration and, if it passes, add it as a world-frame position factor."""
+    def add_registration(self, reg: Registration, source: str = "", confirm_travel_m: float | None = None) -> RegistrationRecord:
+        """Gate a registration and, if it passes, add it as a world-frame position factor.
+
+        ``source`` names the matcher that made it: each source has its own motion confirmation,
+        over ``confirm_travel_m`` (None: ``FusionConfig.confirm_travel_m``); the gate is shared, so
+        its reset counts refusals since a registration of any source was admitted."""
         cfg = self.config
         self._rate.mark(float(reg.stamp))
         key = self._key_at(float(reg.stamp))
+
+        def rec(key, ok, why, d2, cov=None):
+            return self._record(reg, key, ok, why, d2, source, cov)
+
         if not reg.accepted:
-            return self._record(reg, key, False, f"matcher: {reg.reason or 'rejected'}", None)
+            return rec(key, False, f"matcher: {reg.reason or 'rejected'}", None)
         if not (math.isfinite(reg.x) and math.isfinite(reg.y)):
             raise InvalidValueError(f"registration: position must be finite, got ({reg.x}, {reg.y})")
         cov = as_covariance(reg.covariance, "registration.covariance", 2) + np.eye(2) * cfg.registration_sigma_floor_m**2
@@ -183,30 +177,34 @@ class FusionGraph:
                 raise InvalidValueError(f"registration.yaw_variance: expected a finite value >= 0, got {reg.yaw_variance!r}")
             yaw_sigma = math.sqrt(reg.yaw_variance + cfg.registration_yaw_sigma_floor_rad**2)
         if key is None:
-            return self._record(reg, None, False, f"no keyframe within {cfg.stamp_tolerance_s} s of stamp {reg.stamp}", None)
+            return rec(None, False, f"no keyframe within {cfg.stamp_tolerance_s} s of stamp {reg.stamp}", None, cov)
         z = np.array([reg.x, reg.y])
         pose, marginal_body = self._predict(key)
         marginal = body_to_world_covariance(marginal_body, pose.theta())
         d2 = MahalanobisGate.distance2(z - np.array([pose.x(), pose.y()]), marginal[:2, :2] + cov)
         if not self._gate.admit(d2):
-            return self._record(reg, key, False, f"gate: mahalanobis^2 {d2:.2f} > {self._gate.threshold:.2f}", d2)
+            return rec(key, False, f"gate: mahalanobis^2 {d2:.2f} > {self._gate.threshold:.2f}", d2, cov)
         held = HeldRegistration(key, z, cov, float(reg.yaw), yaw_sigma, len(self.registrations))
-        if not cfg.confirm_travel_m:
+        if source not in self._confirms:
+            travel = cfg.confirm_travel_m if confirm_travel_m is None else confirm_travel_m
+            self._confirms[source] = MotionConfirmation(travel, cfg.confirm_max_travel_m, cfg.confirm_threshold, cfg.confirm_odom_drift)
+        confirm = self._confirms[source]
+        if not confirm.travel_m:
             self._commit(held)
-            return self._record(reg, key, True, "ok", d2)
-        agree = self._confirm.agreeing(held, self._travel, self._odom, self._odom_to_world())
+            return rec(key, True, "ok", d2, cov)
+        agree = confirm.agreeing(held, self._travel, self._odom, self._odom_to_world())
         if not agree:
-            self._confirm.hold(held)
-            return self._record(reg, key, False, "held: no later registration has confirmed it yet", d2)
-        rec = self._record(reg, key, True, "ok", d2)
+            confirm.hold(held)
+            return rec(key, False, "held: no later registration has confirmed it yet", d2, cov)
+        out = rec(key, True, "ok", d2, cov)
         self._commit(held)
-        self._confirm.hold(held)
+        confirm.hold(held)
         for h in agree:
             if not h.confirmed:
                 self._commit(h)
                 r = self.registrations[h.record]
                 self.registrations[h.record] = replace(r, accepted=True, reason="ok: confirmed later")
-        return rec
+        return out
 
     def _commit(self, h: HeldRegistration) -> None:
         cfg = self.config
@@ -255,7 +253,7 @@ class FusionGraph:
             "registrations": len(self.registrations),
             "registration_outcomes": outcomes,
             "gps_factors": self.n_gps_factors,
-            "unconfirmed_registrations": self._confirm.n_unconfirmed + self._confirm.pending(),
+            "unconfirmed_registrations": sum(c.n_unconfirmed + c.pending() for c in self._confirms.values()),
             "gps_invalid": self.n_gps_invalid,
             "heading_source": None if self.initial_pose is None else self.initial_pose.heading_source,
         }
@@ -385,8 +383,9 @@ class FusionGraph:
         best = min((j for j in (i - 1, i) if 0 <= j < len(self._stamps)), key=lambda j: abs(self._stamps[j] - stamp))
         return best if abs(self._stamps[best] - stamp) <= self.config.stamp_tolerance_s else None
 
-    def _record(self, reg: Registration, key, accepted: bool, reason: str, d2) -> RegistrationRecord:
-        rec = RegistrationRecord(float(reg.stamp), key, float(reg.x), float(reg.y), accepted, reason, d2)
+    def _record(self, reg: Registration, key, accepted: bool, reason: str, d2, source: str = "", cov=None) -> RegistrationRecord:
+        c = None if cov is None else (float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1]))
+        rec = RegistrationRecord(float(reg.stamp), key, float(reg.x), float(reg.y), accepted, reason, d2, source, c)
         self.registrations.append(rec)
         return rec
 

@@ -1,4 +1,4 @@
-"""``bevloc localize BAG --map MAP --out DIR [--checkpoint CKPT | --classical] [--preset NAME] [--config FILE]``:
+"""``bevloc localize BAG --map MAP --out DIR [--mode classical|learned|combined] [--checkpoint CKPT | --classical] [--preset NAME] [--config FILE]``:
 localize a bag in an aerial map."""
 
 from __future__ import annotations
@@ -18,7 +18,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                       help="learned mode: a safetensors checkpoint (`bevloc export` output; torch backend) or an ONNX export folder "
                            "(`bevloc export --onnx`; onnx backend); default: the shipped model")
     mode.add_argument("--classical", action="store_true",
-                      help="RGB local-map registration instead of the learned model (no model needed)")
+                      help="RGB local-map registration instead of the learned model (no model needed); = --mode classical")
+    p.add_argument("--mode", choices=("classical", "learned", "combined"), default=None,
+                   help="classical: RGB local-map registration (no model); learned: the model's coarse-to-fine matching; "
+                        "combined: both, each registration gated on its own (default: learned)")
     p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
                    help="learned mode: run the networks with torch or ONNX Runtime (CPU); auto = torch when it is installed, "
                         "else onnx (an ONNX export given as --checkpoint always runs on onnx)")
@@ -55,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from ..fusion.args import config_from_args
     from ..io import TopicConfig
     from .localizer import LocalizerConfig, load_localizer_config
-    from .run import localize_bag, load_model_for
+    from .run import load_model_for, localize_bag, mode_from_args
 
     output_dir(args.out)  # before the model loads: a bad --out is a one-line error
     topics = TopicConfig().with_overrides(image=args.rgb_topic, depth=args.depth_topic, camera_info=args.camera_info_topic,
@@ -64,14 +67,15 @@ def run(args: argparse.Namespace) -> int:
         topics = dataclasses.replace(topics, odometry=None)
     base = load_localizer_config(args.config, preset=args.preset) if args.config or args.preset else LocalizerConfig()
     cfg = dataclasses.replace(base, fusion=config_from_args(args, base.fusion))
+    mode = mode_from_args(args)
     model = load_model_for(args)
     explicit = {"image": args.rgb_topic, "depth": args.depth_topic, "camera_info": args.camera_info_topic,
                 "odometry": None if args.odom_topic == "none" else args.odom_topic, "gps": args.gps_topic}
     summary = localize_bag(args.bag, args.map, args.out, cfg, model=model, topics=topics, gt=args.gt,
                            max_frames=args.max_frames, volumes=args.volumes, explicit_topics=explicit,
-                           output_crs=args.output_crs, gt_crs=args.gt_crs, rerun=args.rerun)
+                           output_crs=args.output_crs, gt_crs=args.gt_crs, rerun=args.rerun, mode=mode)
     print(f"localized {summary['frames']} frames in {summary['seconds']:.1f} s ({summary['frames_per_second']} frames/s, "
-          f"{summary['mode']} mode{'' if model is None else ', ' + model.name + ' backend'}); wrote {args.out}/trajectory.tum, trajectory.csv, trajectory.png, summary.json"
+          f"{summary['mode']} mode{'' if model is None else ', ' + model.name + ' backend'}); wrote {args.out}/trajectory.tum, trajectory.csv, registrations.csv, trajectory.png, summary.json"
           + (f"; recording {args.rerun}" if args.rerun else ""))
     dup = summary.get("reader", {}).get("duplicates_dropped", 0)
     if dup:
@@ -80,4 +84,8 @@ def run(args: argparse.Namespace) -> int:
     if "metrics_vs_ground_truth" in summary:
         mt = summary["metrics_vs_ground_truth"]
         print(f"APE RMSE: BEVLoc {mt['bevloc']['ape_rmse']:.2f} m, odometry only {mt['odometry']['ape_rmse']:.2f} m")
+        ri = summary["registration_integrity"]["all"]
+        if ri["registrations"]:
+            print(f"accepted registrations beyond 3 sigma of their covariance: {100 * ri['beyond_share']:.1f} % "
+                  f"({ri['beyond']} of {ri['registrations']}; median error {ri['median_error_m']:.2f} m)")
     return 0

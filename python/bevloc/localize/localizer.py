@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import OutOfBoundsError
+from ..errors import ConfigError, OutOfBoundsError
 from ..fusion import FusionConfig
 from ..fusion.graph import FusionGraph
 from ..io.frame import Frame
@@ -27,7 +27,12 @@ from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
 from ..matching.learned import LearnedConfig, LearnedGround, LearnedMatcher, learned_temperature
 from ..types import Estimate, Registration, ScanVolume
 
-__all__ = ["LocalizerConfig", "Localizer", "StepResult", "load_localizer_config", "resolve_config", "LEARNED_CONFIRM_TRAVEL_M"]
+__all__ = ["LocalizerConfig", "Localizer", "StepResult", "load_localizer_config", "resolve_config", "confirm_travel_for",
+           "LEARNED_CONFIRM_TRAVEL_M", "MODES"]
+
+#: the localization modes: the classical registration alone, the learned one alone, or both, each
+#: registration entering the graph through its own motion confirmation and the shared gate
+MODES = ("classical", "learned", "combined")
 
 #: the learned mode's ``FusionConfig.confirm_travel_m`` when the config leaves it None: its
 #: registrations can lock onto one place of the map (a trail junction) while the robot drives on
@@ -60,19 +65,30 @@ def load_localizer_config(path=None, preset: str | None = None) -> LocalizerConf
     return from_dict(LocalizerConfig, tree, "config")
 
 
-def resolve_config(config: LocalizerConfig, mode: str, calibration: Mapping | None = None) -> LocalizerConfig:
-    """The complete configuration a localizer in ``mode`` ("classical" or "learned") runs, with
-    the defaults that depend on the mode or the checkpoint filled in:
+def confirm_travel_for(config: LocalizerConfig, source: str) -> float:
+    """The motion-confirmation travel of registrations from ``source`` ("classical" or "learned"):
+    ``fusion.confirm_travel_m`` when set, else ``LEARNED_CONFIRM_TRAVEL_M`` for the learned
+    matcher and 0 (used at once) for the classical one."""
+    given = config.fusion.confirm_travel_m
+    return given if given is not None else LEARNED_CONFIRM_TRAVEL_M if source == "learned" else 0.0
 
-    * ``fusion.confirm_travel_m`` None -> ``LEARNED_CONFIRM_TRAVEL_M`` in the learned mode, 0 (no
-      motion confirmation) in the classical mode;
+
+def resolve_config(config: LocalizerConfig, mode: str, calibration: Mapping | None = None) -> LocalizerConfig:
+    """The complete configuration a localizer in ``mode`` (one of ``MODES``) runs, with the
+    defaults that depend on the mode or the checkpoint filled in:
+
+    * ``fusion.confirm_travel_m`` None -> ``confirm_travel_for(config, mode)`` in the classical and
+      learned modes; the combined mode keeps None, as each of its sources has its own
+      (``confirm_travel_for``);
     * ``learned.temperature`` None -> the checkpoint's calibrated ``calibration["temperature"]``,
       else ``DEFAULT_TEMPERATURE`` (``learned_temperature``).
 
     Everything else is ``config`` as given."""
     fusion, learned = config.fusion, config.learned
-    if fusion.confirm_travel_m is None:
-        fusion = replace(fusion, confirm_travel_m=LEARNED_CONFIRM_TRAVEL_M if mode == "learned" else 0.0)
+    if mode not in MODES:
+        raise ConfigError(f"mode: expected one of {MODES}, got {mode!r}")
+    if fusion.confirm_travel_m is None and mode != "combined":
+        fusion = replace(fusion, confirm_travel_m=confirm_travel_for(config, mode))
     if learned.temperature is None:
         learned = replace(learned, temperature=learned_temperature(learned, (calibration or {}).get("temperature")))
     return replace(config, fusion=fusion, learned=learned)
@@ -83,21 +99,41 @@ class StepResult:
     """What one ``step`` produced."""
 
     estimate: Estimate | None  #: fused pose (None until the initial pose is known)
-    registration: Registration | None  #: the registration tried at this frame, if any
+    registration: Registration | None  #: the registration tried at this frame, if any (combined mode: an accepted one if any)
     registration_status: str | None  #: "ok" or why the matcher/gate refused it
     odom: np.ndarray  #: (3,) the odometry pose used (bag's or visual odometry's)
     vo_fallback: bool = False  #: True when visual odometry fell back to constant velocity
+    #: every registration tried at this frame as (source, registration, status): one per matcher
+    registrations: tuple[tuple[str, Registration, str], ...] = ()
+    registration_source: str | None = None  #: the source of ``registration``
+
+
+@dataclass
+class _Source:
+    """One matcher of the localizer with its ground window."""
+
+    name: str  #: "classical" or "learned"
+    window: GroundWindow
+    matcher: Matcher
+    stage: str  #: the timing name of ``window.add`` in summary.json
+    confirm_travel_m: float  #: its registrations' motion confirmation (``confirm_travel_for``)
 
 
 class Localizer:
-    """``Localizer(config, aerial_map, model=None)``; call ``step(frame)`` for each frame in time
-    order. ``model`` (an ``EmbeddingBackend`` of ``bevloc.backends``, or a ``BEVLocModel``, run by
-    the torch backend) selects the learned mode; None the classical mode. ``config`` is resolved
-    (``resolve_config``) into ``self.config``."""
+    """``Localizer(config, aerial_map, model=None, mode=None)``; call ``step(frame)`` for each frame
+    in time order. ``model``: an ``EmbeddingBackend`` of ``bevloc.backends`` (or a ``BEVLocModel``,
+    run by the torch backend). ``mode`` (``MODES``; None: "learned" with a model, else
+    "classical"): "combined" runs both matchers, so it needs a model, and "classical" takes none.
+    ``config`` is resolved (``resolve_config``) into ``self.config``."""
 
-    def __init__(self, config: LocalizerConfig, aerial_map: AerialMap, model=None) -> None:
+    def __init__(self, config: LocalizerConfig, aerial_map: AerialMap, model=None, mode: str | None = None) -> None:
         self.map = aerial_map
         self.model = model
+        self.mode = ("classical" if model is None else "learned") if mode is None else mode
+        if self.mode not in MODES:
+            raise ConfigError(f"mode: expected one of {MODES}, got {mode!r}")
+        if (model is None) != (self.mode == "classical"):
+            raise ConfigError(f"the {self.mode} mode {'takes no' if model is not None else 'needs a'} model")
         backend = None
         if model is not None:
             from ..backends import as_backend
@@ -105,26 +141,24 @@ class Localizer:
             backend = as_backend(model)
         self.config = config = resolve_config(config, self.mode, None if backend is None else backend.calibration)
         self.graph = FusionGraph(config.fusion, to_world=self._to_world)
-        self.window: GroundWindow
-        self.matcher: Matcher
-        if backend is None:
-            self.window = LocalBev(config.classical, min_frames=config.min_window_frames)  # the coloured BEV
-            self.matcher = ClassicalMatcher(aerial_map, config.classical)
-            self._window_stage = "colour_bev"  # the timing names of summary.json
-        else:
-            self.window = LearnedGround(backend)
-            self.matcher = LearnedMatcher(aerial_map, backend, config.learned)
-            self._window_stage = "ground_frame"
+        #: the matchers, in the order they register (classical first)
+        self.sources: list[_Source] = []
+        if self.mode != "learned":
+            self.sources.append(_Source("classical", LocalBev(config.classical, min_frames=config.min_window_frames),
+                                        ClassicalMatcher(aerial_map, config.classical), "colour_bev",
+                                        confirm_travel_for(config, "classical")))
+        if backend is not None:
+            self.sources.append(_Source("learned", LearnedGround(backend), LearnedMatcher(aerial_map, backend, config.learned),
+                                        "ground_frame", confirm_travel_for(config, "learned")))
+        #: the last source's window and matcher (the learned one when there is one)
+        self.window: GroundWindow = self.sources[-1].window
+        self.matcher: Matcher = self.sources[-1].matcher
         self._vo = None
-        #: the scanned volume of the latest registration that scanned one (for pictures), or None
+        #: the scanned volume of the latest registration that scanned one (for pictures; combined
+        #: mode: of the registration ``StepResult.registration`` shows when it scanned), or None
         self.last_scan: ScanVolume | None = None
         self._checked_start = False
         self._times: dict[str, array] = {}  # stage -> seconds of each call (8 bytes a call)
-
-    @property
-    def mode(self) -> str:
-        """"learned" with a model, else "classical"."""
-        return "classical" if self.model is None else "learned"
 
     @property
     def last_volume(self) -> np.ndarray | None:
@@ -172,30 +206,37 @@ class Localizer:
                 "(wrong map for this bag, or a map in another CRS?)"
             )
 
-    def _register(self) -> Registration:
-        """Register the window around the current estimate, keeping the matcher's stage timings."""
-        reg = self.matcher.register(self.window, self._timed("estimate", self.graph.estimate))
+    def _register(self, src: _Source, prior: Estimate) -> tuple[str, Registration, str]:
+        """Register ``src``'s window around ``prior`` and offer it to the graph, keeping the
+        matcher's stage timings; (source, registration, the graph's verdict)."""
+        reg = src.matcher.register(src.window, prior)
         for name, seconds in reg.diagnostics.seconds.items():
             self._add_time(name, seconds)
-        if reg.diagnostics.scan is not None:
-            self.last_scan = reg.diagnostics.scan
-        return reg
+        status = self._timed("gate", self.graph.add_registration, reg, src.name, src.confirm_travel_m).reason
+        return src.name, reg, status
 
     def step(self, frame: Frame) -> StepResult:
-        """Process one frame: odometry, the graph, the window and, when due, a registration."""
+        """Process one frame: odometry, the graph, the windows and, when due, the registrations
+        (all sources against the same prior: the estimate before this frame's registrations)."""
         odom, odom_cov, inc_cov, fallback = self._timed("odometry", self._odometry, frame)
         key = self._timed("graph", self.graph.add_frame, frame.stamp, odom, odom_covariance=odom_cov, gps=frame.gps,
                           increment_covariance=inc_cov)
-        self._timed(self._window_stage, self.window.add, frame, odom)
+        for src in self.sources:
+            self._timed(src.stage, src.window.add, frame, odom)
         if key is None:
             return StepResult(None, None, None, odom, fallback)
         if not self._checked_start:
             self._check_start()
-        reg = status = None
-        if self.window.ready() and self.graph.registration_due(frame.stamp):
-            reg = self._register()
-            status = self._timed("gate", self.graph.add_registration, reg).reason
-        return StepResult(self._timed("estimate", self.graph.estimate), reg, status, odom, fallback)
+        tried: tuple[tuple[str, Registration, str], ...] = ()
+        ready = [s for s in self.sources if s.window.ready()]
+        if ready and self.graph.registration_due(frame.stamp):
+            prior = self._timed("estimate", self.graph.estimate)
+            tried = tuple(self._register(s, prior) for s in ready)
+        shown = next((t for t in tried if t[2] == "ok"), tried[-1] if tried else (None, None, None))
+        scans = [t[1].diagnostics.scan for t in (shown, *tried) if t[1] is not None and t[1].diagnostics.scan is not None]
+        if scans:  # the shown registration's scan, else another one of this frame's
+            self.last_scan = scans[0]
+        return StepResult(self._timed("estimate", self.graph.estimate), shown[1], shown[2], odom, fallback, tried, shown[0])
 
     def save_volume_picture(self, path, title: str) -> None:
         """A picture of the latest scan's correlation volume (and what was matched)."""

@@ -14,6 +14,10 @@
   A registration held for motion confirmation (``FusionConfig.confirm_travel_m``) is written as
   ``held: ...`` with ``reg_accepted`` 0; at the end the file is rewritten atomically with the final
   outcome (``ok: confirmed later``, or ``unconfirmed: ...``), see ``finalize_registrations``.
+* ``registrations.csv`` (atomic, at the end): one row per registration offered to the graph, of
+  every source (``reg_source``; the combined mode offers two per registration time, and
+  trajectory.csv shows an accepted one), with its final outcome, its squared Mahalanobis distance
+  to the prediction and the position covariance of its factor (the floor included).
 * ``summary.json`` (atomic): counts, timings, metrics when ground truth or GPS is available.
   Timings: ``timings_ms`` the median milliseconds per call of each localizer stage;
   ``stage_ms_per_frame`` the frame loop's wall time per frame (means) split into ``read`` (bag
@@ -40,7 +44,8 @@ from ..errors import InvalidValueError
 from ..maps.crs import PoseConverter
 from ..trajectory import tum_line, write_tum
 
-__all__ = ["TrajectoryWriter", "convert_rows", "write_trajectory_tum", "finalize_registrations", "UNCONFIRMED"]
+__all__ = ["TrajectoryWriter", "convert_rows", "write_trajectory_tum", "finalize_registrations", "write_registrations", "UNCONFIRMED",
+           "REGISTRATION_FIELDS"]
 
 #: the final ``reg_status`` of a held registration that no later one confirmed
 UNCONFIRMED = "unconfirmed: no later registration agreed with it"
@@ -48,8 +53,10 @@ UNCONFIRMED = "unconfirmed: no later registration agreed with it"
 CSV_FIELDS = [
     "stamp", "x", "y", "yaw", "cov_xx", "cov_xy", "cov_yy", "yaw_std", "odom_x", "odom_y", "odom_yaw",
     "reg_tried", "reg_accepted", "reg_status", "reg_x", "reg_y", "reg_yaw", "reg_score", "reg_sigma_max",
-    "reg_cov_xx", "reg_cov_xy", "reg_cov_yy", "reg_unobserved_axes",
+    "reg_cov_xx", "reg_cov_xy", "reg_cov_yy", "reg_unobserved_axes", "reg_source",
 ]
+#: ``registrations.csv``: one row per registration offered to the graph, every source, final outcomes
+REGISTRATION_FIELDS = ["stamp", "source", "key", "x", "y", "accepted", "status", "mahalanobis2", "cov_xx", "cov_xy", "cov_yy"]
 
 
 def _digits(converter: PoseConverter | None) -> int:
@@ -79,20 +86,53 @@ def write_trajectory_tum(path: Path, rows: np.ndarray, converter: PoseConverter 
                      position_digits=_digits(converter))
 
 
+def _final_status(rec) -> str:
+    return UNCONFIRMED if rec.reason.startswith("held") else rec.reason
+
+
+def write_registrations(path: Path, records, converter: PoseConverter | None = None) -> Path:
+    """``registrations.csv`` (atomically): every ``FusionGraph.registrations`` record with its final
+    outcome; x/y in the output CRS like trajectory.csv, the factor's covariance in working-frame m^2
+    (empty for one refused before the gate)."""
+    nd = _digits(converter)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=REGISTRATION_FIELDS)
+    w.writeheader()
+    for r in records:
+        xy = ("", "")
+        if math.isfinite(r.x) and math.isfinite(r.y):
+            _, x, y, _ = convert_rows(np.array([[r.stamp, r.x, r.y, 0.0]]), converter)[0]
+            xy = (f"{x:.{nd}f}", f"{y:.{nd}f}")
+        c = ("", "", "") if r.covariance is None else tuple(f"{v:.6g}" for v in r.covariance)
+        w.writerow({"stamp": f"{r.stamp:.9f}", "source": r.source, "key": "" if r.key is None else r.key, "x": xy[0], "y": xy[1],
+                    "accepted": int(r.accepted), "status": _final_status(r),
+                    "mahalanobis2": "" if r.mahalanobis2 is None else f"{r.mahalanobis2:.4g}",
+                    "cov_xx": c[0], "cov_xy": c[1], "cov_yy": c[2]})
+    return write_text_atomic(Path(path), buf.getvalue())
+
+
 def finalize_registrations(csv_path: Path, records) -> int:
     """Rewrite ``trajectory.csv`` (atomically) with the final outcome of every registration that was
-    held for motion confirmation. ``records``: ``FusionGraph.registrations``, one per row with
-    ``reg_tried`` 1, in order. Returns the number of rows changed."""
+    held for motion confirmation. ``records``: ``FusionGraph.registrations`` in order; each row with
+    ``reg_tried`` 1 shows one of the records of its stamp (the one of its ``reg_source``; the
+    combined mode offers one per source). Returns the number of rows changed."""
     if not any(r.reason.startswith(("held", "ok: confirmed")) for r in records):
         return 0  # nothing was ever held: the file is final already
     with Path(csv_path).open(newline="") as f:
         rows = list(csv.DictReader(f))
     tried = [row for row in rows if row.get("reg_tried") == "1"]
-    if len(tried) != len(records):
-        raise InvalidValueError(f"{csv_path}: {len(tried)} registration rows for {len(records)} registrations")
+    groups: list[list] = []  # the records of one frame: consecutive, one stamp
+    for r in records:
+        if groups and groups[-1][0].stamp == r.stamp:
+            groups[-1].append(r)
+        else:
+            groups.append([r])
+    if len(tried) != len(groups):
+        raise InvalidValueError(f"{csv_path}: {len(tried)} registration rows for {len(groups)} registration times")
     changed = 0
-    for row, rec in zip(tried, records):
-        status = UNCONFIRMED if rec.reason.startswith("held") else rec.reason
+    for row, group in zip(tried, groups):
+        rec = next((r for r in group if r.source == row.get("reg_source", "")), group[0])
+        status = _final_status(rec)
         if row["reg_status"] != status:
             row["reg_status"], row["reg_accepted"] = status, str(int(rec.accepted))
             changed += 1
@@ -126,7 +166,7 @@ class TrajectoryWriter:
         xy, a = self.converter.poses(np.array([[x, y]]), np.array([yaw]))
         return float(xy[0, 0]), float(xy[0, 1]), float(a[0])
 
-    def write(self, est, odom: np.ndarray, reg=None, status: str | None = None) -> None:
+    def write(self, est, odom: np.ndarray, reg=None, status: str | None = None, source: str | None = None) -> None:
         nd = self._nd
         x, y, yaw = self._pose(est.x, est.y, est.yaw)
         self._tum.write(tum_line((est.stamp, x, y, yaw), position_digits=nd))
@@ -136,6 +176,7 @@ class TrajectoryWriter:
             "cov_xx": f"{c[0, 0]:.6g}", "cov_xy": f"{c[0, 1]:.6g}", "cov_yy": f"{c[1, 1]:.6g}", "yaw_std": f"{math.sqrt(max(c[2, 2], 0)):.6g}",
             "odom_x": f"{odom[0]:.4f}", "odom_y": f"{odom[1]:.4f}", "odom_yaw": f"{odom[2]:.6f}",
             "reg_tried": int(reg is not None), "reg_accepted": int(status == "ok"), "reg_status": status or "",
+            "reg_source": source or "",
         }
         if reg is not None:
             rx, ry, ryaw = self._pose(reg.x, reg.y, reg.yaw)

@@ -113,8 +113,11 @@ def blueprint(mode: str, with_gt: bool, start: np.ndarray | None = None):
 
     trail = rr.VisibleTimeRange("stamp", start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.cursor_relative())
     trails = {p: [trail] for p in ("/map/estimate", "/map/odometry", "/map/gps", "/map/registrations")}
-    bev_name = "colour BEV (forward up)" if mode == "classical" else "BEV features, PCA (forward up)"
-    vol_name = "max NCC over yaw (north up)" if mode == "classical" else "fine scores at the window yaw (forward up)"
+    bev_name, vol_name = {
+        "classical": ("colour BEV (forward up)", "max NCC over yaw (north up)"),
+        "learned": ("BEV features, PCA (forward up)", "fine scores at the window yaw (forward up)"),
+    }.get(mode, ("the shown registration's BEV: colour or feature PCA (forward up)",
+                 "its volume: max NCC over yaw (north up) or fine scores (forward up)"))
     eye = None
     if start is not None:
         x, y = float(start[0]), float(start[1])

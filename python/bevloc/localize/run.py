@@ -23,9 +23,9 @@ from ..errors import ConfigError, TopicNotFoundError
 from ..io import BagReader, TopicConfig
 from ..io.topics import format_topic_table
 from ..maps import AerialMap, load_map
-from ..trajectory import odom_in_world, read_tum, trajectory_errors
+from ..trajectory import odom_in_world, read_tum, registration_integrity, trajectory_errors
 from .localizer import Localizer, LocalizerConfig
-from .outputs import TrajectoryWriter, convert_rows, finalize_registrations, write_trajectory_tum
+from .outputs import TrajectoryWriter, convert_rows, finalize_registrations, write_registrations, write_trajectory_tum
 from .plots import plot_trajectory
 from .recording import open_recorder
 from .stream import StreamResult, loop_stages_ms, stream_frames
@@ -84,12 +84,32 @@ def _crs_summary(m: Any, to_out: Any) -> dict:
             "reprojected": bool(m.reprojected), "resolution_m": m.resolution}
 
 
-def load_model_for(args: Any):
-    """The embedding backend ``bevloc localize`` runs (``bevloc.backends``): None with
-    ``--classical``, the ``--checkpoint`` file, else the shipped default model, on ``--backend``."""
+def mode_from_args(args: Any) -> str:
+    """The mode ``bevloc localize`` runs: ``--mode``, ``--classical`` (= ``--mode classical``), else
+    ``DEFAULT_MODE``; a contradiction (``--classical --mode learned``, ``--mode classical
+    --checkpoint``) is a ConfigError."""
+    mode = getattr(args, "mode", None)
     if getattr(args, "classical", False):
+        if mode not in (None, "classical"):
+            raise ConfigError(f"--classical contradicts --mode {mode}")
+        mode = "classical"
+    mode = mode or DEFAULT_MODE
+    if mode == "classical" and getattr(args, "checkpoint", None):
+        raise ConfigError("--checkpoint: the classical mode runs no model (use --mode learned or combined)")
+    return mode
+
+
+def load_model_for(args: Any):
+    """The embedding backend ``bevloc localize`` runs (``bevloc.backends``): None in the classical
+    mode (``mode_from_args``), else the ``--checkpoint`` file or the shipped default model, on
+    ``--backend``."""
+    if mode_from_args(args) == "classical":
         return None
     return load_backend(args.checkpoint, getattr(args, "backend", "auto"))
+
+
+#: ``bevloc localize``'s mode without ``--mode`` / ``--classical``
+DEFAULT_MODE = "learned"
 
 
 def localize_bag(
@@ -107,11 +127,14 @@ def localize_bag(
     output_crs: Any = None,
     gt_crs: Any = None,
     rerun: str | Path | None = None,
+    mode: str | None = None,
 ) -> dict:
     """Localize ``bag`` in the map at ``map_path``; writes ``out``/trajectory.tum, trajectory_online.tum,
     trajectory.csv, trajectory.png, volumes/ and summary.json, and returns the summary.
 
-    ``model``: a ``BEVLocModel`` (learned mode) or None (classical mode). ``gt``: a TUM file in the
+    ``model``: an embedding backend or ``BEVLocModel`` (learned mode) or None (classical mode);
+    ``mode``: ``Localizer``'s (None: learned with a model, else classical; "combined" runs both
+    matchers and needs the model). ``gt``: a TUM file in the
     map file's CRS for the metrics. ``explicit_topics``: role -> topic the user named (must exist).
     The localizer works in the map's working CRS (true metres, ``bevloc.maps.crs``); the
     trajectories are written in ``output_crs`` (anything pyproj accepts; default the map file's
@@ -129,7 +152,7 @@ def localize_bag(
     reader = BagReader(bag, topics=topics or TopicConfig())
     if explicit_topics:
         _check_explicit_topics(str(bag), explicit_topics, reader)
-    loc = Localizer(cfg, m, model)
+    loc = Localizer(cfg, m, model, mode=mode)
     recorder = open_recorder(rerun, m, loc.mode, gt=g, bag=bag)
     writer = TrajectoryWriter(out, to_out)
     (out / "volumes").mkdir(exist_ok=True)
@@ -151,6 +174,7 @@ def localize_bag(
     if g is not None:
         tracks = {"ground truth": g[:, 1:3], **tracks}
         summary["metrics_vs_ground_truth"] = _metrics(final, np.asarray(run.est_rows), odom_w, g)
+        summary["registration_integrity"] = _integrity(loc.graph.registrations, g)
     elif run.gps_xy:
         tracks = {"GPS": np.asarray(run.gps_xy), **tracks}
     t = _lap(clock, "metrics", t)
@@ -175,6 +199,7 @@ def _finish_trajectories(out: Path, loc: Localizer, to_out: Any) -> tuple[np.nda
     trajectory.tum kept as trajectory_online.tum, and the smoothed (LM) trajectory written as
     trajectory.tum. Returns (smoothed rows (N, 4) [stamp, x, y, yaw], accepted registrations' [x, y])."""
     finalize_registrations(out / "trajectory.csv", loc.graph.registrations)
+    write_registrations(out / "registrations.csv", loc.graph.registrations, to_out)
     reg_xy = [[r.x, r.y] for r in loc.graph.registrations if r.accepted]  # final outcomes, confirmed-later included
     (out / "trajectory.tum").replace(out / "trajectory_online.tum")
     smoothed = loc.smooth()
@@ -190,6 +215,23 @@ def _metrics(final: np.ndarray, est: np.ndarray, odom_w: np.ndarray, g: np.ndarr
         "bevloc_online": trajectory_errors(est[:, 0], est[:, 1:], g[:, 0], g[:, [1, 2, 3]]),
         "odometry": trajectory_errors(est[:, 0], odom_w, g[:, 0], g[:, [1, 2, 3]]),
     }
+
+
+def _integrity(records, g: np.ndarray) -> dict:
+    """``registration_integrity`` of the accepted registrations (final outcomes), all sources
+    together and per source: the share further from the ground truth than 3 sigma of their own
+    factor's covariance."""
+    acc = [r for r in records if r.accepted and r.covariance is not None]
+
+    def of(rs) -> dict:
+        cov = np.array([[[r.covariance[0], r.covariance[1]], [r.covariance[1], r.covariance[2]]] for r in rs]).reshape(-1, 2, 2)
+        return registration_integrity(np.array([r.stamp for r in rs]), np.array([[r.x, r.y] for r in rs]).reshape(-1, 2), cov,
+                                      g[:, 0], g[:, 1:3])
+
+    out = {"all": of(acc)}
+    for source in sorted({r.source for r in acc} - {""}):
+        out[source] = of([r for r in acc if r.source == source])
+    return out
 
 
 def _summary(bag: Any, map_path: Any, m: AerialMap, to_out: Any, reader: BagReader, loc: Localizer, run: StreamResult) -> dict:

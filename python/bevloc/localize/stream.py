@@ -129,7 +129,7 @@ def stream_frames(frames: Any, loc: Localizer, m: AerialMap, writer: TrajectoryW
                     res.first = (np.array([e.x, e.y, e.yaw]), np.asarray(r.odom, dtype=np.float64))
                 res.odoms.append(r.odom)
                 res.est_rows.append([e.stamp, e.x, e.y, e.yaw])
-                writer.write(e, r.odom, r.registration, r.registration_status)
+                writer.write(e, r.odom, r.registration, r.registration_status, r.registration_source)
                 res.accepted += r.registration_status == "ok"
             t = _lap(sec, "outputs", t)
             if r.estimate is not None:
