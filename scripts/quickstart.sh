@@ -5,7 +5,8 @@
 # start, and print the estimate's and odometry-only APE.
 # Outputs go to out/quickstart/ (world/, localize/: trajectory.tum/.csv/.png, summary.json, volumes/).
 # BEVLOC_LANDCOVER=DIR generates the world with real NAIP land cover instead (e.g. ../shared/data;
-# see `bevloc synth --help`); BEVLOC_QUICKSTART_MODE=classical|learned picks the localization mode.
+# see `bevloc synth --help`); BEVLOC_QUICKSTART_MODE=classical|learned|combined picks the
+# localization mode (default: `bevloc localize`'s own).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # The light install: `pip install .` (no torch; the learned mode runs on ONNX Runtime) into its own
@@ -20,7 +21,7 @@ CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}" "$VENV/bin/python" -m pip i
 OUT="$ROOT/out/quickstart"
 WORLD="$OUT/world"
 LANDCOVER="${BEVLOC_LANDCOVER:-procedural}"
-MODE="${BEVLOC_QUICKSTART_MODE:-learned}"
+MODE="${BEVLOC_QUICKSTART_MODE:-}"
 BAG="$WORLD/test_00.bag"
 if [ ! -f "$WORLD/splits.json" ] || [ ! -e "$BAG" ]; then
   rm -rf "$WORLD"  # an older quick start's world (one 30 s train bag) is replaced
@@ -28,9 +29,9 @@ if [ ! -f "$WORLD/splits.json" ] || [ ! -e "$BAG" ]; then
     --landcover "$LANDCOVER"
 fi
 case "$MODE" in
-  learned) MODE_ARGS=() ;;
-  classical) MODE_ARGS=(--classical) ;;
-  *) echo "error: BEVLOC_QUICKSTART_MODE must be learned or classical, got '$MODE'" >&2; exit 2 ;;
+  "") MODE_ARGS=() ;;
+  classical|learned|combined) MODE_ARGS=(--mode "$MODE") ;;
+  *) echo "error: BEVLOC_QUICKSTART_MODE must be classical, learned or combined, got '$MODE'" >&2; exit 2 ;;
 esac
 "$VENV/bin/bevloc" localize "$BAG" --map "$WORLD/map.tif" --out "$OUT/localize" \
   --gt "$WORLD/test_00.gt.tum" --gps first ${MODE_ARGS[@]+"${MODE_ARGS[@]}"}

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from bevloc.fusion.gate import HeldRegistration, MahalanobisGate, MotionConfirmation
+from bevloc.fusion.gate import HeldRegistration, InnovationScale, MahalanobisGate, MotionConfirmation
 
 
 def test_distance_is_the_mahalanobis_square():
@@ -59,3 +59,49 @@ def test_confirmation_drops_and_counts_registrations_too_far_back():
     c.hold(done)
     assert c.agreeing(_held(30, [30.0, 0.0], 2), travel, odom, np.eye(2)) == []
     assert c.held == [] and c.n_unconfirmed == 1  # only the unconfirmed one counts
+
+
+def test_innovation_scale_is_the_windowed_mean_distance_over_its_expectation():
+    s = InnovationScale(window=3, max_scale=10.0)
+    assert s.scale() == 1.0  # nothing seen yet: as reported
+    for d2 in (1.0, 0.5, 2.0):
+        s.add(d2)
+    assert s.scale() == 1.0  # calibrated (mean below 2): never shrunk
+    for d2 in (12.0, 6.0, 18.0):
+        s.add(d2)
+    assert s.scale() == 6.0  # the last three only: mean 12 over 2
+    s.add(1000.0)
+    assert s.scale() == 10.0  # clipped
+    off = InnovationScale(window=0, max_scale=10.0)
+    off.add(1e6)
+    assert off.scale() == 1.0
+
+
+def test_the_graph_trusts_an_inconsistent_source_less():
+    from bevloc.fusion import FusionConfig
+    from bevloc.fusion.graph import FusionGraph
+    from bevloc.fusion.initial import WorldFix as Fix
+    from bevloc.types import Registration
+
+    def run(window: int) -> tuple[FusionGraph, list]:
+        g = FusionGraph(FusionConfig(gps_mode="first", innovation_window=window, robust_kernel=None, gate_probability=None))
+        rng = np.random.default_rng(1)
+        out = []
+        for k in range(60):
+            t = 0.1 * k
+            g.add_frame(t, np.array([t, 0.0, 0.0]), gps=Fix(0.0, np.array([0.0, 0.0]), np.eye(2) * 0.01) if k == 0 else None)
+            if k % 2:  # "good" tells the truth; "bad" claims 0.1 m but is 3 m off at random
+                g.add_registration(Registration(t, t + rng.normal(0, 0.1), rng.normal(0, 0.1), 0.0, np.eye(2) * 0.01, None, 1.0, True), "good", 0.0)
+                g.add_registration(Registration(t, t + rng.normal(0, 3), rng.normal(0, 3), 0.0, np.eye(2) * 0.01, None, 1.0, True), "bad", 0.0)
+                out.append(g.estimate())
+        return g, out
+
+    g0, est0 = run(0)
+    g1, est1 = run(10)
+    def err(est) -> float:  # the truth is x = t, y = 0
+        return float(np.sqrt(np.mean([(e.x - e.stamp) ** 2 + e.y**2 for e in est[10:]])))
+
+    assert err(est1) < 0.5 * err(est0)
+    scaled = [r.covariance[0] for r in g1.registrations if r.source == "bad"][10:]
+    kept = [r.covariance[0] for r in g1.registrations if r.source == "good"][10:]
+    assert min(scaled) > 10 * max(kept)  # the factor covariances record the scale (the 0.5 m floor included)

@@ -95,6 +95,13 @@ class FusionConfig:
     confirm_max_travel_m: float = 20.0  #: the longest travel between two registrations compared (m)
     confirm_odom_drift: float = 0.1  #: odometry position sigma per metre travelled in the comparison (m/m)
     confirm_probability: float = 0.95  #: chi-square 2-dof probability of the agreement test
+    #: innovation-based covariance scaling (beyond the paper; ``gate.InnovationScale``): each
+    #: source's registration covariance is multiplied by the mean squared Mahalanobis distance of
+    #: its last ``innovation_window`` gated registrations to the prediction, over its expectation
+    #: 2 (clipped to 1..``innovation_max_scale``), before it becomes a factor; a matcher whose
+    #: registrations keep disagreeing with the fused estimate pulls it less. 0 = off
+    innovation_window: int = 0
+    innovation_max_scale: float = 100.0  #: the largest covariance scale (100 = 10x the std-dev)
 
     # --- GPS ---
     gps_mode: str = "every:10"  #: "every:SECONDS", "all", "first" or "none" (paper: a fix every 10 s, semi-open loop)
@@ -141,6 +148,9 @@ class FusionConfig:
         if not (math.isfinite(self.confirm_odom_drift) and self.confirm_odom_drift >= 0.0):
             raise ConfigError(f"confirm_odom_drift: expected a finite value >= 0, got {self.confirm_odom_drift!r}")
         chi2_2dof_threshold(self.confirm_probability, "confirm_probability")
+        if self.innovation_window < 0 or not (math.isfinite(self.innovation_max_scale) and self.innovation_max_scale >= 1.0):
+            raise ConfigError(f"innovation_window >= 0 and innovation_max_scale >= 1 expected, got {self.innovation_window!r}, "
+                              f"{self.innovation_max_scale!r}")
         if self.gate_reset_after < 0:
             raise ConfigError(f"gate_reset_after: expected >= 0, got {self.gate_reset_after!r}")
         parse_gps_mode(self.gps_mode)  # raises ConfigError naming gps_mode

@@ -6,6 +6,13 @@ passes when ``d^2 = (z - p)^T (P + C)^-1 (z - p)`` stays below the chi-square th
 ``gate_reset_after`` consecutive refusals the next one is admitted whatever its distance (the
 robust kernel then decides), so a track that is off by more than the gate can recover.
 
+Innovation scale (per source): the squared distances ``d^2`` of a calibrated matcher's
+registrations average 2 (chi-square, 2 dof); the mean over its last ``window`` gated
+registrations, over 2, clipped to [1, ``max_scale``], scales its next covariance ``C`` before the
+factor is made (the gate itself uses ``C`` unscaled). A matcher whose registrations keep
+disagreeing with the estimate (overconfident, or wrong) is trusted less, one that agrees is used as
+it reports itself; no ground truth is involved.
+
 Motion confirmation: registration ``i`` (position ``z_i``, covariance ``C_i``, at keyframe ``i``)
 and a later ``j`` agree when ``r = (z_j - z_i) - R(phi) (o_j - o_i)`` passes a chi-square test with
 ``C_i + C_j + (drift * travel)^2 I``, where ``o`` are the odometry positions and ``phi`` the current
@@ -16,12 +23,13 @@ registration stuck on one place of the map cannot agree with its own repetitions
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["HeldRegistration", "MahalanobisGate", "MotionConfirmation", "RegistrationRecord"]
+__all__ = ["HeldRegistration", "InnovationScale", "MahalanobisGate", "MotionConfirmation", "RegistrationRecord"]
 
 
 @dataclass(frozen=True)
@@ -65,6 +73,26 @@ class MahalanobisGate:
                 return False
         self.consecutive = 0
         return True
+
+
+class InnovationScale:
+    """The covariance scale of one source: ``scale()`` for its next registration, ``add(d2)`` for
+    each of its registrations that reached the gate (module doc)."""
+
+    def __init__(self, window: int, max_scale: float) -> None:
+        self.window = int(window)
+        self.max_scale = float(max_scale)
+        self._d2: deque[float] = deque(maxlen=max(self.window, 1))
+
+    def add(self, d2: float) -> None:
+        if self.window:
+            self._d2.append(float(d2))
+
+    def scale(self) -> float:
+        """max(1, min(max_scale, mean d^2 / 2)) over the window (1 before any, or when off)."""
+        if not self.window or not self._d2:
+            return 1.0
+        return float(min(self.max_scale, max(1.0, sum(self._d2) / len(self._d2) / 2.0)))
 
 
 @dataclass

@@ -34,7 +34,7 @@ from .factors import (
     position_factor,
     yaw_factor,
 )
-from .gate import HeldRegistration, MahalanobisGate, MotionConfirmation, RegistrationRecord
+from .gate import HeldRegistration, InnovationScale, MahalanobisGate, MotionConfirmation, RegistrationRecord
 from .initial import GpsLike, InitialPose, InitialPoseFinder, ToWorld, WorldFix, gps_to_world
 from .schedule import GpsSchedule, RateLimiter
 
@@ -85,6 +85,7 @@ class FusionGraph:
         self._odom: list[np.ndarray] = []  # odometry pose [x, y, yaw] of keyframe k
         self._travel: list[float] = []  # odometry path length from keyframe 0 to k (m)
         self._confirms: dict[str, MotionConfirmation] = {}  # per registration source
+        self._scales: dict[str, InnovationScale] = {}  # per registration source
         self._pending_odometry: tuple[gtsam.Pose2, np.ndarray] | None = None  # newest increment, its covariance
         self._prev_stamp: float | None = None
         self.initial_pose: InitialPose | None = None  #: P0 once known
@@ -165,7 +166,6 @@ class FusionGraph:
 
         def rec(key, ok, why, d2, cov=None):
             return self._record(reg, key, ok, why, d2, source, cov)
-
         if not reg.accepted:
             return rec(key, False, f"matcher: {reg.reason or 'rejected'}", None)
         if not (math.isfinite(reg.x) and math.isfinite(reg.y)):
@@ -182,13 +182,15 @@ class FusionGraph:
         pose, marginal_body = self._predict(key)
         marginal = body_to_world_covariance(marginal_body, pose.theta())
         d2 = MahalanobisGate.distance2(z - np.array([pose.x(), pose.y()]), marginal[:2, :2] + cov)
+        scale = self._scales.setdefault(source, InnovationScale(cfg.innovation_window, cfg.innovation_max_scale))
+        k = scale.scale()  # from its predecessors' distances (gate.InnovationScale)
+        cov, yaw_sigma = cov * k, None if yaw_sigma is None else yaw_sigma * math.sqrt(k)
+        scale.add(d2)
         if not self._gate.admit(d2):
             return rec(key, False, f"gate: mahalanobis^2 {d2:.2f} > {self._gate.threshold:.2f}", d2, cov)
         held = HeldRegistration(key, z, cov, float(reg.yaw), yaw_sigma, len(self.registrations))
-        if source not in self._confirms:
-            travel = cfg.confirm_travel_m if confirm_travel_m is None else confirm_travel_m
-            self._confirms[source] = MotionConfirmation(travel, cfg.confirm_max_travel_m, cfg.confirm_threshold, cfg.confirm_odom_drift)
-        confirm = self._confirms[source]
+        travel = cfg.confirm_travel_m if confirm_travel_m is None else confirm_travel_m
+        confirm = self._confirms.setdefault(source, MotionConfirmation(travel, cfg.confirm_max_travel_m, cfg.confirm_threshold, cfg.confirm_odom_drift))
         if not confirm.travel_m:
             self._commit(held)
             return rec(key, True, "ok", d2, cov)

@@ -1,0 +1,2 @@
+fusion:
+  innovation_window: 20
