@@ -111,6 +111,13 @@ class FusionConfig:
     heading_min_travel_m: float = 5.0  #: GPS track length before the heading is estimated from it (m)
 
     isam: IsamConfig = field(default_factory=IsamConfig)  #: the online solver's parameters
+    #: the online solver keeps the keyframes of the last this many seconds (a fixed-lag iSAM2,
+    #: ``fusion/online.py``); older ones are marginalised out, so its cost per frame and its memory
+    #: stay flat on long drives. 30 s (300 keyframes at 10 Hz) holds every key a registration, the
+    #: gate or the motion confirmation reads on the test drives; None keeps every keyframe (the
+    #: unbounded iSAM2, whose cost per frame grows with the drive). ``smooth()`` always solves the
+    #: whole drive
+    online_lag_s: float | None = 30.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -143,6 +150,11 @@ class FusionConfig:
         chi2_2dof_threshold(self.confirm_probability, "confirm_probability")
         if self.gate_reset_after < 0:
             raise ConfigError(f"gate_reset_after: expected >= 0, got {self.gate_reset_after!r}")
+        if self.online_lag_s is not None and not (
+            isinstance(self.online_lag_s, (int, float)) and not isinstance(self.online_lag_s, bool)
+            and math.isfinite(self.online_lag_s) and self.online_lag_s > 0.0
+        ):
+            raise ConfigError(f"online_lag_s: expected None or a finite time > 0 s, got {self.online_lag_s!r}")
         parse_gps_mode(self.gps_mode)  # raises ConfigError naming gps_mode
         for interval in self.gps_outages:
             if len(interval) != 2 or not interval[0] < interval[1]:

@@ -10,8 +10,9 @@ given to :meth:`FusionGraph.add_frame`), keys ``0, 1, 2, ...`` from P0. Factors:
   later registration confirms them (``FusionConfig.confirm_travel_m``; both in ``gate``);
 * GPS fixes: world-frame position factors on the configured schedule.
 
-Online, ``gtsam.ISAM2`` is updated per keyframe; :meth:`FusionGraph.smooth` runs a final
-Levenberg-Marquardt pass over everything for the batch result.
+Online, iSAM2 is updated per keyframe over the last ``FusionConfig.online_lag_s`` seconds (older
+keyframes are marginalised out and keep their last estimate: ``online``); :meth:`FusionGraph.smooth`
+runs a final Levenberg-Marquardt pass over every factor for the batch result.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from .factors import (
 )
 from .gate import HeldRegistration, MahalanobisGate, MotionConfirmation
 from .initial import GpsLike, InitialPose, InitialPoseFinder, ToWorld, WorldFix, gps_to_world
+from .online import OnlineSmoother
 from .schedule import GpsSchedule, RateLimiter
 
 __all__ = ["FusionGraph", "RegistrationRecord"]
@@ -77,13 +79,6 @@ class FusionGraph:
     def __init__(self, config: FusionConfig | None = None, to_world: ToWorld | None = None) -> None:
         self.config = config or FusionConfig()
         self.to_world = to_world
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.config.isam.relinearize_threshold)
-        params.relinearizeSkip = self.config.isam.relinearize_skip
-        params.setFactorization(self.config.isam.factorization)
-        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.config.isam.wildfire_threshold))
-        params.enablePartialRelinearizationCheck = self.config.isam.partial_relinearization_check
-        self._isam = gtsam.ISAM2(params)
         self._all_factors = gtsam.NonlinearFactorGraph()  # every factor, for smooth()
         self._new_factors = gtsam.NonlinearFactorGraph()  # not yet given to iSAM2
         self._new_values = gtsam.Values()
@@ -92,6 +87,7 @@ class FusionGraph:
         self._finder = InitialPoseFinder(self.config)
         self._buffer: list[_Frame] = []  # frames waiting for P0
         self._stamps: list[float] = []  # stamp of keyframe k
+        self._isam = OnlineSmoother(self.config, self._stamps)  # iSAM2, over a fixed lag or unbounded
         self._last: _Frame | None = None  # the latest keyframe's inputs
         self._latest_pose: gtsam.Pose2 | None = None  # current estimate of the latest keyframe
         self._gate = MahalanobisGate(self.config.gate_threshold, self.config.gate_reset_after)
@@ -226,7 +222,8 @@ class FusionGraph:
     def estimate(self, key: int | None = None) -> Estimate | None:
         """The online (iSAM2) estimate of keyframe ``key`` (default: the latest), world frame.
 
-        None before P0 is known (no GPS fix yet, or the GPS track is still too short).
+        None before P0 is known (no GPS fix yet, or the GPS track is still too short). A keyframe
+        that has left the online window answers with its estimate and covariance of then.
         """
         if not self._stamps:
             return None
@@ -258,6 +255,7 @@ class FusionGraph:
             "unconfirmed_registrations": self._confirm.n_unconfirmed + self._confirm.pending(),
             "gps_invalid": self.n_gps_invalid,
             "heading_source": None if self.initial_pose is None else self.initial_pose.heading_source,
+            **self._isam.stats(),
         }
 
     def smooth(self, covariances: bool = True, max_iterations: int = 100) -> list[Estimate]:
