@@ -1,7 +1,7 @@
 """GTSAM fusion of odometry, registrations and GPS into the robot's world-frame trajectory.
 
 ``FusionGraph`` is the entry point: feed it frames (odometry, optional GPS) and the matcher's
-registrations; read ``estimate()`` online (iSAM2) or ``smooth()`` for the batch result.
+registrations; read ``estimate()`` online (iSAM2 over a fixed lag) or ``smooth()`` for the batch result.
 
 The package exports the settings (``FusionConfig``, the GPS schedule), which import without gtsam,
 so that building the ``bevloc`` command line (``fusion.args``) stays fast. The graph and the
