@@ -5,8 +5,8 @@
 graph does not care which of the two runs behind it (``FusionConfig.online_lag_s``):
 
 * ``online_lag_s=None``: a plain ``gtsam.ISAM2`` that keeps every keyframe. Its Bayes tree, and
-  the cost of an update, grow with the drive (about 4 MB and a few ms per frame more per 1000
-  frames at 10 Hz).
+  the cost of an update, grow with the drive (``benchmarks/bench_fusion.py --hours 1``: from 1.1
+  to 10.6 ms per frame over an hour at 10 Hz, where the lagged solver stays at ~1.9 ms).
 * ``online_lag_s=L`` (s): ``gtsam.IncrementalFixedLagSmoother``. Keyframes stamped more than
   ``L`` before the newest keyframe are marginalised out: their factors are replaced by a Gaussian
   (linear) factor on the keyframes still in the window, so their linearisation point is frozen from
