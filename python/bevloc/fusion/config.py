@@ -113,10 +113,11 @@ class FusionConfig:
     isam: IsamConfig = field(default_factory=IsamConfig)  #: the online solver's parameters
     #: the online solver keeps the keyframes of the last this many seconds (a fixed-lag iSAM2,
     #: ``fusion/online.py``); older ones are marginalised out, so its cost per frame and its memory
-    #: stay flat on long drives. 30 s (300 keyframes at 10 Hz) holds every key a registration, the
-    #: gate or the motion confirmation reads on the test drives; None keeps every keyframe (the
-    #: unbounded iSAM2, whose cost per frame grows with the drive). ``smooth()`` always solves the
-    #: whole drive
+    #: stay flat on long drives. 30 s (300 keyframes at 10 Hz) is far more than what registrations
+    #: (the newest keyframe), the gate (its marginal) and the motion confirmation (up to 20 m back)
+    #: read, so the estimates barely change (tests/fusion/test_online.py); None keeps every keyframe
+    #: (the unbounded iSAM2, whose cost per frame grows with the drive). ``smooth()`` always solves
+    #: the whole drive
     online_lag_s: float | None = 30.0
 
     def __post_init__(self) -> None:
