@@ -9,7 +9,7 @@ import pytest
 from bevloc.fusion import FusionConfig
 from bevloc.io.frame import Frame
 from bevloc.errors import ConfigError
-from bevloc.localize.localizer import LEARNED_CONFIRM_TRAVEL_M, Localizer, LocalizerConfig, confirm_travel_for, resolve_config
+from bevloc.localize.localizer import COMBINED_INNOVATION_WINDOW, LEARNED_CONFIRM_TRAVEL_M, Localizer, LocalizerConfig, confirm_travel_for, resolve_config
 from bevloc.maps import AerialMap
 from bevloc.matching.base import GroundWindow, Matcher
 from bevloc.matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
@@ -135,7 +135,11 @@ def test_modes_and_their_models():
     with pytest.raises(ConfigError, match="mode"):
         Localizer(LocalizerConfig(), m, None, mode="both")
     assert Localizer(LocalizerConfig(), m).mode == "classical"
-    assert resolve_config(LocalizerConfig(), "combined").fusion.confirm_travel_m is None  # per source
+    combined = resolve_config(LocalizerConfig(), "combined")
+    assert combined.fusion.confirm_travel_m is None  # per source
+    assert combined.fusion.innovation_window == COMBINED_INNOVATION_WINDOW
+    assert resolve_config(LocalizerConfig(), "learned").fusion.innovation_window == 0
+    assert resolve_config(LocalizerConfig(fusion=FusionConfig(innovation_window=5)), "combined").fusion.innovation_window == 5
     assert confirm_travel_for(LocalizerConfig(), "learned") == LEARNED_CONFIRM_TRAVEL_M
     assert confirm_travel_for(LocalizerConfig(), "classical") == 0.0
     assert confirm_travel_for(LocalizerConfig(fusion=FusionConfig(confirm_travel_m=3.0)), "classical") == 3.0

@@ -99,8 +99,10 @@ class FusionConfig:
     #: source's registration covariance is multiplied by the mean squared Mahalanobis distance of
     #: its last ``innovation_window`` gated registrations to the prediction, over its expectation
     #: 2 (clipped to 1..``innovation_max_scale``), before it becomes a factor; a matcher whose
-    #: registrations keep disagreeing with the fused estimate pulls it less. 0 = off
-    innovation_window: int = 0
+    #: registrations keep disagreeing with the fused estimate pulls it less. 0 = off; None = the
+    #: localizer's mode default (combined: 20, classical and learned: off); a ``FusionGraph``
+    #: alone reads None as off
+    innovation_window: int | None = None
     innovation_max_scale: float = 100.0  #: the largest covariance scale (100 = 10x the std-dev)
 
     # --- GPS ---
@@ -156,7 +158,7 @@ class FusionConfig:
         if not (math.isfinite(self.confirm_odom_drift) and self.confirm_odom_drift >= 0.0):
             raise ConfigError(f"confirm_odom_drift: expected a finite value >= 0, got {self.confirm_odom_drift!r}")
         chi2_2dof_threshold(self.confirm_probability, "confirm_probability")
-        if self.innovation_window < 0 or not (math.isfinite(self.innovation_max_scale) and self.innovation_max_scale >= 1.0):
+        if (self.innovation_window is not None and self.innovation_window < 0) or not (math.isfinite(self.innovation_max_scale) and self.innovation_max_scale >= 1.0):
             raise ConfigError(f"innovation_window >= 0 and innovation_max_scale >= 1 expected, got {self.innovation_window!r}, "
                               f"{self.innovation_max_scale!r}")
         if self.gate_reset_after < 0:

@@ -178,7 +178,7 @@ class FusionGraph:
         pose, marginal_body = self._predict(key)
         marginal = body_to_world_covariance(marginal_body, pose.theta())
         d2 = MahalanobisGate.distance2(z - np.array([pose.x(), pose.y()]), marginal[:2, :2] + cov)
-        scale = self._scales.setdefault(source, InnovationScale(cfg.innovation_window, cfg.innovation_max_scale))
+        scale = self._scales.setdefault(source, InnovationScale(cfg.innovation_window or 0, cfg.innovation_max_scale))
         k = scale.scale()  # from its predecessors' distances (gate.InnovationScale)
         cov, yaw_sigma = cov * k, None if yaw_sigma is None else yaw_sigma * math.sqrt(k)
         scale.add(d2)

@@ -28,11 +28,16 @@ from ..matching.learned import LearnedConfig, LearnedGround, LearnedMatcher, lea
 from ..types import Estimate, Registration, ScanVolume
 
 __all__ = ["LocalizerConfig", "Localizer", "StepResult", "load_localizer_config", "resolve_config", "confirm_travel_for",
-           "LEARNED_CONFIRM_TRAVEL_M", "MODES"]
+           "LEARNED_CONFIRM_TRAVEL_M", "COMBINED_INNOVATION_WINDOW", "MODES"]
 
 #: the localization modes: the classical registration alone, the learned one alone, or both, each
 #: registration entering the graph through its own motion confirmation and the shared gate
 MODES = ("classical", "learned", "combined")
+
+#: the combined mode's ``FusionConfig.innovation_window`` when the config leaves it None (the
+#: classical and learned modes: 0, off); chosen on the real development places (README "Modes on
+#: real imagery")
+COMBINED_INNOVATION_WINDOW = 20
 
 #: the learned mode's ``FusionConfig.confirm_travel_m`` when the config leaves it None: its
 #: registrations can lock onto one place of the map (a trail junction) while the robot drives on
@@ -80,6 +85,8 @@ def resolve_config(config: LocalizerConfig, mode: str, calibration: Mapping | No
     * ``fusion.confirm_travel_m`` None -> ``confirm_travel_for(config, mode)`` in the classical and
       learned modes; the combined mode keeps None, as each of its sources has its own
       (``confirm_travel_for``);
+    * ``fusion.innovation_window`` None -> ``COMBINED_INNOVATION_WINDOW`` in the combined mode, 0
+      (off) in the others;
     * ``learned.temperature`` None -> the checkpoint's calibrated ``calibration["temperature"]``,
       else ``DEFAULT_TEMPERATURE`` (``learned_temperature``).
 
@@ -87,6 +94,8 @@ def resolve_config(config: LocalizerConfig, mode: str, calibration: Mapping | No
     fusion, learned = config.fusion, config.learned
     if mode not in MODES:
         raise ConfigError(f"mode: expected one of {MODES}, got {mode!r}")
+    if fusion.innovation_window is None:
+        fusion = replace(fusion, innovation_window=COMBINED_INNOVATION_WINDOW if mode == "combined" else 0)
     if fusion.confirm_travel_m is None and mode != "combined":
         fusion = replace(fusion, confirm_travel_m=confirm_travel_for(config, mode))
     if learned.temperature is None:
