@@ -6,7 +6,7 @@
 # Outputs go to out/quickstart/ (world/, localize/: trajectory.tum/.csv/.png, summary.json, volumes/).
 # BEVLOC_LANDCOVER=DIR generates the world with real NAIP land cover instead (e.g. ../shared/data;
 # see `bevloc synth --help`); BEVLOC_QUICKSTART_MODE=classical|learned|combined picks the
-# localization mode (default: `bevloc localize`'s own).
+# localization mode (default: learned, the shipped model; `bevloc localize` alone runs classical).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # The light install: `pip install .` (no torch; the learned mode runs on ONNX Runtime) into its own
@@ -21,7 +21,7 @@ CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}" "$VENV/bin/python" -m pip i
 OUT="$ROOT/out/quickstart"
 WORLD="$OUT/world"
 LANDCOVER="${BEVLOC_LANDCOVER:-procedural}"
-MODE="${BEVLOC_QUICKSTART_MODE:-}"
+MODE="${BEVLOC_QUICKSTART_MODE:-learned}"
 BAG="$WORLD/test_00.bag"
 if [ ! -f "$WORLD/splits.json" ] || [ ! -e "$BAG" ]; then
   rm -rf "$WORLD"  # an older quick start's world (one 30 s train bag) is replaced
@@ -29,7 +29,6 @@ if [ ! -f "$WORLD/splits.json" ] || [ ! -e "$BAG" ]; then
     --landcover "$LANDCOVER"
 fi
 case "$MODE" in
-  "") MODE_ARGS=() ;;
   classical|learned|combined) MODE_ARGS=(--mode "$MODE") ;;
   *) echo "error: BEVLOC_QUICKSTART_MODE must be classical, learned or combined, got '$MODE'" >&2; exit 2 ;;
 esac

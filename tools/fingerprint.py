@@ -24,9 +24,9 @@ from pathlib import Path
 RUNS = {
     "classical_gps_first": ["--classical", "--gps", "first"],
     "classical_vo": ["--classical", "--gps", "first", "--odom-topic", "none"],
-    "learned_torch_gps_first": ["--backend", "torch", "--gps", "first"],
-    "learned_onnx_gps_first": ["--backend", "onnx", "--gps", "first"],
-    "learned_torch_gps_sparse": ["--backend", "torch"],
+    "learned_torch_gps_first": ["--mode", "learned", "--backend", "torch", "--gps", "first"],
+    "learned_onnx_gps_first": ["--mode", "learned", "--backend", "onnx", "--gps", "first"],
+    "learned_torch_gps_sparse": ["--mode", "learned", "--backend", "torch"],
 }
 #: trajectory.csv columns that are timings (they differ from run to run and are not compared)
 TIMING_WORDS = ("time_ms", "_ms", "fps", "wall")

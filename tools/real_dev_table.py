@@ -4,7 +4,7 @@ odometry, pooled, with each mode's integrity figure (accepted registrations beyo
 own covariance) and, when a combined run is given, whether it stays within 10 % of the better
 single mode on every trajectory.
 
-    python tools/real_dev_table.py out/rd_classical out/rd_learned out/rd_combined [--out TABLE.md]
+    python tools/real_dev_table.py out/rd_classical out/rd_learned out/rd_combined [--labels A B C] [--out TABLE.md]
 
 Only trajectories present in every run are compared.
 """
@@ -26,9 +26,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", type=Path, help="real_dev_localize.py output folders")
     ap.add_argument("--out", type=Path, default=None, help="also write the table here")
+    ap.add_argument("--labels", nargs="+", default=None, help="column names (default: each run's mode)")
     args = ap.parse_args()
     docs = [json.loads((r / "results.json").read_text()) for r in args.runs]
-    modes = [d["mode"] for d in docs]
+    modes = args.labels or [d["mode"] for d in docs]
+    if len(modes) != len(docs) or len(set(modes)) != len(modes):
+        raise SystemExit(f"--labels: one distinct label per run expected, got {modes}")
     rows = [{(t["place"], t["trajectory"]): t for t in d["trajectories"]} for d in docs]
     keys = sorted(set.intersection(*(set(r) for r in rows)))
     head = "| trajectory | length m | odometry | " + " | ".join(modes) + " |"
@@ -53,8 +56,9 @@ def main() -> None:
     lines.append("| frames/s (mean) | | | " + " | ".join(f"{f:.1f}" for f in fps) + " |")
     summary = {"modes": modes, "trajectories": len(keys), "pooled": dict(zip(modes, pooled)), "odometry": odo,
                "worse_than_odometry": dict(zip(modes, worse))}
-    if "combined" in modes and {"classical", "learned"} <= set(modes):
-        ic, il, ib = modes.index("classical"), modes.index("learned"), modes.index("combined")
+    kinds = [d["mode"] for d in docs]
+    if kinds.count("combined") == 1 and kinds.count("classical") == 1 and kinds.count("learned") == 1:
+        ic, il, ib = kinds.index("classical"), kinds.index("learned"), kinds.index("combined")
         over = []
         for k in keys:
             best = min(rows[ic][k]["bevloc"], rows[il][k]["bevloc"])

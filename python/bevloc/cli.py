@@ -18,7 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("bevloc.eval.cli", "evaluate methods side by side on a `bevloc synth` folder: recall@k, fine RMSE, APE/RPE, NEES (results.json/.md, plots)"),
     "export": ("bevloc.train.export", "write a training run's weights and validation-calibrated temperature as an inference checkpoint, and/or a model as ONNX (--onnx)"),
     "inspect": ("bevloc.io.cli", "list a bag's topics and the camera, extrinsics and topics bevloc reads from it"),
-    "localize": ("bevloc.localize.cli", "localize a bag in an aerial map (writes trajectory.tum/.csv/.png, summary.json)"),
+    "localize": ("bevloc.localize.cli", "localize a bag in an aerial map (writes trajectory.tum/.csv/.png, registrations.csv, summary.json)"),
     "synth": ("bevloc.synth.cli", "generate a synthetic off-road world: bags, ground truth, aerial map and splits"),
     "train": ("bevloc.train.cli", "train the ground, aerial-coarse and aerial-fine networks on a `bevloc synth` folder (DDP via torchrun)"),
     "view": ("bevloc.viewer", "open a `bevloc localize --rerun` recording in the rerun viewer (native, or --web on 127.0.0.1)"),

@@ -311,3 +311,26 @@ def test_real_config_rejects_bad_values():
         RealConfig(frames_train=1)
     with pytest.raises(ConfigError, match="gap_strength"):
         replace(RealConfig(), gap_strength=(0.8, 0.2))
+
+
+def test_cli_test_frames_set_the_development_drive_length(monkeypatch, tmp_path):
+    import argparse
+
+    from bevloc.synth import cli, realpipeline
+
+    seen = {}
+
+    def fake(cfg, real, sources, out, progress):
+        seen["real"] = real
+        raise SystemExit(0)  # stop before anything is written
+
+    monkeypatch.setattr(realpipeline, "generate_real", fake)
+    p = argparse.ArgumentParser()
+    cli.add_arguments(p)
+    with pytest.raises(SystemExit):
+        cli.run(p.parse_args([str(tmp_path / "o"), "--orthophotos", str(tmp_path), "--test-frames", "450", "--frames", "20"]))
+    assert seen["real"].frames_dev == 450 and seen["real"].frames_train == 20
+    with pytest.raises(ConfigError, match="--test-frames"):
+        cli.run(p.parse_args([str(tmp_path / "p"), "--orthophotos", str(tmp_path), "--test-frames", "1"]))
+    with pytest.raises(ConfigError, match="--world-size"):
+        cli.run(p.parse_args([str(tmp_path / "q"), "--orthophotos", str(tmp_path), "--world-size", "100"]))

@@ -15,13 +15,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--checkpoint", metavar="CKPT", default=None,
-                      help="learned mode: a safetensors checkpoint (`bevloc export` output; torch backend) or an ONNX export folder "
-                           "(`bevloc export --onnx`; onnx backend); default: the shipped model")
-    mode.add_argument("--classical", action="store_true",
-                      help="RGB local-map registration instead of the learned model (no model needed); = --mode classical")
+                      help="the learned/combined modes' model: a safetensors checkpoint (`bevloc export` output; torch backend) "
+                           "or an ONNX export folder (`bevloc export --onnx`; onnx backend); default: the shipped model; "
+                           "without --mode it selects the learned mode")
+    mode.add_argument("--classical", action="store_true", help="= --mode classical")
     p.add_argument("--mode", choices=("classical", "learned", "combined"), default=None,
                    help="classical: RGB local-map registration (no model); learned: the model's coarse-to-fine matching; "
-                        "combined: both, each registration gated on its own (default: learned)")
+                        "combined: both, each registration gated on its own (default: classical, the best on the real "
+                        "development places; README 'Modes on real imagery')")
     p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
                    help="learned mode: run the networks with torch or ONNX Runtime (CPU); auto = torch when it is installed, "
                         "else onnx (an ONNX export given as --checkpoint always runs on onnx)")

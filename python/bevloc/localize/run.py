@@ -85,15 +85,15 @@ def _crs_summary(m: Any, to_out: Any) -> dict:
 
 
 def mode_from_args(args: Any) -> str:
-    """The mode ``bevloc localize`` runs: ``--mode``, ``--classical`` (= ``--mode classical``), else
-    ``DEFAULT_MODE``; a contradiction (``--classical --mode learned``, ``--mode classical
-    --checkpoint``) is a ConfigError."""
+    """The mode ``bevloc localize`` runs: ``--mode``, ``--classical`` (= ``--mode classical``),
+    "learned" for a ``--checkpoint`` without ``--mode``, else ``DEFAULT_MODE``; a contradiction
+    (``--classical --mode learned``, ``--mode classical --checkpoint``) is a ConfigError."""
     mode = getattr(args, "mode", None)
     if getattr(args, "classical", False):
         if mode not in (None, "classical"):
             raise ConfigError(f"--classical contradicts --mode {mode}")
         mode = "classical"
-    mode = mode or DEFAULT_MODE
+    mode = mode or ("learned" if getattr(args, "checkpoint", None) else DEFAULT_MODE)
     if mode == "classical" and getattr(args, "checkpoint", None):
         raise ConfigError("--checkpoint: the classical mode runs no model (use --mode learned or combined)")
     return mode
@@ -108,8 +108,9 @@ def load_model_for(args: Any):
     return load_backend(args.checkpoint, getattr(args, "backend", "auto"))
 
 
-#: ``bevloc localize``'s mode without ``--mode`` / ``--classical``
-DEFAULT_MODE = "learned"
+#: ``bevloc localize``'s mode without ``--mode``, ``--classical`` or ``--checkpoint``: the mode
+#: with the best pooled APE on the real development places (README "Modes on real imagery")
+DEFAULT_MODE = "classical"
 
 
 def localize_bag(
