@@ -32,6 +32,7 @@ import numpy as np
 import bevloc
 from bevloc.io import BagReader
 from bevloc.localize import Localizer, LocalizerConfig
+from bevloc.localize.stream import RELEASE_EVERY, release_free_heap
 from bevloc.maps import load_map
 
 
@@ -75,17 +76,28 @@ def _run(bag: Path, m, model, rerun: Path | None = None) -> dict:
         decode.append(1e3 * (t1 - t0))
         step.append(1e3 * (t2 - t1))
         n += 1
+        if n % RELEASE_EVERY == 0:  # as bevloc localize's frame loop does (localize.stream)
+            release_free_heap()
         if n % 25 == 0:
             rss.append((n, _rss_mb()))
     t_close = time.perf_counter()
     recorder.close()
     close_ms = 1e3 * (time.perf_counter() - t_close)
     wall = time.perf_counter() - t_all
-    slope = float(np.polyfit([a for a, _ in rss], [b for _, b in rss], 1)[0]) if len(rss) >= 3 else 0.0
+    # the growth is fitted after the warm-up (caches, allocator, lazy imports): from a quarter of
+    # the run, at least frame 100; the cost per frame compares the last tenth with the first
+    # tenth after the same warm-up
+    warm = max(100, n // 4)
+    tail = [(a, b) for a, b in rss if a >= warm]
+    slope = float(np.polyfit([a for a, _ in tail], [b for _, b in tail], 1)[0]) if len(tail) >= 3 else float("nan")
+    tenth = max(1, (n - warm) // 10)
+    first_ms = float(np.median(step[warm:warm + tenth])) if n > warm else float("nan")
+    last_ms = float(np.median(step[-tenth:])) if n > warm else float("nan")
     return {"fps": n / wall, "frames": n, "decode_ms": float(np.median(decode)), "step_ms": float(np.median(step)),
             "stages": loc.timings(), "registrations": len(loc.graph.registrations),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "rss_mb_per_1000_frames": 1000.0 * slope, "rrd_mb": rerun.stat().st_size / 1e6 if rerun is not None else None,
+            "rss_mb_per_1000_frames": 1000.0 * slope, "rss_fit_from_frame": warm,
+            "step_ms_first_tenth": first_ms, "step_ms_last_tenth": last_ms, "rrd_mb": rerun.stat().st_size / 1e6 if rerun is not None else None,
             "record_ms_mean": float(np.mean(record)) if record else 0.0, "record_ms_median": float(np.median(record)) if record else 0.0,
             "close_ms": close_ms, "record_share": (sum(record) / 1e3 + close_ms / 1e3) / wall if record else 0.0}
 
@@ -150,7 +162,8 @@ def main() -> None:
     c, on = res["classical"], res["learned_onnx"]
     lr = res.get("learned", on)  # the memory figures: the torch run when there is one
     # a 10-minute bag at 10 Hz: the peak of this run plus the measured growth per frame
-    mem10 = lr["peak_rss_mb"] + max(0.0, lr["rss_mb_per_1000_frames"]) * (6000 - lr["frames"]) / 1000.0
+    growth = lr["rss_mb_per_1000_frames"]
+    mem10 = lr["peak_rss_mb"] + (max(0.0, growth) if np.isfinite(growth) else 0.0) * max(0, 6000 - lr["frames"]) / 1000.0
     fps_torch = round(res["learned"]["fps"], 2) if "learned" in res else None
     out = {"fps_classical": round(c["fps"], 2), "fps_learned": fps_torch, "fps_learned_torch": fps_torch,
            "fps_learned_onnx": round(on["fps"], 2),
@@ -162,7 +175,8 @@ def main() -> None:
            **({f"learned_{k}_ms": v for k, v in res["learned"]["stages"].items()} if "learned" in res else {}),
            **{f"learned_onnx_{k}_ms": v for k, v in on["stages"].items()},
            "peak_rss_mb": round(lr["peak_rss_mb"], 1), "rss_mb_per_1000_frames": round(lr["rss_mb_per_1000_frames"], 2),
-           "est_rss_mb_10min_bag": round(mem10, 1)}
+           "est_rss_mb_10min_bag": round(mem10, 1), "rss_fit_from_frame": lr["rss_fit_from_frame"],
+           "step_ms_last_over_first_tenth": round(lr["step_ms_last_tenth"] / lr["step_ms_first_tenth"], 3)}
     for mode, q in rec.items():
         out[f"fps_{mode}_rerun"] = round(q["fps"], 2)
         out[f"rerun_overhead_{mode}_pct"] = round(100.0 * (1.0 - q["fps"] / res[mode]["fps"]), 1)

@@ -172,7 +172,7 @@ def test_commands_that_need_torch_say_so(tmp_path):
 
 @needs_renderer
 def test_localize_without_torch(tiny_world, tmp_path):
-    """With torch unimportable, ``bevloc localize`` (auto) runs the learned mode on ONNX Runtime;
+    """With torch unimportable, ``bevloc localize --mode learned`` (auto) runs on ONNX Runtime;
     ``--backend torch`` fails with a clear error."""
     world = tiny_world(25)
     bag = sorted(world.glob("*.bag"))[0]
@@ -180,10 +180,10 @@ def test_localize_without_torch(tiny_world, tmp_path):
     code = _NO_TORCH + (
         "from bevloc.cli import main\n"
         f"rc = main(['localize', {str(bag)!r}, '--map', {str(world / 'map.tif')!r}, '--out', {str(out)!r}, '--gps', 'first',"
-        " '--volumes', '1'])\n"
+        " '--volumes', '1', '--mode', 'learned'])\n"
         "assert rc == 0, rc\n"
         f"assert main(['localize', {str(bag)!r}, '--map', {str(world / 'map.tif')!r}, '--out', {str(tmp_path / 'x')!r},"
-        " '--backend', 'torch']) == 2\n"
+        " '--mode', 'learned', '--backend', 'torch']) == 2\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=600)
     assert r.returncode == 0, r.stderr
