@@ -154,7 +154,7 @@ class OnlineSmoother:
 
     def _in_window(self, factors: gtsam.NonlinearFactorGraph) -> gtsam.NonlinearFactorGraph:
         """``factors`` without those on a key that has left the window (counted)."""
-        late = [i for i in range(factors.size()) if min(factors.at(i).keys()) < self.n_marginalised]
+        late = {i for i in range(factors.size()) if min(factors.at(i).keys()) < self.n_marginalised}
         if not late:
             return factors
         self.n_late_factors += len(late)

@@ -95,13 +95,16 @@ def write_registrations(path: Path, records, converter: PoseConverter | None = N
     outcome; x/y in the output CRS like trajectory.csv, the factor's covariance in working-frame m^2
     (empty for one refused before the gate)."""
     nd = _digits(converter)
+    finite = [math.isfinite(r.x) and math.isfinite(r.y) for r in records]
+    # every finite position converted in one call: [stamp, x, y, yaw] rows, yaw unused
+    out = iter(convert_rows(np.array([[r.stamp, r.x, r.y, 0.0] for r, f in zip(records, finite) if f]).reshape(-1, 4), converter))
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=REGISTRATION_FIELDS)
     w.writeheader()
-    for r in records:
+    for r, f in zip(records, finite):
         xy = ("", "")
-        if math.isfinite(r.x) and math.isfinite(r.y):
-            _, x, y, _ = convert_rows(np.array([[r.stamp, r.x, r.y, 0.0]]), converter)[0]
+        if f:
+            _, x, y, _ = next(out)
             xy = (f"{x:.{nd}f}", f"{y:.{nd}f}")
         c = ("", "", "") if r.covariance is None else tuple(f"{v:.6g}" for v in r.covariance)
         w.writerow({"stamp": f"{r.stamp:.9f}", "source": r.source, "key": "" if r.key is None else r.key, "x": xy[0], "y": xy[1],
