@@ -3,7 +3,7 @@ with ``bevloc localize BAG --map MAP --out DIR --classical --gps first --gt GT``
 APE RMSE of the classical mode against odometry alone, per trajectory, per place and pooled
 (RMSE over all poses). Resumable: a trajectory whose ``summary.json`` exists is not run again.
 
-    python tools/real_dev_localize.py data/real --out out/real_dev [--mode classical|learned|combined] [--config FILE]
+    python tools/real_dev_localize.py data/real --out out/real_dev [--mode classical|learned|combined] [--config FILE] [--checkpoint MODEL]
 
 Writes ``OUT/results.json`` and ``OUT/results.md``. Only the dev places are run; nothing here is
 tuned on them.
@@ -32,6 +32,7 @@ def main() -> None:
     ap.add_argument("--mode", choices=("classical", "learned", "combined"), default="classical")
     ap.add_argument("--config", default=None, help="LocalizerConfig overrides (bevloc localize --config)")
     ap.add_argument("--places", nargs="*", default=None, help="only these development places")
+    ap.add_argument("--checkpoint", default=None, help="the learned model (bevloc localize --checkpoint; default: the shipped one)")
     args = ap.parse_args()
     pdocs = {p.parent.name: json.loads(p.read_text()) for p in sorted((args.data / "places").glob("*/splits.json"))}
     dev = sorted(n for n, d in pdocs.items() if d.get("place_split") == "dev" and (not args.places or n in args.places))
@@ -48,6 +49,7 @@ def main() -> None:
             cmd = [sys.executable, "-m", "bevloc", "localize", str(pdir / t["bag"]), "--map", str(pdir / "map.tif"),
                    "--out", str(out), "--gps", "first", "--gt", str(pdir / t["gt"])]
             cmd += ["--mode", args.mode, "--volumes", "0"] + (["--config", args.config] if args.config else [])
+            cmd += ["--checkpoint", args.checkpoint] if args.checkpoint else []
             if not summ.is_file():
                 r = subprocess.run(cmd, capture_output=True, text=True)
                 if r.returncode != 0:

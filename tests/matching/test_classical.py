@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from bevloc.errors import ConfigError
 from bevloc.grid import GridSpec
 from bevloc.maps import AerialMap
 from bevloc.maps.tiling import extract_chips
@@ -48,6 +49,25 @@ def test_finds_the_true_pose_from_an_offset_prior(true_yaw_deg):
     assert np.hypot(reg.x - truth[0], reg.y - truth[1]) < 0.6
     assert abs(math.degrees(reg.yaw) - true_yaw_deg) < 3.0
     assert np.all(np.linalg.eigvalsh(reg.covariance) > 0)
+
+
+def test_covariance_scale_widens_the_covariance_only():
+    rng = np.random.default_rng(2)
+    m = textured_map()
+    x0, y0 = m.pixel_to_world(np.array([[350.0, 350.0]]))[0]
+    truth = np.array([x0 + 1.0, y0 + 2.0])
+    colour, weight = bev_at(m, truth, 0.3, rng)
+    regs = {}
+    for scale in (1.0, 4.0):
+        matcher = ClassicalMatcher(m, ClassicalConfig(grid=GRID, search_radius_m=6.0, covariance_scale=scale))
+        regs[scale] = matcher.scan(1.0, colour, weight, truth + 1.5, 0.3)
+    a, b = regs[1.0], regs[4.0]
+    assert a.accepted and b.accepted
+    assert (a.x, a.y, a.yaw, a.extras["sigma_max"]) == (b.x, b.y, b.yaw, b.extras["sigma_max"])  # same estimate, same tests
+    floor = np.eye(2) * ClassicalConfig().covariance_floor_m ** 2
+    np.testing.assert_allclose(b.covariance - floor, 4.0 * (a.covariance - floor), rtol=1e-9, atol=1e-12)
+    with pytest.raises(ConfigError, match="covariance_scale"):
+        ClassicalConfig(covariance_scale=0.0)
 
 
 def test_little_data_is_rejected_with_a_reason():

@@ -55,12 +55,17 @@ class ClassicalConfig:
     min_peak_margin: float = 0.03  #: best NCC minus the best NCC more than 2 m away
     max_sigma_m: float = 6.0  #: reject when the covariance's largest std-dev exceeds this
     covariance_floor_m: float = 0.5  #: std-dev added in quadrature (cell size, residual bias)
+    #: the position covariance of the softmax volume is multiplied by this before the floor. The
+    #: softmax at ``temperature`` gives a sharp mean but a covariance too narrow for real imagery;
+    #: a higher temperature widens it but also blurs the mean. The spread test (``max_sigma_m``)
+    #: reads the unscaled covariance, so this changes no accept/reject decision of the matcher.
+    covariance_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.window_frames < 1 or self.stride < 1:
             raise ConfigError(f"ClassicalConfig: window_frames and stride must be >= 1, got {self.window_frames}, {self.stride}")
-        if not (self.search_radius_m > 0 and self.yaw_step_deg > 0 and self.temperature > 0):
-            raise ConfigError("ClassicalConfig: search_radius_m, yaw_step_deg and temperature must be > 0")
+        if not (self.search_radius_m > 0 and self.yaw_step_deg > 0 and self.temperature > 0 and self.covariance_scale > 0):
+            raise ConfigError("ClassicalConfig: search_radius_m, yaw_step_deg, temperature and covariance_scale must be > 0")
         if not (0 < self.min_search_radius_m <= self.search_radius_m and 0 <= self.min_yaw_range_deg <= self.yaw_range_deg):
             raise ConfigError("ClassicalConfig: need 0 < min_search_radius_m <= search_radius_m and min_yaw_range_deg <= yaw_range_deg")
 
@@ -184,8 +189,9 @@ class ClassicalMatcher:
         st = volume_stats(scores, xs, ys, np.asarray(yaws, dtype=np.float64), cfg.temperature, top_k=8, nms_radius=int(round(2.0 / self.cell)))
         best = float(st.peak_score[0])
         second = float(st.peak_score[1]) if len(st.peak_score) > 1 else -1.0
-        cov = st.cov + np.eye(2) * cfg.covariance_floor_m**2
-        sigma_max = float(np.sqrt(np.linalg.eigvalsh(cov).max()))
+        floor = np.eye(2) * cfg.covariance_floor_m**2
+        sigma_max = float(np.sqrt(np.linalg.eigvalsh(st.cov + floor).max()))
+        cov = cfg.covariance_scale * st.cov + floor
         reason = "ok"
         if best < cfg.min_peak_ncc:
             reason = f"peak ncc {best:.3f} < {cfg.min_peak_ncc}"

@@ -157,7 +157,9 @@ def _open_header(path: Path, expected: ModelConfig | None) -> tuple[ModelConfig,
         raise CheckpointError(f"checkpoint: {path} has format version {header.get('version')}, this bevloc reads {FORMAT_VERSION}")
     config = from_dict(ModelConfig, header["config"], "config")
     if expected is not None:
-        diffs = diff_configs(to_dict(expected), header["config"])
+        # the parsed config, not the stored dict: a field added since the file was written takes
+        # its default on both sides
+        diffs = diff_configs(to_dict(expected), to_dict(config))
         if diffs:
             raise CheckpointError(f"checkpoint: {path} was made with another configuration: " + "; ".join(diffs))
     return config, header

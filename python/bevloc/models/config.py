@@ -32,6 +32,10 @@ class BackboneConfig:
     weights_path: str | None = None  #: local state-dict file; None = random init (or the wheel's)
     pretrained: bool = True  #: efficientnet-lite0 only: use the wheel's ImageNet weights if present
     image_size: int = 224  #: DINOv2 only: the input size its position embedding is built for
+    #: keep the pretrained trunk as loaded: its parameters get no gradient and its batch norms stay
+    #: in eval mode; only the layer that maps its features to ``out_channels`` (and the rest of the
+    #: model) learns. Meaningful with pretrained weights (``weights_path`` or the wheel's)
+    freeze: bool = False
 
     def __post_init__(self) -> None:
         if self.name not in BACKBONES:
