@@ -9,7 +9,7 @@ import pytest
 torch = pytest.importorskip("torch")  # the torch-free install (no bevloc[train]) skips this module
 
 from bevloc import _core
-from bevloc.errors import ConfigError
+from bevloc.errors import BevlocError, ConfigError
 
 pytestmark = pytest.mark.skipif(not hasattr(_core, "Scene"), reason="bevloc._core.Scene (synth-render) not built")
 
@@ -73,6 +73,34 @@ def test_cache_is_reused(world: Path, monkeypatch):
     ds = SynthDataset(world, "train", config=_config())
     assert (world / ".cache" / "world" / "train_00" / "rgb.u8").is_file()
     assert ds[0]["rgb"].shape[0] == 4
+
+
+def test_a_cache_folder_of_another_bag_is_rebuilt(world: Path, tmp_path: Path, monkeypatch):
+    import shutil
+
+    import bevloc.data
+    from bevloc.data import FrameCache
+
+    decoded: list[Path] = []
+    reader = bevloc.data.BagReader
+
+    def counting(path, *a, **k):
+        decoded.append(Path(path))
+        return reader(path, *a, **k)
+
+    monkeypatch.setattr(bevloc.data, "BagReader", counting)
+    # two places' bags with one name under one cache root (what tools/real_dev_recall.py once did)
+    for place in ("a", "b"):
+        (tmp_path / place).mkdir()
+        shutil.copy(world / "train_00.bag", tmp_path / place / "dev_00.bag")
+    cache = tmp_path / "cache" / "dev_00"
+    FrameCache(tmp_path / "a" / "dev_00.bag", cache)
+    FrameCache(tmp_path / "a" / "dev_00.bag", cache)  # the same bag: reused
+    second = FrameCache(tmp_path / "b" / "dev_00.bag", cache)  # another bag: rebuilt
+    assert decoded == [tmp_path / "a" / "dev_00.bag", tmp_path / "b" / "dev_00.bag"]
+    assert str(tmp_path / "b" / "dev_00.bag") in str(second.meta["source"])
+    with pytest.raises(BevlocError, match="no such bag"):
+        FrameCache(tmp_path / "missing.bag", tmp_path / "cache" / "missing")
 
 
 def test_loader_with_two_workers(world: Path):

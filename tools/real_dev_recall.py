@@ -61,8 +61,9 @@ def main() -> None:
         for name in ["classical", *models]:
             f = per_dir / f"{place}.{name}.json"
             key = {"checkpoint": str(ckpts.get(name, "")), "max_queries": cfg.max_queries, "cells": cfg.cells_per_axis}
-            if f.is_file() and json.loads(f.read_text()).get("key") == key:
-                table.setdefault(name, {})[place] = json.loads(f.read_text())["result"]
+            done = json.loads(f.read_text()) if f.is_file() else {}
+            if done.get("key") == key:
+                table.setdefault(name, {})[place] = done["result"]
                 continue
             t0 = time.perf_counter()
             if name == "classical":

@@ -9,7 +9,8 @@ Decoded frames are cached on disk per trajectory as memory maps (``rgb.u8`` (N, 
 ``depth.u16`` (N, H, W) millimetres, lossless w.r.t. the bag's 16UC1 depth) plus ``meta.npz``;
 the first use streams the bag once with ``bevloc.io.BagReader``, later epochs and DataLoader
 workers only read the maps. Memory maps are opened lazily in each process, so the dataset is
-fork-safe (``num_workers >= 2``).
+fork-safe (``num_workers >= 2``). A cache records which bag it holds (path, size, modification time)
+and is rebuilt when asked for another one.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from .errors import ConfigError
+from .errors import BagError, ConfigError
 from .io import BagReader
 from .maps import load_map
 from .maps.tiling import extract_cells, extract_chips, rotate_crop
@@ -62,7 +63,7 @@ class FrameCache:
     def __init__(self, bag: str | Path, cache_dir: str | Path) -> None:
         self.bag = Path(bag)
         self.dir = Path(cache_dir)
-        if not (self.dir / "meta.npz").is_file():
+        if self._cached_source() != self._source():
             self._build()
         with np.load(self.dir / "meta.npz") as m:
             self.meta = {k: m[k] for k in m.files}
@@ -70,6 +71,23 @@ class FrameCache:
         self._pid: int | None = None
         self._rgb: np.ndarray | None = None
         self._depth: np.ndarray | None = None
+
+    def _source(self) -> str:
+        """Which bag a cache holds: its resolved path, size and modification time. A cache folder
+        of another bag (two places' ``dev_00.bag`` under one cache root) or of an older version of
+        this one is rebuilt, never read."""
+        try:
+            st = self.bag.stat()
+        except FileNotFoundError:
+            raise BagError(f"{self.bag}: no such bag file or directory") from None
+        return f"{_CACHE_VERSION}:{self.bag.resolve()}:{st.st_size}:{st.st_mtime_ns}"
+
+    def _cached_source(self) -> str | None:
+        try:
+            with np.load(self.dir / "meta.npz") as m:
+                return str(m["source"]) if "source" in m.files else None
+        except (OSError, ValueError):
+            return None
 
     def _build(self) -> None:
         self.dir.parent.mkdir(parents=True, exist_ok=True)
@@ -89,7 +107,7 @@ class FrameCache:
                     T_base_cam = f.T_base_cam
             if not stamps:
                 raise ConfigError(f"{self.bag}: no synchronised frames")
-            np.savez(tmp / "meta.npz", version=_CACHE_VERSION, shape=np.array([len(stamps), *shape]),
+            np.savez(tmp / "meta.npz", version=_CACHE_VERSION, source=self._source(), shape=np.array([len(stamps), *shape]),
                      stamps=np.asarray(stamps), K=np.asarray(K), odom=np.asarray(odom), T_base_cam=T_base_cam)
             if self.dir.exists():
                 shutil.rmtree(self.dir)

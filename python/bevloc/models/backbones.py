@@ -45,19 +45,20 @@ class Backbone(nn.Module):
     OUTPUT: tuple[str, ...] = ("head",)
     frozen: bool = False
 
+    def _trunk(self) -> list[nn.Module]:
+        return [child for name, child in self.named_children() if name not in self.OUTPUT]
+
     def freeze_trunk(self) -> None:
         self.frozen = True
-        for name, child in self.named_children():
-            if name not in self.OUTPUT:
-                child.requires_grad_(False)
+        for child in self._trunk():
+            child.requires_grad_(False)
         self.train(self.training)
 
     def train(self, mode: bool = True) -> "Backbone":
         super().train(mode)
         if self.frozen:
-            for name, child in self.named_children():
-                if name not in self.OUTPUT:
-                    child.eval()
+            for child in self._trunk():
+                child.eval()
         return self
 
 
