@@ -33,7 +33,7 @@ from .maps.tiling import extract_cells, extract_chips, rotate_crop
 from .trajectory import read_tum
 from .types import wrap_angle
 
-__all__ = ["SampleConfig", "FrameCache", "BagMapDataset", "SynthDataset", "PlacesDataset"]
+__all__ = ["SampleConfig", "FrameCache", "BagMapDataset", "SynthDataset", "PlacesDataset", "PooledDataset"]
 
 _CACHE_VERSION = 1
 
@@ -240,10 +240,59 @@ class SynthDataset(BagMapDataset):
         super().__init__(seqs, base / wd["map"]["tif"], Path(cache_dir) if cache_dir else root / ".cache" / world, config)
 
 
-class PlacesDataset(Dataset):
+class PooledDataset(Dataset):
+    """Several window datasets (``BagMapDataset``, ``PlacesDataset`` or another pool) read as one;
+    ``map_of(k)`` is sample ``k``'s own map. All members must share one map resolution (the sample
+    geometry is in map pixels).
+
+    ``balance=True`` repeats the windows of the smaller members until each member has as many
+    index entries as the largest, so every member gets an equal share of an epoch (``TrainSamples``
+    seeds each entry from its index, so a repeated window gets its own offsets and jitter)."""
+
+    def __init__(self, datasets: list, balance: bool = False) -> None:
+        if not datasets:
+            raise ConfigError("datasets: expected at least one")
+        res = {round(float(_resolution(d)), 9) for d in datasets}
+        if len(res) > 1:
+            raise ConfigError(f"datasets: maps of different resolutions {sorted(res)} m/px cannot be pooled (the samples are cut in map pixels)")
+        self.datasets = list(datasets)
+        self.config = self.datasets[0].config
+        self.map_resolution = float(_resolution(self.datasets[0]))
+        most = max(len(d) for d in self.datasets)
+        self.index = [(d, k % len(ds)) for d, ds in enumerate(self.datasets)
+                      for k in range(most if balance else len(ds))]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+        return self.sample(k)
+
+    def sample(self, k: int, crop_offset: tuple[float, float] = (0.0, 0.0)) -> dict[str, torch.Tensor]:
+        """Window ``k`` of the pool (``BagMapDataset.sample``)."""
+        d, i = self.index[k]
+        return self.datasets[d].sample(i, crop_offset)
+
+    def map_of(self, k: int):
+        """The aerial map of sample ``k``."""
+        d, i = self.index[k]
+        inner = self.datasets[d]
+        return inner.map_of(i) if hasattr(inner, "map_of") else inner.map
+
+    @property
+    def map(self):
+        """The first member's map (every member's has the same resolution)."""
+        return self.datasets[0].map
+
+
+def _resolution(ds) -> float:
+    return ds.map_resolution if hasattr(ds, "map_resolution") else ds.map.resolution
+
+
+class PlacesDataset(PooledDataset):
     """The places of one split of a real-orthophoto ``bevloc synth`` folder pooled into one
     dataset; each place is a ``SynthDataset`` over its own ``map.tif`` (all maps share one
-    resolution, ``splits.json``'s ``map_resolution``). ``map_of(k)`` is sample ``k``'s map."""
+    resolution, ``splits.json``'s ``map_resolution``)."""
 
     def __init__(self, root: str | Path, split: str = "train", cache_dir: str | Path | None = None,
                  config: SampleConfig = SampleConfig()) -> None:
@@ -256,28 +305,5 @@ class PlacesDataset(Dataset):
             raise ConfigError(f"{root}: no {split!r} place")
         cache = Path(cache_dir) if cache_dir else root / ".cache"
         inner = "test" if split == "dev" else split
-        self.config = config
         self.places = list(names)
-        self.datasets = [SynthDataset(root / doc["places"][n]["dir"], inner, cache_dir=cache / n, config=config) for n in names]
-        self.index = [(d, k) for d, ds in enumerate(self.datasets) for k in range(len(ds))]
-        self.map_resolution = float(doc["map_resolution"])
-
-    def __len__(self) -> int:
-        return len(self.index)
-
-    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
-        return self.sample(k)
-
-    def sample(self, k: int, crop_offset: tuple[float, float] = (0.0, 0.0)) -> dict[str, torch.Tensor]:
-        """Window ``k`` of the pooled places (``BagMapDataset.sample``)."""
-        d, i = self.index[k]
-        return self.datasets[d].sample(i, crop_offset)
-
-    def map_of(self, k: int):
-        """The aerial map of sample ``k``."""
-        return self.datasets[self.index[k][0]].map
-
-    @property
-    def map(self):
-        """The first place's map (every place's has the same resolution and dtype)."""
-        return self.datasets[0].map
+        super().__init__([SynthDataset(root / doc["places"][n]["dir"], inner, cache_dir=cache / n, config=config) for n in names])

@@ -328,3 +328,57 @@ def test_augmented_samples_keep_their_geometry(world, samples):
     cfg = replace(tiny_config(), augment=aug)
     assert load_samples(world, "train", cfg).augment == aug
     assert not load_samples(world, "val", cfg).augment.enabled
+
+
+class _Windows:
+    """A stand-in window dataset: ``n`` windows over a map of ``res`` m/px."""
+
+    def __init__(self, n: int, res: float, tag: str) -> None:
+        from types import SimpleNamespace
+
+        self.n, self.tag = n, tag
+        self.map = SimpleNamespace(resolution=res, tag=tag)
+        self.config = SimpleNamespace(window=2)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def sample(self, k, crop_offset=(0.0, 0.0)):
+        assert 0 <= k < self.n
+        return {"tag": self.tag, "k": k}
+
+
+def test_pooled_dataset_balances_its_members_and_refuses_mixed_resolutions():
+    from bevloc.data import PooledDataset
+    from bevloc.errors import ConfigError
+
+    small, large = _Windows(3, 0.3, "syn"), _Windows(7, 0.3, "real")
+    plain = PooledDataset([small, large])
+    assert len(plain) == 10 and plain.sample(3) == {"tag": "real", "k": 0} and plain.map_of(3).tag == "real"
+    balanced = PooledDataset([small, large], balance=True)
+    assert len(balanced) == 14
+    tags = [balanced.sample(k)["tag"] for k in range(len(balanced))]
+    assert tags.count("syn") == tags.count("real") == 7
+    assert sorted({balanced.sample(k)["k"] for k in range(7)}) == [0, 1, 2]  # the small member's windows, repeated
+    assert PooledDataset([plain, _Windows(2, 0.3, "x")]).map_of(11).tag == "x"  # pools nest
+    with pytest.raises(ConfigError, match="resolution"):
+        PooledDataset([small, _Windows(4, 0.5, "coarse")])
+
+
+def test_training_on_two_folders_pools_them_and_validates_each(world, tmp_path):
+    """``bevloc train A B``: one pool of both folders' train windows; each folder's validation
+    split on its own, prefixed with the folder's name."""
+    from bevloc.train.run import load_samples, make_trainer
+
+    (tmp_path / "syn").symlink_to(world, target_is_directory=True)
+    (tmp_path / "real").symlink_to(world, target_is_directory=True)
+    cfg = tiny_config(steps=1, batch_size=1)
+    one = load_samples(world, "train", cfg)
+    two = load_samples([tmp_path / "syn", tmp_path / "real"], "train", cfg)
+    assert len(two) == 2 * len(one)
+    a, b = one[0], two[len(one)]  # the second folder's first window: the same frames and ground truth
+    assert torch.equal(a["gt"], b["gt"]) and torch.equal(a["rgb"], b["rgb"])
+    trainer, validation = make_trainer([tmp_path / "syn", tmp_path / "real"], tmp_path / "run", cfg, progress=False)
+    metrics = validation(trainer.model)
+    assert {"syn/recall@1", "real/recall@1", "syn/fine_rmse_m", "real/queries"} <= set(metrics)
+    assert metrics["syn/recall@1"] == metrics["real/recall@1"]  # the same validation windows

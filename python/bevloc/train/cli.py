@@ -1,6 +1,8 @@
-"""``bevloc train DATA_DIR --out RUN_DIR``: train BEVLoc's three networks on a ``bevloc synth`` folder.
+"""``bevloc train DATA_DIR [DATA_DIR ...] --out RUN_DIR``: train BEVLoc's three networks on one or
+several ``bevloc synth`` folders.
 
-Single process: ``bevloc train world/ --out runs/a --steps 500``. Several processes (DDP, gloo on
+Single process: ``bevloc train world/ --out runs/a --steps 500``; synthetic and real worlds
+together: ``bevloc train data/standard data/real --out runs/b``. Several processes (DDP, gloo on
 CPU, nccl on CUDA): ``torchrun --nproc_per_node 2 -m bevloc train world/ --out runs/a``.
 ``--resume`` continues ``RUN_DIR/checkpoint.safetensors`` with ``RUN_DIR/config.json`` exactly.
 """
@@ -18,7 +20,9 @@ from ..errors import ConfigError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("data_dir", metavar="DATA_DIR", help="a `bevloc synth` folder (its splits.json: train and val trajectories)")
+    p.add_argument("data_dir", metavar="DATA_DIR", nargs="+",
+                   help="one or several `bevloc synth` folders (synthetic and real-orthophoto worlds; each splits.json names "
+                        "train and val trajectories or places): trained as one pool, each folder validated on its own")
     p.add_argument("--out", required=True, metavar="RUN_DIR", help="run folder: config.json, log.csv, validation.jsonl, checkpoint.safetensors")
     p.add_argument("--config", metavar="FILE", default=None,
                    help="YAML/JSON overrides: {model: ModelConfig fields, train: TrainConfig fields, sample: SampleConfig "

@@ -35,6 +35,9 @@ class TrainConfig:
     #: a model checkpoint (``bevloc export`` output or a run's checkpoint.safetensors) whose weights start
     #: the run (fine-tuning); its model config must equal this run's. None: random initialisation
     init_from: str | None = None
+    #: with several DATA_DIRs: repeat the windows of the smaller folders so that each folder gets an
+    #: equal share of an epoch (False: each in proportion to its windows)
+    balance_dirs: bool = True
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "log_every", "checkpoint_every", "val_every"):

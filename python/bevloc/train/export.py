@@ -31,8 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="instead of RUN_DIR: an inference checkpoint (safetensors) to export with --onnx")
     p.add_argument("--onnx", metavar="DIR", default=None,
                    help="also write the model as ONNX graphs + manifest.json to DIR (for `bevloc localize --backend onnx`)")
-    p.add_argument("--data", metavar="DATA_DIR", default=None,
-                   help="the `bevloc synth` folder the run trained on: calibrate the temperature on its validation split")
+    p.add_argument("--data", metavar="DATA_DIR", nargs="+", default=None,
+                   help="the `bevloc synth` folder(s) the run trained on: calibrate the temperature on their validation splits, pooled")
     p.add_argument("--queries", type=int, default=80, help="validation windows used for the calibration (default 80)")
 
 
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         meta = {"trained_steps": rows[-1].get("step") if rows else None, "validation": rows}
     if args.data is not None:
         cfg = from_dict(RunConfig, json.loads(cfg_path.read_text()), "config")
-        res = calibrate_temperature(model, load_samples(Path(args.data), "val", cfg), max_queries=args.queries)
+        res = calibrate_temperature(model, load_samples([Path(d) for d in args.data], "val", cfg), max_queries=args.queries)
         model.calibration = {"temperature": res.temperature, "split": "val", "queries": res.queries, "used": res.used,
                              "inside_95": dict(zip(map(str, res.temperatures), res.inside_95)),
                              "fine_rmse_m": res.fine_rmse_m}

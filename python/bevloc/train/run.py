@@ -10,6 +10,11 @@ same"): unless the ``sample`` section sets them, a coarse cell is the ground BEV
 pixels and the local crop is ``cells_per_axis`` cells across; ``window`` is the ground encoder's
 frame count. Fine chips follow ``samples.chip_geometry``.
 
+Several ``bevloc synth`` folders (synthetic and real-orthophoto worlds together) train as one
+pool (``bevloc.data.PooledDataset``; ``train.balance_dirs`` gives each folder an equal share of an
+epoch); each folder's validation split is validated on its own, its metrics prefixed with the
+folder's name (``real/recall@1``).
+
 Under ``torchrun`` (``WORLD_SIZE`` set) the process group is initialised here (gloo on CPU, nccl on
 CUDA, one GPU per ``LOCAL_RANK``) and each epoch's batches come from a ``DistributedSampler``
 (``set_epoch`` per epoch); without it, a ``RandomSampler`` seeded from (seed, epoch).
@@ -21,7 +26,7 @@ import json
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Sequence
 
 import torch
 import torch.distributed as dist
@@ -29,7 +34,7 @@ from torch.utils.data import DataLoader, DistributedSampler, RandomSampler
 
 from .._atomic import write_text_atomic
 from ..config import from_dict, merge_overrides, to_dict
-from ..data import SampleConfig, SynthDataset
+from ..data import PooledDataset, SampleConfig, SynthDataset
 from ..errors import ConfigError
 from ..losses import LossConfig
 from ..mining import MiningConfig
@@ -99,32 +104,54 @@ def setup_distributed(device: str) -> tuple[int, int, str]:
     return dist.get_rank(), world, device
 
 
-def load_samples(root: str | Path, split: str, cfg: RunConfig) -> TrainSamples:
-    """The training samples of one split (``train``, ``val``) of a ``bevloc synth`` folder under ``cfg``
-    (photometric augmentation on the train split only)."""
-    root = Path(root)
+def _dirs(roots: str | Path | Sequence[str | Path]) -> list[Path]:
+    out = [Path(roots)] if isinstance(roots, (str, Path)) else [Path(r) for r in roots]
+    if not out:
+        raise ConfigError("DATA_DIR: expected at least one `bevloc synth` folder")
+    return out
+
+
+def _split(root: Path, split: str, cfg: RunConfig):
     doc = json.loads((root / "splits.json").read_text()) if (root / "splits.json").is_file() else {}
     res = doc.get("world", {}).get("map", {}).get("resolution", doc.get("map_resolution"))  # real-orthophoto folders: one for all places
     if res is None:
         raise ConfigError(f"{root}: splits.json names no map resolution (not a `bevloc synth` folder)")
-    ds = SynthDataset(root, split, config=cfg.sample_config(float(res)))
+    return SynthDataset(root, split, config=cfg.sample_config(float(res)))
+
+
+def load_samples(roots: str | Path | Sequence[str | Path], split: str, cfg: RunConfig) -> TrainSamples:
+    """The training samples of one split (``train``, ``val``) of one or several ``bevloc synth``
+    folders under ``cfg``, pooled (``train.balance_dirs`` on the train split); photometric
+    augmentation on the train split only."""
+    dirs = _dirs(roots)
+    bases = [_split(r, split, cfg) for r in dirs]
+    base = bases[0] if len(bases) == 1 else PooledDataset(bases, balance=cfg.train.balance_dirs and split == "train")
     augment = cfg.augment if split == "train" else AugmentConfig()  # validation and calibration see the data as it is
-    return TrainSamples(ds, cfg.model, cfg.mining, seed=cfg.train.seed, augment=augment)
+    return TrainSamples(base, cfg.model, cfg.mining, seed=cfg.train.seed, augment=augment)
 
 
-def make_trainer(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, progress: bool = True) -> tuple[Trainer, TrainSamples | None]:
-    """The Trainer of a run (model seeded from ``cfg.train.seed``) and the validation samples
-    (None when the folder has no validation split)."""
-    root = Path(data_dir)
+def _names(dirs: list[Path]) -> list[str]:
+    """A distinct label per folder: its name, or more of its path where two names collide."""
+    names = [d.name or str(d) for d in dirs]
+    return names if len(set(names)) == len(names) else [str(d) for d in dirs]
+
+
+def make_trainer(data_dir: str | Path | Sequence[str | Path], run_dir: str | Path, cfg: RunConfig,
+                 progress: bool = True) -> tuple[Trainer, Callable[[BEVLocModel], dict[str, float]] | None]:
+    """The Trainer of a run (model seeded from ``cfg.train.seed``) over one or several folders, and
+    its validation function (None when no folder has a validation split)."""
+    dirs = _dirs(data_dir)
     rank, world, device = setup_distributed(cfg.train.device)
     tc = replace(cfg.train, device=device)
-    train_set = load_samples(root, "train", cfg)
+    train_set = load_samples(dirs, "train", cfg)
     if len(train_set) < tc.batch_size * world:
         raise ConfigError(f"train split: {len(train_set)} windows, fewer than batch_size {tc.batch_size} x {world} process(es)")
-    try:
-        val_set: TrainSamples | None = load_samples(root, "val", cfg)
-    except ConfigError:
-        val_set = None
+    val_sets: dict[str, TrainSamples] = {}
+    for name, root in zip(_names(dirs), dirs):
+        try:
+            val_sets[name] = load_samples(root, "val", cfg)
+        except ConfigError:
+            pass
 
     def make_loader(epoch: int) -> DataLoader:
         train_set.set_epoch(epoch)
@@ -136,29 +163,34 @@ def make_trainer(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, prog
         return DataLoader(train_set, batch_size=tc.batch_size, sampler=sampler, num_workers=tc.num_workers,
                           collate_fn=collate, drop_last=True, pin_memory=device != "cpu")
 
+    vcfg = replace(cfg.validation, max_queries=tc.val_queries)
+
     def run_validation(model: BEVLocModel) -> dict[str, float]:
-        return validate(model, val_set, replace(cfg.validation, max_queries=tc.val_queries), device) if val_set is not None else {}
+        if len(dirs) == 1:
+            return validate(model, next(iter(val_sets.values())), vcfg, device)
+        return {f"{name}/{k}": v for name, vs in val_sets.items() for k, v in validate(model, vs, vcfg, device).items()}
 
     torch.manual_seed(tc.seed)
     model = BEVLocModel(cfg.model)
     if tc.init_from:
         model.load_state_dict(BEVLocModel.from_checkpoint(tc.init_from, expected=cfg.model).state_dict())
-    trainer = Trainer(tc, model, run_dir, make_loader, BEVLocObjective(tc, cfg.losses, cfg.mining),
-                      run_validation if val_set is not None else None, progress=progress)
-    return trainer, val_set
+    validation = run_validation if val_sets else None
+    trainer = Trainer(tc, model, run_dir, make_loader, BEVLocObjective(tc, cfg.losses, cfg.mining), validation, progress=progress)
+    return trainer, validation
 
 
-def train(data_dir: str | Path, run_dir: str | Path, cfg: RunConfig, resume: bool = False, progress: bool = True) -> TrainResult:
-    """Train (or, with ``resume``, continue) a run; rank 0 writes ``config.json``, ``log.csv``,
+def train(data_dir: str | Path | Sequence[str | Path], run_dir: str | Path, cfg: RunConfig, resume: bool = False,
+          progress: bool = True) -> TrainResult:
+    """Train (or, with ``resume``, continue) a run over one or several folders; rank 0 writes ``config.json``, ``log.csv``,
     ``validation.jsonl`` and ``checkpoint.safetensors`` into ``run_dir``."""
     run_dir = Path(run_dir)
     if not resume and run_checkpoint(run_dir).is_file():
         raise ConfigError(f"--out: {run_dir} already holds a checkpoint; pass --resume to continue it or choose another folder")
-    trainer, val_set = make_trainer(data_dir, run_dir, cfg, progress)
+    trainer, validation = make_trainer(data_dir, run_dir, cfg, progress)
     resumed = resume and trainer.resume()
-    if trainer.step == 0 and val_set is not None and (not dist.is_initialized() or dist.get_rank() == 0):
+    if trainer.step == 0 and validation is not None and (not dist.is_initialized() or dist.get_rank() == 0):
         run_dir.mkdir(parents=True, exist_ok=True)
-        init = validate(trainer.model, val_set, replace(cfg.validation, max_queries=cfg.train.val_queries), trainer.cfg.device)
+        init = validation(trainer.model)
         with (run_dir / "validation.jsonl").open("a") as f:  # the untrained model, for comparison
             f.write(json.dumps({"step": 0, **init}) + "\n")
     if not dist.is_initialized() or dist.get_rank() == 0:
