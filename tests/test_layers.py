@@ -29,10 +29,11 @@ LAYERS: list[tuple[str, ...]] = [
     ("errors", "types", "_atomic", "_paths", "_progress", "_core", "config", "trajectory"),
     ("io",),
     ("maps",),
-    ("geometry", "grid", "lift", "vo", "reference"),  # reference: the pure-Python twin of geometry's kernels
+    ("geometry", "grid", "lift", "vo"),
     ("models", "losses", "mining"),
     ("backends",),
     ("matching",),
+    ("reference",),  # the classical mode in plain numpy/OpenCV: ClassicalConfig's settings, no kernel
     ("fusion",),
     ("localize",),
     ("data", "synth"),
