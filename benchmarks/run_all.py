@@ -34,7 +34,7 @@ START, END = "<!-- results:start -->", "<!-- results:end -->"
 QUICK_ARGS = {
     "bench_fusion": ["--duration", "20"], "bench_geometry": ["--repeats", "2"], "bench_io": ["--frames", "5"],
     "bench_localize": ["--frames", "20"], "bench_maps": ["--repeats", "2", "--batch", "16"], "bench_render": ["--objects", "2000", "--frames", "2", "--ortho", "200"],
-    "bench_scan": ["--quick"], "bench_vo": ["--max-frames", "10"],
+    "bench_scan": ["--quick"], "bench_vo": ["--max-frames", "10"], "bench_reference": ["--frames", "14"],
     "bench_large_map": ["--size", "3000", "--frames", "20"],
 }
 
@@ -198,6 +198,11 @@ def headline(benches: list[dict], results: dict | None) -> str:
             lines.append(f"- `bevloc localize`: {_fmt(r['fps_classical'])} frames/s classical, "
                          f"{_fmt(r.get('fps_learned'))} frames/s learned (the shipped model; "
                          f"{_fmt(r.get('fps_learned_onnx'))} on the onnx backend)")
+        if b["bench"] == "bench_reference" and "result" in b and "classical_vs_reference" in b["result"]:
+            r = b["result"]
+            lines.append(f"- classical pipeline vs the same in plain numpy/OpenCV (`bevloc.reference`): "
+                         f"{_fmt(r['classical_vs_reference_track'])}x per frame tracking, {_fmt(r['classical_vs_reference_full'])}x "
+                         f"with the full search window ({_fmt(r['classical_frame_track_ms'])} / {_fmt(r['classical_frame_full_ms'])} ms per frame)")
         if b["bench"] == "bench_vo" and "result" in b:
             r = b["result"]
             lines.append(f"- built-in RGB-D visual odometry: APE {_fmt(r.get('vo_ape_rmse_mean'))} m, end error "
