@@ -158,7 +158,7 @@ def main() -> None:
 
     print(f"{len(frames)} frames of {bag.name} (512 x 384 at {camera_hz:.0f} Hz), registrations at {lc.fusion.registration_rate_hz:g} Hz "
           f"({res['calls']} timed per window), {args.threads} threads, load average {os.getloadavg()[0]:.1f}")
-    print(f"search windows: " + ", ".join(f"{w} {rad:g} m / +-{a:g} deg" for w, (rad, a) in windows.items()))
+    print("search windows: " + ", ".join(f"{w} {rad:g} m / +-{a:g} deg" for w, (rad, a) in windows.items()))
     print(f"{'stage (median ms)':<26}{'classical':>10}{'reference':>11}{'ratio':>8}")
     for stage in c:
         print(f"{stage:<26}{c[stage]:>10.2f}{r[stage]:>11.2f}{r[stage] / c[stage]:>7.1f}x")

@@ -161,7 +161,7 @@ def ncc_volume(template: F32, template_mask: F32, target: F32, target_mask: F32,
     t0, x = _prepare(template, template_mask), _prepare(target, target_mask)
     c = x.shape[2]
     s = max(template.shape[1:]) if canvas is None else int(canvas)
-    m = target_mask.astype(np.float32)
+    m, tmask = target_mask.astype(np.float32), template_mask.astype(np.float32)
     sp = _Spectra(m.shape, s)
     f_m = sp.forward(m)
     f_mx = [sp.forward(m * x[..., ch]) for ch in range(c)]
@@ -169,7 +169,7 @@ def ncc_volume(template: F32, template_mask: F32, target: F32, target_mask: F32,
     yaws = np.atleast_1d(np.asarray(yaws, np.float64))
     out = np.empty((len(yaws), sp.u, sp.v), np.float32)
     for r, yaw in enumerate(yaws):
-        t, a = rotate_template(t0, template_mask.astype(np.float32), float(yaw), s)
+        t, a = rotate_template(t0, tmask, float(yaw), s)
         at = a[..., None] * t
         f_a, f_att = sp.forward(a), sp.forward((at * t).sum(axis=2))
         f_at = [sp.forward(np.ascontiguousarray(at[..., ch])) for ch in range(c)]
