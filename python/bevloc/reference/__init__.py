@@ -23,13 +23,13 @@ volume) use its ``(C, X, Y)`` layout; the window's BEVs and the rotated template
 
 * :mod:`.bev`: lifting one RGB-D frame into the coloured BEV, the odometry-warped window.
 * :mod:`.scan`: the aerial target crop, rotated templates, the masked NCC volume, its statistics.
-* :mod:`.classical`: the matcher (``ReferenceMatcher``) with ``ClassicalMatcher``'s interface.
+* :mod:`.classical`: the matcher (``ReferenceMatcher``): ``ClassicalMatcher`` with its scan in numpy/OpenCV.
 """
 
 from __future__ import annotations
 
 from .bev import ReferenceLocalBev, lift_colour_bev, relative_poses, warp_bev
-from .classical import ReferenceMatcher, search_window
+from .classical import ReferenceMatcher
 from .scan import ncc_volume, rotate_template, target_crop, volume_stats
 
 __all__ = [
@@ -39,7 +39,6 @@ __all__ = [
     "ncc_volume",
     "relative_poses",
     "rotate_template",
-    "search_window",
     "target_crop",
     "volume_stats",
     "warp_bev",

@@ -1,7 +1,7 @@
-"""The classical registration in numpy and OpenCV: ``ClassicalMatcher``'s interface and decisions.
+"""The classical registration in numpy and OpenCV: ``ClassicalMatcher``'s decisions.
 
-``ReferenceMatcher.register(window, prior)`` renders the window's coloured BEV, narrows the search
-to the prior's covariance (``search_window``), cuts the aerial target around the prior, scans the
+``ReferenceMatcher.register(window, prior)`` (inherited) renders the window's coloured BEV and
+narrows the search to the prior's covariance; its ``scan`` cuts the aerial target around the prior, scans the
 masked NCC volume over (x, y, yaw) and turns it into a ``Registration``: the softmax mean position
 and yaw, the covariance plus the floor, and the same outlier tests (coverage, peak NCC, peak
 margin over the best peak more than 2 m away, spread) with the same reasons. Every setting comes
@@ -11,71 +11,22 @@ from the ``ClassicalConfig`` it is given, so both matchers run with the same set
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import replace
-from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from ..errors import ConfigError
-from ..maps.aerial import Georeferenced
-from ..matching.classical import ClassicalConfig
-from ..types import Estimate, Registration, RegistrationDiagnostics, ScanVolume, wrap_angle
+from ..matching.classical import ClassicalMatcher
+from ..types import Registration, RegistrationDiagnostics, ScanVolume, wrap_angle
 from .scan import ncc_volume, target_crop, volume_stats
 
-__all__ = ["ReferenceMatcher", "search_window"]
+__all__ = ["ReferenceMatcher"]
 
 
-class _Window(Protocol):
-    def render(self) -> tuple[np.ndarray, np.ndarray]: ...
-
-
-def search_window(cfg: ClassicalConfig, position_cov: npt.ArrayLike | None, yaw_var: float | None) -> tuple[float, float]:
-    """(radius m, yaw range deg) for a prior with this covariance: 3 sigma plus the margins,
-    clipped to [minimum, configured maximum]; None (or non-finite) = the full window."""
-    r, a = cfg.search_radius_m, cfg.yaw_range_deg
-    if position_cov is not None and np.all(np.isfinite(position_cov)):
-        sigma = math.sqrt(max(float(np.linalg.eigvalsh(np.asarray(position_cov, np.float64)[:2, :2]).max()), 0.0))
-        r = min(cfg.search_radius_m, max(cfg.min_search_radius_m, 3.0 * sigma + cfg.search_margin_m))
-    if yaw_var is not None and math.isfinite(yaw_var):
-        spread = 3.0 * math.degrees(math.sqrt(max(yaw_var, 0.0))) + cfg.yaw_margin_deg
-        a = min(cfg.yaw_range_deg, max(cfg.min_yaw_range_deg, spread))
-    return r, a
-
-
-class ReferenceMatcher:
-    """Registers a coloured BEV against an aerial map around a prior pose (a ``Matcher``)."""
-
-    def __init__(self, aerial_map: Georeferenced, cfg: ClassicalConfig | None = None) -> None:
-        self.map = aerial_map
-        self.cfg = cfg or ClassicalConfig()
-        nx, ny, _ = self.cfg.grid.shape
-        if nx != ny:
-            raise ConfigError(f"ClassicalConfig.grid: the scanner needs a square BEV, got {nx} x {ny}")
-        self.cell = float(self.cfg.grid.voxel_size[0])
-
-    def cache_stats(self) -> dict[str, int]:
-        """No cache: ``{"hits": 0, "misses": 0}`` (``Matcher``)."""
-        return {"hits": 0, "misses": 0}
-
-    def search_window(self, position_cov: npt.ArrayLike | None, yaw_var: float | None) -> tuple[float, float]:
-        """:func:`search_window` with this matcher's settings."""
-        return search_window(self.cfg, position_cov, yaw_var)
-
-    def register(self, window: _Window, prior: Estimate) -> Registration:
-        """Match the window's BEV around ``prior`` (world m, rad; ``(3, 3)`` covariance of x, y,
-        yaw): refused when the estimate lies outside the map, else scanned over its search window."""
-        xy = np.array([prior.x, prior.y])
-        if not self.map.contains(xy[None])[0]:
-            return Registration.rejected(prior.stamp, xy, prior.yaw, "estimate outside the map")
-        t0 = time.perf_counter()
-        colour, weight = window.render()
-        radius, yaw_range = self.search_window(prior.covariance[:2, :2], float(prior.covariance[2, 2]))
-        t = time.perf_counter()
-        reg = self.scan(prior.stamp, colour, weight, xy, prior.yaw, radius, yaw_range)
-        seconds = {"bev_render": t - t0, "register": time.perf_counter() - t}
-        return replace(reg, diagnostics=replace(reg.diagnostics, seconds=seconds))
+class ReferenceMatcher(ClassicalMatcher):
+    """``ClassicalMatcher`` with its scan (target crop, NCC volume, statistics, outlier tests) in
+    numpy/OpenCV. The glue around it is inherited unchanged: the map test of the prior, the
+    search window from the prior's covariance and the timings of ``register``; none of it calls a
+    kernel (``tests/test_reference.py`` runs a drive with every ``_core`` function raising)."""
 
     def scan(self, stamp: float, colour: np.ndarray, weight: np.ndarray, prior_xy: npt.ArrayLike, prior_yaw: float,
              search_radius_m: float | None = None, yaw_range_deg: float | None = None) -> Registration:
