@@ -1,5 +1,6 @@
-# The shipped model fine-tuned on synthetic and real-orthophoto worlds together (measured; see the
-# README's "Training" section for whether it is shipped):
+# The shipped model fine-tuned on synthetic and real-orthophoto worlds together. Measured and NOT
+# shipped: real development places 7.43 m pooled (odometry 5.65, configs/real.yaml 5.41), synthetic
+# development world 7.40 m (shipped model 1.06); README "Training" and "Modes on real imagery".
 #   bevloc synth data/standard --preset standard --seed 0 --test-frames 30
 #   bevloc synth data/real --preset real --test-frames 450
 #   bevloc train data/standard data/real --out runs/joint --preset small --config configs/joint.yaml
