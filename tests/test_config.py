@@ -109,7 +109,13 @@ def test_config_module_is_base_layer():
 
 
 def test_the_package_imports_no_test_oracle():
+    """The tests' numpy oracles (``tests/reference``, imported as ``reference``) and the fusion
+    simulator stay out of the package. ``bevloc.reference`` (the classical mode in numpy/OpenCV,
+    what ``benchmarks/bench_reference.py`` times the pipeline against) is imported by no module of
+    the package outside itself."""
     for path in PACKAGE.rglob("*.py"):
+        own = (PACKAGE / "reference") in path.parents
         for m in _imports(path):
-            assert not m.startswith(("reference", "bevloc.reference", "bevloc.fusion.simulate")), (path, m)
-    assert not (PACKAGE / "reference").exists() and not (PACKAGE / "fusion" / "simulate.py").exists()
+            assert not m.startswith(("reference", "bevloc.fusion.simulate")), (path, m)
+            assert own or not m.startswith("bevloc.reference"), (path, m)
+    assert not (PACKAGE / "fusion" / "simulate.py").exists()
