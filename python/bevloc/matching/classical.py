@@ -187,6 +187,13 @@ class ClassicalMatcher:
         xs = prior_xy[0] + (cu + 0.5 - target_px / 2) * self.cell
         ys = prior_xy[1] + (cv + 0.5 - target_px / 2) * self.cell
         st = volume_stats(scores, xs, ys, np.asarray(yaws, dtype=np.float64), cfg.temperature, top_k=8, nms_radius=int(round(2.0 / self.cell)))
+        return self.verdict(stamp, st, coverage, radius, yaw_range, diag)
+
+    def verdict(self, stamp: float, st, coverage: float, radius: float, yaw_range: float,
+                diag: RegistrationDiagnostics) -> Registration:
+        """The registration of a scanned volume's statistics ``st`` (``volume_stats``): the softmax
+        mean and covariance (scaled, plus the floor) and the outlier tests on the peaks and spread."""
+        cfg = self.cfg
         best = float(st.peak_score[0])
         second = float(st.peak_score[1]) if len(st.peak_score) > 1 else -1.0
         floor = np.eye(2) * cfg.covariance_floor_m**2

@@ -54,23 +54,4 @@ class ReferenceMatcher(ClassicalMatcher):
         xs = prior_xy[0] + (np.arange(scores.shape[1]) + centre + 0.5 - target_px / 2) * self.cell
         ys = prior_xy[1] + (np.arange(scores.shape[2]) + centre + 0.5 - target_px / 2) * self.cell
         st = volume_stats(scores, xs, ys, yaws, cfg.temperature, top_k=8, nms_radius=int(round(2.0 / self.cell)))
-        best = float(st.peak_score[0])
-        second = float(st.peak_score[1]) if len(st.peak_score) > 1 else -1.0
-        floor = np.eye(2) * cfg.covariance_floor_m**2
-        sigma_max = float(np.sqrt(np.linalg.eigvalsh(st.cov + floor).max()))
-        reason = "ok"
-        if best < cfg.min_peak_ncc:
-            reason = f"peak ncc {best:.3f} < {cfg.min_peak_ncc}"
-        elif best - second < cfg.min_peak_margin:
-            reason = f"ambiguous: peak margin {best - second:.3f} < {cfg.min_peak_margin}"
-        elif sigma_max > cfg.max_sigma_m:
-            reason = f"spread {sigma_max:.1f} m > {cfg.max_sigma_m} m"
-        return Registration(
-            stamp=float(stamp), x=float(st.mean[0]), y=float(st.mean[1]), yaw=float(st.yaw_mean),
-            covariance=cfg.covariance_scale * st.cov + floor,
-            yaw_variance=float(st.yaw_var) + math.radians(cfg.yaw_step_deg) ** 2 / 12,
-            score=best, accepted=reason == "ok", reason=reason,
-            extras={"coverage": coverage, "second_peak": second, "peak_xyyaw": st.peak_xyyaw[0].tolist(), "sigma_max": sigma_max,
-                    "search_radius_m": radius, "yaw_range_deg": yaw_range},
-            diagnostics=diag,
-        )
+        return self.verdict(stamp, st, coverage, radius, yaw_range, diag)  # the same verdict as ClassicalMatcher's
