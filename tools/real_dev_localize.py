@@ -3,7 +3,7 @@ with ``bevloc localize BAG --map MAP --out DIR --classical --gps first --gt GT``
 APE RMSE of the classical mode against odometry alone, per trajectory, per place and pooled
 (RMSE over all poses). Resumable: a trajectory whose ``summary.json`` exists is not run again.
 
-    python tools/real_dev_localize.py data/real --out out/real_dev [--mode classical|learned|combined] [--config FILE] [--checkpoint MODEL]
+    python tools/real_dev_localize.py data/real --out out/real_dev [--mode classical|learned|combined|dense] [--config FILE] [--checkpoint MODEL]
 
 Writes ``OUT/results.json`` and ``OUT/results.md``. Only the dev places are run; nothing here is
 tuned on them.
@@ -29,7 +29,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("data", type=Path)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--mode", choices=("classical", "learned", "combined"), default="classical")
+    ap.add_argument("--mode", choices=("classical", "learned", "combined", "dense"), default="classical")
     ap.add_argument("--config", default=None, help="LocalizerConfig overrides (bevloc localize --config)")
     ap.add_argument("--places", nargs="*", default=None, help="only these development places")
     ap.add_argument("--checkpoint", default=None, help="the learned model (bevloc localize --checkpoint; default: the shipped one)")

@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "localize": ("bevloc.localize.cli", "localize a bag in an aerial map (writes trajectory.tum/.csv/.png, registrations.csv, summary.json)"),
     "synth": ("bevloc.synth.cli", "generate a synthetic off-road world: bags, ground truth, aerial map and splits"),
     "train": ("bevloc.train.cli", "train the ground, aerial-coarse and aerial-fine networks on a `bevloc synth` folder (DDP via torchrun)"),
+    "train-dense": ("bevloc.train.dense_cli", "train the dense mode's learned BEV and aerial features (NLL of the true pose; --mode dense)"),
     "view": ("bevloc.viewer", "open a `bevloc localize --rerun` recording in the rerun viewer (native, or --web on 127.0.0.1)"),
 }
 

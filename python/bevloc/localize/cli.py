@@ -1,4 +1,4 @@
-"""``bevloc localize BAG --map MAP --out DIR [--mode classical|learned|combined] [--checkpoint CKPT | --classical] [--preset NAME] [--config FILE]``:
+"""``bevloc localize BAG --map MAP --out DIR [--mode classical|learned|combined|dense] [--checkpoint CKPT | --classical] [--preset NAME] [--config FILE]``:
 localize a bag in an aerial map."""
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                            "or an ONNX export folder (`bevloc export --onnx`; onnx backend); default: the shipped model; "
                            "without --mode it selects the learned mode")
     mode.add_argument("--classical", action="store_true", help="= --mode classical")
-    p.add_argument("--mode", choices=("classical", "learned", "combined"), default=None,
+    p.add_argument("--mode", choices=("classical", "learned", "combined", "dense"), default=None,
                    help="classical: RGB local-map registration (no model); learned: the model's coarse-to-fine matching; "
-                        "combined: both, each registration gated on its own (default: classical, the best on the real "
+                        "combined: both, each registration gated on its own; dense: learned features on the classical "
+                        "window, NLL-trained (`bevloc train-dense`; a dense --checkpoint selects it) (default: classical, the best on the real "
                         "development places; README 'Modes on real imagery')")
     p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
                    help="learned mode: run the networks with torch or ONNX Runtime (CPU); auto = torch when it is installed, "

@@ -24,6 +24,7 @@ from ..io.frame import Frame
 from ..maps import AerialMap
 from ..matching.base import GroundWindow, Matcher
 from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
+from ..matching.dense import DenseConfig, DenseMatcher
 from ..matching.learned import LearnedConfig, LearnedGround, LearnedMatcher, learned_temperature
 from ..types import Estimate, Registration, ScanVolume
 
@@ -31,8 +32,9 @@ __all__ = ["LocalizerConfig", "Localizer", "StepResult", "load_localizer_config"
            "LEARNED_CONFIRM_TRAVEL_M", "COMBINED_INNOVATION_WINDOW", "MODES"]
 
 #: the localization modes: the classical registration alone, the learned one alone, or both, each
-#: registration entering the graph through its own motion confirmation and the shared gate
-MODES = ("classical", "learned", "combined")
+#: registration entering the graph through its own motion confirmation and the shared gate; or
+#: the dense one (``bevloc.matching.dense``: learned features on the classical window, beyond the paper)
+MODES = ("classical", "learned", "combined", "dense")
 
 #: the combined mode's ``FusionConfig.innovation_window`` when the config leaves it None (the
 #: classical and learned modes: 0, off); chosen on the real development places (README "Modes on
@@ -47,10 +49,11 @@ LEARNED_CONFIRM_TRAVEL_M = 5.0
 
 @dataclass(frozen=True)
 class LocalizerConfig:
-    """What the localizer runs: the classical or learned registration, and the fusion."""
+    """What the localizer runs: the classical, learned or dense registration, and the fusion."""
 
     classical: ClassicalConfig = field(default_factory=ClassicalConfig)
     learned: LearnedConfig = field(default_factory=LearnedConfig)
+    dense: DenseConfig = field(default_factory=DenseConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
     min_window_frames: int = 3  #: frames in the local BEV before the first registration
 
@@ -103,6 +106,11 @@ def resolve_config(config: LocalizerConfig, mode: str, calibration: Mapping | No
     return replace(config, fusion=fusion, learned=learned)
 
 
+def _is_dense_net(model) -> bool:
+    """Whether ``model`` is a ``bevloc.models.dense.DenseMatcherNet`` (torch is not imported for it)."""
+    return type(model).__name__ == "DenseMatcherNet" and type(model).__module__ == "bevloc.models.dense"
+
+
 @dataclass(frozen=True)
 class StepResult:
     """What one ``step`` produced."""
@@ -131,20 +139,24 @@ class _Source:
 class Localizer:
     """``Localizer(config, aerial_map, model=None, mode=None)``; call ``step(frame)`` for each frame
     in time order. ``model``: an ``EmbeddingBackend`` of ``bevloc.backends`` (or a ``BEVLocModel``,
-    run by the torch backend). ``mode`` (``MODES``; None: "learned" with a model, else
-    "classical"): "combined" runs both matchers, so it needs a model, and "classical" takes none.
-    ``config`` is resolved (``resolve_config``) into ``self.config``."""
+    run by the torch backend), or in the dense mode a ``DenseMatcherNet`` (``bevloc.models.dense``).
+    ``mode`` (``MODES``; None: "dense" with a ``DenseMatcherNet``, "learned" with another model,
+    else "classical"): "combined" runs both matchers, so it needs a model, and "classical" takes
+    none. ``config`` is resolved (``resolve_config``) into ``self.config``."""
 
     def __init__(self, config: LocalizerConfig, aerial_map: AerialMap, model=None, mode: str | None = None) -> None:
         self.map = aerial_map
         self.model = model
-        self.mode = ("classical" if model is None else "learned") if mode is None else mode
+        is_dense = _is_dense_net(model)
+        self.mode = ("classical" if model is None else "dense" if is_dense else "learned") if mode is None else mode
         if self.mode not in MODES:
             raise ConfigError(f"mode: expected one of {MODES}, got {mode!r}")
         if (model is None) != (self.mode == "classical"):
             raise ConfigError(f"the {self.mode} mode {'takes no' if model is not None else 'needs a'} model")
+        if is_dense != (self.mode == "dense"):
+            raise ConfigError(f"the {self.mode} mode {'needs a dense model (bevloc train-dense)' if self.mode == 'dense' else 'cannot run a dense model (use --mode dense)'}")
         backend = None
-        if model is not None:
+        if model is not None and not is_dense:
             from ..backends import as_backend
 
             backend = as_backend(model)
@@ -152,7 +164,11 @@ class Localizer:
         self.graph = FusionGraph(config.fusion, to_world=self._to_world)
         #: the matchers, in the order they register (classical first)
         self.sources: list[_Source] = []
-        if self.mode != "learned":
+        if self.mode == "dense":
+            self.sources.append(_Source("dense", LocalBev(config.dense, min_frames=config.min_window_frames),
+                                        DenseMatcher(aerial_map, model, config.dense), "colour_bev",
+                                        confirm_travel_for(config, "dense")))
+        elif self.mode != "learned":
             self.sources.append(_Source("classical", LocalBev(config.classical, min_frames=config.min_window_frames),
                                         ClassicalMatcher(aerial_map, config.classical), "colour_bev",
                                         confirm_travel_for(config, "classical")))

@@ -93,18 +93,30 @@ def mode_from_args(args: Any) -> str:
         if mode not in (None, "classical"):
             raise ConfigError(f"--classical contradicts --mode {mode}")
         mode = "classical"
-    mode = mode or ("learned" if getattr(args, "checkpoint", None) else DEFAULT_MODE)
-    if mode == "classical" and getattr(args, "checkpoint", None):
-        raise ConfigError("--checkpoint: the classical mode runs no model (use --mode learned or combined)")
+    ckpt = getattr(args, "checkpoint", None)
+    if mode is None and ckpt:
+        from ..models.dense import is_dense_checkpoint
+
+        mode = "dense" if is_dense_checkpoint(ckpt) else "learned"
+    mode = mode or DEFAULT_MODE
+    if mode == "classical" and ckpt:
+        raise ConfigError("--checkpoint: the classical mode runs no model (use --mode learned, combined or dense)")
     return mode
 
 
 def load_model_for(args: Any):
     """The embedding backend ``bevloc localize`` runs (``bevloc.backends``): None in the classical
     mode (``mode_from_args``), else the ``--checkpoint`` file or the shipped default model, on
-    ``--backend``."""
-    if mode_from_args(args) == "classical":
+    ``--backend``; in the dense mode the ``DenseMatcherNet`` of ``--checkpoint`` or the shipped
+    dense model (torch)."""
+    mode = mode_from_args(args)
+    if mode == "classical":
         return None
+    if mode == "dense":
+        from ..models import default_dense_checkpoint
+        from ..models.dense import load_dense
+
+        return load_dense(args.checkpoint or default_dense_checkpoint())[0]
     return load_backend(args.checkpoint, getattr(args, "backend", "auto"))
 
 

@@ -119,6 +119,8 @@ class LocalBev:
 class ClassicalMatcher:
     """Registers the local coloured BEV against an aerial map around a prior pose (a ``Matcher``)."""
 
+    score_name = "ncc"  #: what the volume's scores are (named in the rejection reasons)
+
     def __init__(self, aerial_map: AerialMap, cfg: ClassicalConfig | None = None) -> None:
         self.map = aerial_map
         self.cfg = cfg or ClassicalConfig()
@@ -201,7 +203,7 @@ class ClassicalMatcher:
         cov = cfg.covariance_scale * st.cov + floor
         reason = "ok"
         if best < cfg.min_peak_ncc:
-            reason = f"peak ncc {best:.3f} < {cfg.min_peak_ncc}"
+            reason = f"peak {self.score_name} {best:.3f} < {cfg.min_peak_ncc}"
         elif best - second < cfg.min_peak_margin:
             reason = f"ambiguous: peak margin {best - second:.3f} < {cfg.min_peak_margin}"
         elif sigma_max > cfg.max_sigma_m:

@@ -5,7 +5,8 @@ and the shipped model's paths. The networks and the checkpoint file need torch (
 torch side) and are imported from their modules: ``bevloc.models.model.BEVLocModel``,
 ``bevloc.models.ground.GroundEncoder``, ``bevloc.models.aerial.AerialEncoder``,
 ``bevloc.models.backbones.build_backbone``, ``bevloc.models.checkpoint`` (``load_checkpoint``,
-``save_checkpoint``, ``read_checkpoint_meta``, ``FORMAT_VERSION``).
+``save_checkpoint``, ``read_checkpoint_meta``, ``FORMAT_VERSION``), and the dense mode's networks
+``bevloc.models.dense`` (``DenseMatcherNet``, ``load_dense``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ __all__ = [
     "BACKBONES",
     "DEFAULT_CHECKPOINT",
     "DEFAULT_ONNX",
+    "DEFAULT_DENSE_CHECKPOINT",
     "default_checkpoint",
+    "default_dense_checkpoint",
     "default_onnx",
     "AerialConfig",
     "BackboneConfig",
@@ -32,6 +35,8 @@ __all__ = [
 DEFAULT_CHECKPOINT = Path(__file__).with_name("default-small.safetensors")
 #: the same model exported to ONNX (``bevloc.backends.onnx_export``), for the torch-free backend
 DEFAULT_ONNX = Path(__file__).with_name("default-small.onnx")
+#: the shipped dense-mode model (``bevloc.models.dense``; ``configs/dense.yaml`` says how it was trained)
+DEFAULT_DENSE_CHECKPOINT = Path(__file__).with_name("default-dense.safetensors")
 
 
 def default_checkpoint() -> Path:
@@ -48,3 +53,11 @@ def default_onnx() -> Path:
         raise CheckpointError(f"the shipped ONNX model {DEFAULT_ONNX} is missing from this install; "
                               "pass --checkpoint ONNX_DIR (from `bevloc export --onnx`) or --classical")
     return DEFAULT_ONNX
+
+
+def default_dense_checkpoint() -> Path:
+    """The path of the shipped dense-mode model; CheckpointError when the install lacks it."""
+    if not DEFAULT_DENSE_CHECKPOINT.is_file():
+        raise CheckpointError(f"the shipped dense model {DEFAULT_DENSE_CHECKPOINT} is missing from this install; "
+                              "pass --checkpoint DENSE.safetensors (bevloc train-dense) or another --mode")
+    return DEFAULT_DENSE_CHECKPOINT
