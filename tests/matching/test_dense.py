@@ -168,8 +168,10 @@ def test_a_window_without_a_score_at_the_truth_gives_finite_gradients():
     masked = scores.clone()
     masked[1] = -math.inf  # a window off the map: nothing overlaps
     masked[2, 0, 1, 1] = -math.inf  # its true cell overlaps too little
+    masked[0, 1, 4, 4] = -math.inf  # an offset of a kept window overlaps too little
     truth = np.array([[0, 2, 2], [1, 1, 1], [0, 1, 1]])
-    loss = _nll(masked, torch.tensor(0.1), truth)
+    temperature = torch.tensor(0.1, requires_grad=True)
+    loss = _nll(masked, temperature, truth)
     loss.backward()
-    assert torch.isfinite(loss) and torch.isfinite(scores.grad).all()
+    assert torch.isfinite(loss) and torch.isfinite(scores.grad).all() and torch.isfinite(temperature.grad)
     assert scores.grad[1].abs().sum() == 0 and scores.grad[0].abs().sum() > 0

@@ -102,7 +102,11 @@ def _nll(scores: torch.Tensor, temperature: torch.Tensor, truth: np.ndarray) -> 
     if not bool(ok.any()):
         return scores.sum() * 0.0
     s = scores[ok]
-    logp = torch.log_softmax((s / temperature).reshape(len(s), -1), dim=1).reshape(s.shape)
+    # -inf scores (too little overlap) must not be divided by the learned temperature: their
+    # d(s / T)/dT is infinite and, times their zero probability, NaN
+    finite = torch.isfinite(s)
+    logits = torch.where(finite, torch.where(finite, s, torch.zeros_like(s)) / temperature, torch.full_like(s, -1e9))
+    logp = torch.log_softmax(logits.reshape(len(s), -1), dim=1).reshape(s.shape)
     return -logp[torch.arange(len(s)), r[ok], u[ok], v[ok]].mean()
 
 
