@@ -6,14 +6,15 @@ into the local BEV, registration) — and times each stage. The reference is the
 real-time factor > 1 means faster than the 10 Hz the frames were recorded at. Prints a table,
 then as the last line one JSON object (``fps_classical``, ``fps_learned`` with the shipped model on
 the torch backend, the same as ``fps_learned_torch``, and ``fps_learned_onnx`` on the ONNX Runtime
-backend (``bevloc.backends``) over the same bag in the same process; stage medians in ms, real-time
+backend (``bevloc.backends``) over the same bag in the same process, and ``fps_dense`` for the dense mode with
+the shipped dense model (or ``--dense CKPT``; torch); stage medians in ms, real-time
 factors, and the resident memory of the torch learned run: the peak and its growth per 1000 frames,
 extrapolated to a 10-minute bag). Without torch installed only the onnx learned run is made. With the
 rerun SDK installed (``bevloc[viz]``) each mode is also run a second time writing a ``--rerun``
 recording (``bevloc.localize.recording``, closed inside the timed pass): ``fps_*_rerun``, the overhead
 in per cent of the frame rate and the recording's size per frame (``--no-rerun`` skips it).
 
-    python benchmarks/bench_localize.py [--frames N] [--work DIR] [--threads N] [--checkpoint CKPT] [--onnx DIR] [--no-rerun]
+    python benchmarks/bench_localize.py [--frames N] [--work DIR] [--threads N] [--checkpoint CKPT] [--onnx DIR] [--dense CKPT] [--no-rerun]
 """
 
 from __future__ import annotations
@@ -117,6 +118,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--checkpoint", default=None, help="model for the torch learned run (default: the shipped one)")
     ap.add_argument("--onnx", default=None, help="ONNX export for the onnx learned run (default: the shipped one)")
+    ap.add_argument("--dense", default=None, help="model for the dense run (default: the shipped dense model, when there is one)")
     ap.add_argument("--no-rerun", action="store_true", help="skip the passes that write a rerun recording")
     args = ap.parse_args()
     from bevloc.backends import torch_available
@@ -138,6 +140,13 @@ def main() -> None:
         torch.set_num_threads(args.threads)
         models["learned"] = TorchBackend.from_checkpoint(args.checkpoint or default_checkpoint())
         res["learned"] = _run(bag, m, models["learned"])
+        from bevloc.models import DEFAULT_DENSE_CHECKPOINT
+        from bevloc.models.dense import load_dense
+
+        dense = args.dense or (DEFAULT_DENSE_CHECKPOINT if DEFAULT_DENSE_CHECKPOINT.is_file() else None)
+        if dense is not None:
+            models["dense"] = load_dense(dense)[0]
+            res["dense"] = _run(bag, m, models["dense"])
     models["learned_onnx"] = OnnxBackend(args.onnx or default_onnx(), threads=args.threads)
     res["learned_onnx"] = _run(bag, m, models["learned_onnx"])
     rec: dict = {}
@@ -174,6 +183,8 @@ def main() -> None:
            **{f"classical_{k}_ms": v for k, v in c["stages"].items()},
            **({f"learned_{k}_ms": v for k, v in res["learned"]["stages"].items()} if "learned" in res else {}),
            **{f"learned_onnx_{k}_ms": v for k, v in on["stages"].items()},
+           **({"fps_dense": round(res["dense"]["fps"], 2), "realtime_factor_dense": round(res["dense"]["fps"] / 10.0, 3),
+               **{f"dense_{k}_ms": v for k, v in res["dense"]["stages"].items()}} if "dense" in res else {}),
            "peak_rss_mb": round(lr["peak_rss_mb"], 1), "rss_mb_per_1000_frames": round(lr["rss_mb_per_1000_frames"], 2),
            "est_rss_mb_10min_bag": round(mem10, 1), "rss_fit_from_frame": lr["rss_fit_from_frame"],
            "step_ms_last_over_first_tenth": round(lr["step_ms_last_tenth"] / lr["step_ms_first_tenth"], 3)}

@@ -5,11 +5,12 @@
 # start, and print the estimate's and odometry-only APE.
 # Outputs go to out/quickstart/ (world/, localize/: trajectory.tum/.csv/.png, summary.json, volumes/).
 # BEVLOC_LANDCOVER=DIR generates the world with real NAIP land cover instead (e.g. ../shared/data;
-# see `bevloc synth --help`); BEVLOC_QUICKSTART_MODE=classical|learned|combined picks the
-# localization mode (default: learned, the shipped model; `bevloc localize` alone runs classical).
+# see `bevloc synth --help`); BEVLOC_QUICKSTART_MODE=classical|learned|combined|dense picks the
+# localization mode (default: dense, the shipped dense model on ONNX Runtime, which is also what
+# `bevloc localize` alone runs).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-# The light install: `pip install .` (no torch; the learned mode runs on ONNX Runtime) into its own
+# The light install: `pip install .` (no torch; the learned and dense modes run on ONNX Runtime) into its own
 # venv. A re-run rebuilds the wheel (cargo is incremental) and reinstalls bevloc only.
 VENV="${BEVLOC_LIGHT_VENV:-$ROOT/.venv-light}"
 command -v cargo >/dev/null || { echo "error: cargo not found (install Rust with rustup)" >&2; exit 1; }
@@ -21,7 +22,7 @@ CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}" "$VENV/bin/python" -m pip i
 OUT="$ROOT/out/quickstart"
 WORLD="$OUT/world"
 LANDCOVER="${BEVLOC_LANDCOVER:-procedural}"
-MODE="${BEVLOC_QUICKSTART_MODE:-learned}"
+MODE="${BEVLOC_QUICKSTART_MODE:-dense}"
 BAG="$WORLD/test_00.bag"
 if [ ! -f "$WORLD/splits.json" ] || [ ! -e "$BAG" ]; then
   rm -rf "$WORLD"  # an older quick start's world (one 30 s train bag) is replaced
@@ -29,8 +30,8 @@ if [ ! -f "$WORLD/splits.json" ] || [ ! -e "$BAG" ]; then
     --landcover "$LANDCOVER"
 fi
 case "$MODE" in
-  classical|learned|combined) MODE_ARGS=(--mode "$MODE") ;;
-  *) echo "error: BEVLOC_QUICKSTART_MODE must be classical, learned or combined, got '$MODE'" >&2; exit 2 ;;
+  classical|learned|combined|dense) MODE_ARGS=(--mode "$MODE") ;;
+  *) echo "error: BEVLOC_QUICKSTART_MODE must be classical, learned, combined or dense, got '$MODE'" >&2; exit 2 ;;
 esac
 "$VENV/bin/bevloc" localize "$BAG" --map "$WORLD/map.tif" --out "$OUT/localize" \
   --gt "$WORLD/test_00.gt.tum" --gps first ${MODE_ARGS[@]+"${MODE_ARGS[@]}"}

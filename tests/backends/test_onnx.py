@@ -154,6 +154,8 @@ def test_localization_modules_do_not_import_torch():
             "import bevloc.maps, bevloc.fusion, bevloc.io\n"
             "from bevloc.cli import build_parser; build_parser()\n"
             "from bevloc.backends import load_backend; load_backend(None, 'onnx')\n"
+            "import bevloc.matching.dense, bevloc.backends.dense_onnx\n"
+            "from bevloc.localize.run import load_dense_model; load_dense_model(None)\n"
             "from bevloc.localize.localizer import LocalizerConfig, load_localizer_config\n"
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'timm', 'torchvision'))\n"
             "assert not bad, bad[:3]\n")
@@ -173,7 +175,8 @@ def test_commands_that_need_torch_say_so(tmp_path):
 @needs_renderer
 def test_localize_without_torch(tiny_world, tmp_path):
     """With torch unimportable, ``bevloc localize --mode learned`` (auto) runs on ONNX Runtime;
-    ``--backend torch`` fails with a clear error."""
+    ``--backend torch`` fails with a clear error; the default mode (dense) runs its shipped model
+    on ONNX Runtime."""
     world = tiny_world(25)
     bag = sorted(world.glob("*.bag"))[0]
     out = tmp_path / "o"
@@ -184,12 +187,16 @@ def test_localize_without_torch(tiny_world, tmp_path):
         "assert rc == 0, rc\n"
         f"assert main(['localize', {str(bag)!r}, '--map', {str(world / 'map.tif')!r}, '--out', {str(tmp_path / 'x')!r},"
         " '--mode', 'learned', '--backend', 'torch']) == 2\n"
+        f"assert main(['localize', {str(bag)!r}, '--map', {str(world / 'map.tif')!r}, '--out', {str(tmp_path / 'd')!r}, '--gps', 'first',"
+        " '--volumes', '1']) == 0\n"  # the default mode: dense, its shipped model on ONNX Runtime
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=600)
     assert r.returncode == 0, r.stderr
     assert "onnx backend" in r.stdout and "torch is not installed" in r.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["mode"] == "learned" and summary["frames"] == 25 and summary["fusion"]["registrations"] >= 1
+    dense = json.loads((tmp_path / "d" / "summary.json").read_text())
+    assert dense["mode"] == "dense" and dense["frames"] == 25 and dense["fusion"]["registrations"] >= 1
 
 
 @needs_renderer

@@ -175,3 +175,31 @@ def test_a_window_without_a_score_at_the_truth_gives_finite_gradients():
     loss.backward()
     assert torch.isfinite(loss) and torch.isfinite(scores.grad).all() and torch.isfinite(temperature.grad)
     assert scores.grad[1].abs().sum() == 0 and scores.grad[0].abs().sum() > 0
+
+
+def test_the_onnx_export_gives_the_torch_features_and_is_the_default_runtime(tmp_path):
+    pytest.importorskip("onnx")
+    from bevloc.backends.dense_onnx import OnnxDenseNet
+    from bevloc.localize.run import load_dense_model, mode_from_args
+    from bevloc.models import DEFAULT_DENSE_ONNX
+    from bevloc.models.dense import export_dense_onnx
+
+    torch.manual_seed(0)
+    net = DenseMatcherNet(DenseNetConfig(dim=4, width=4)).eval()
+    out = export_dense_onnx(net, tmp_path / "d.onnx")
+    assert not net.training
+    onnx_net = OnnxDenseNet(out, threads=1)
+    assert onnx_net.temperature == pytest.approx(net.temperature) and onnx_net.cfg == net.cfg
+    rng = np.random.default_rng(0)
+    for h, big in ((53, 73), (41, 64)):  # other sizes than the traced ones
+        colour = rng.random((3, h, h), dtype=np.float32)
+        weight = ((rng.random((h, h)) > 0.4) * rng.random((h, h))).astype(np.float32)
+        target = rng.random((3, big, big), dtype=np.float32)
+        mask = (rng.random((big, big)) > 0.1).astype(np.float32)
+        for a, b in zip(net.features(colour, weight, target, mask), onnx_net.features(colour, weight, target, mask)):
+            np.testing.assert_allclose(a, b, atol=1e-4)
+    assert mode_from_args(Namespace(mode=None, classical=False, checkpoint=str(out))) == "dense"
+    assert isinstance(load_dense_model(str(out)), OnnxDenseNet)
+    if (DEFAULT_DENSE_ONNX / "manifest.json").is_file():
+        assert isinstance(load_dense_model(None), OnnxDenseNet)
+        assert isinstance(load_dense_model(None, "torch"), DenseMatcherNet)

@@ -22,11 +22,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("classical", "learned", "combined", "dense"), default=None,
                    help="classical: RGB local-map registration (no model); learned: the model's coarse-to-fine matching; "
                         "combined: both, each registration gated on its own; dense: learned features on the classical "
-                        "window, NLL-trained (`bevloc train-dense`; a dense --checkpoint selects it) (default: classical, the best on the real "
+                        "window, NLL-trained (`bevloc train-dense`; a dense --checkpoint selects it) (default: dense, the best on the real "
                         "development places; README 'Modes on real imagery')")
     p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
                    help="learned mode: run the networks with torch or ONNX Runtime (CPU); auto = torch when it is installed, "
-                        "else onnx (an ONNX export given as --checkpoint always runs on onnx)")
+                        "else onnx (an ONNX export given as --checkpoint always runs on onnx); dense mode: the shipped model "
+                        "runs on onnx unless torch is asked for, a --checkpoint .safetensors on torch")
     from ..config import preset_names
 
     p.add_argument("--preset", metavar="NAME", choices=preset_names(), default=None,

@@ -107,8 +107,10 @@ def resolve_config(config: LocalizerConfig, mode: str, calibration: Mapping | No
 
 
 def _is_dense_net(model) -> bool:
-    """Whether ``model`` is a ``bevloc.models.dense.DenseMatcherNet`` (torch is not imported for it)."""
-    return type(model).__name__ == "DenseMatcherNet" and type(model).__module__ == "bevloc.models.dense"
+    """Whether ``model`` is a dense-mode model (``DenseMatcherNet`` or ``OnnxDenseNet``)."""
+    from ..models.dense_config import DENSE_KIND
+
+    return getattr(model, "kind", None) == DENSE_KIND
 
 
 @dataclass(frozen=True)
@@ -139,7 +141,8 @@ class _Source:
 class Localizer:
     """``Localizer(config, aerial_map, model=None, mode=None)``; call ``step(frame)`` for each frame
     in time order. ``model``: an ``EmbeddingBackend`` of ``bevloc.backends`` (or a ``BEVLocModel``,
-    run by the torch backend), or in the dense mode a ``DenseMatcherNet`` (``bevloc.models.dense``).
+    run by the torch backend), or in the dense mode a ``DenseMatcherNet`` (``bevloc.models.dense``) or an
+    ``OnnxDenseNet`` (``bevloc.backends.dense_onnx``).
     ``mode`` (``MODES``; None: "dense" with a ``DenseMatcherNet``, "learned" with another model,
     else "classical"): "combined" runs both matchers, so it needs a model, and "classical" takes
     none. ``config`` is resolved (``resolve_config``) into ``self.config``."""
@@ -277,7 +280,7 @@ class Localizer:
             plot_fine_volume(path, chip, scan.volume[0], half, title)
         else:
             colour, weight = scan.bev
-            plot_volume(path, colour, weight, scan.volume, title)
+            plot_volume(path, colour, weight, scan.volume, title, "dot score" if self.mode == "dense" else "NCC")
 
     def smooth(self) -> list[Estimate]:
         """The batch (Levenberg-Marquardt) result over every keyframe so far."""

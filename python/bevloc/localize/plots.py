@@ -69,7 +69,7 @@ def plot_trajectory(path: Path, m: AerialMap, tracks: dict[str, np.ndarray], reg
     return out
 
 
-def plot_volume(path: Path, colour: np.ndarray, weight: np.ndarray, scores: np.ndarray, title: str) -> Path:
+def plot_volume(path: Path, colour: np.ndarray, weight: np.ndarray, scores: np.ndarray, title: str, score: str = "NCC") -> Path:
     """The local BEV (x forward = up) and the best score over yaw at each offset (east = right)."""
     import matplotlib
 
@@ -84,7 +84,7 @@ def plot_volume(path: Path, colour: np.ndarray, weight: np.ndarray, scores: np.n
     best = np.where(np.isfinite(scores), scores, np.nan).max(axis=0) if np.isfinite(scores).any() else np.zeros(scores.shape[1:])
     # volume (U east, V north) -> image rows = reversed V, cols = U
     im = axes[1].imshow(best.T[::-1], cmap="viridis", interpolation="nearest")
-    axes[1].set_title("max NCC over yaw (north up)")
+    axes[1].set_title(f"max {score} over yaw (north up)")
     return _finish(fig, axes[1], im, title, path)
 
 

@@ -116,6 +116,7 @@ def blueprint(mode: str, with_gt: bool, start: np.ndarray | None = None):
     bev_name, vol_name = {
         "classical": ("colour BEV (forward up)", "max NCC over yaw (north up)"),
         "learned": ("BEV features, PCA (forward up)", "fine scores at the window yaw (forward up)"),
+        "dense": ("colour BEV (forward up)", "max dot score over yaw (north up)"),
     }.get(mode, ("the shown registration's BEV: colour or feature PCA (forward up)",
                  "its volume: max NCC over yaw (north up) or fine scores (forward up)"))
     eye = None

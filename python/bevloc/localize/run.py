@@ -19,7 +19,7 @@ import numpy as np
 from .._atomic import write_json_atomic
 from .._paths import output_dir
 from ..backends import load_backend
-from ..errors import ConfigError, TopicNotFoundError
+from ..errors import CheckpointError, ConfigError, TopicNotFoundError
 from ..io import BagReader, TopicConfig
 from ..io.topics import format_topic_table
 from ..maps import AerialMap, load_map
@@ -95,9 +95,9 @@ def mode_from_args(args: Any) -> str:
         mode = "classical"
     ckpt = getattr(args, "checkpoint", None)
     if mode is None and ckpt:
-        from ..models.dense import is_dense_checkpoint
+        from ..models.dense_config import is_dense_checkpoint, is_dense_onnx
 
-        mode = "dense" if is_dense_checkpoint(ckpt) else "learned"
+        mode = "dense" if is_dense_checkpoint(ckpt) or is_dense_onnx(ckpt) else "learned"
     mode = mode or DEFAULT_MODE
     if mode == "classical" and ckpt:
         raise ConfigError("--checkpoint: the classical mode runs no model (use --mode learned, combined or dense)")
@@ -113,16 +113,34 @@ def load_model_for(args: Any):
     if mode == "classical":
         return None
     if mode == "dense":
-        from ..models import default_dense_checkpoint
-        from ..models.dense import load_dense
-
-        return load_dense(args.checkpoint or default_dense_checkpoint())[0]
+        return load_dense_model(args.checkpoint, getattr(args, "backend", "auto"))
     return load_backend(args.checkpoint, getattr(args, "backend", "auto"))
+
+
+def load_dense_model(path=None, backend: str = "auto"):
+    """The dense mode's model: ``path`` (a ``bevloc train-dense`` safetensors file: torch; an
+    ``export_dense_onnx`` folder: ONNX Runtime) or the shipped one: its ONNX export, unless
+    ``backend`` is torch (the same numbers within 2e-5; ONNX Runtime is faster on a CPU)."""
+    from ..backends.dense_onnx import OnnxDenseNet
+    from ..models import DEFAULT_DENSE_CHECKPOINT, DEFAULT_DENSE_ONNX
+    from ..models.dense_config import is_dense_onnx
+
+    if path is not None and (Path(path).is_dir() or is_dense_onnx(path)):
+        return OnnxDenseNet(path)
+    if path is None and backend != "torch":
+        if not (DEFAULT_DENSE_ONNX / "manifest.json").is_file():
+            raise CheckpointError(f"the shipped dense model's ONNX export {DEFAULT_DENSE_ONNX} is missing from this install")
+        return OnnxDenseNet(DEFAULT_DENSE_ONNX)
+    if path is None and not DEFAULT_DENSE_CHECKPOINT.is_file():
+        raise CheckpointError(f"the shipped dense model {DEFAULT_DENSE_CHECKPOINT} is missing from this install; pass --checkpoint")
+    from ..models.dense import load_dense
+
+    return load_dense(path or DEFAULT_DENSE_CHECKPOINT)[0]
 
 
 #: ``bevloc localize``'s mode without ``--mode``, ``--classical`` or ``--checkpoint``: the mode
 #: with the best pooled APE on the real development places (README "Modes on real imagery")
-DEFAULT_MODE = "classical"
+DEFAULT_MODE = "dense"
 
 
 def localize_bag(

@@ -51,7 +51,7 @@ class DenseConfig(ClassicalConfig):
 
 class DenseMatcher(ClassicalMatcher):
     """Registers the dense mode's window (``LocalBev`` on ``cfg.grid``) against the map with a
-    ``DenseMatcherNet`` (a ``Matcher``)."""
+    ``DenseMatcherNet`` (torch) or an ``OnnxDenseNet`` (``bevloc.backends.dense_onnx``) (a ``Matcher``)."""
 
     score_name = "dot"
 
@@ -60,16 +60,6 @@ class DenseMatcher(ClassicalMatcher):
         self.net = net.eval()
         self.temperature = float(self.cfg.temperature or net.temperature)
         self.scan_cfg = DenseScanConfig(normalize="dot", min_overlap=net.cfg.min_overlap)
-
-    def features(self, colour: np.ndarray, weight: np.ndarray, target: np.ndarray, target_mask: np.ndarray):
-        """(template features (D, nx, ny), template weight (nx, ny), target features (D, S, S)) float32."""
-        import torch
-
-        with torch.inference_mode():
-            t, a = self.net.ground_features(torch.from_numpy(colour)[None], torch.from_numpy(weight)[None])
-            x = self.net.aerial_features(torch.from_numpy(target)[None], torch.from_numpy(target_mask)[None])
-        f = lambda z: np.ascontiguousarray(z[0].numpy(), dtype=np.float32)  # noqa: E731
-        return f(t), f(a), f(x)
 
     def scan(
         self, stamp: float, colour: np.ndarray, weight: np.ndarray, prior_xy: np.ndarray, prior_yaw: float,
@@ -89,7 +79,7 @@ class DenseMatcher(ClassicalMatcher):
         chips = extract_chips(self.map, prior_xy[None], [0.0], target_px, chip_resolution=self.cell)
         target = np.ascontiguousarray(chips.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
         target_mask = chips.valid[0].astype(np.float32)
-        t, a, x = self.features(colour, weight, target, target_mask)
+        t, a, x = self.net.features(colour, weight, target, target_mask)
         scores = dense_scan(t, a, x, target_mask, np.asarray(yaws), self.scan_cfg)
         diag = RegistrationDiagnostics(scan=ScanVolume(scores, "map", prior_xy, np.asarray(yaws, dtype=np.float64), self.cell, bev=(colour, weight)))
         if not np.isfinite(scores).any():

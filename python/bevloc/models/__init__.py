@@ -21,6 +21,7 @@ __all__ = [
     "DEFAULT_CHECKPOINT",
     "DEFAULT_ONNX",
     "DEFAULT_DENSE_CHECKPOINT",
+    "DEFAULT_DENSE_ONNX",
     "default_checkpoint",
     "default_dense_checkpoint",
     "default_onnx",
@@ -37,6 +38,8 @@ DEFAULT_CHECKPOINT = Path(__file__).with_name("default-small.safetensors")
 DEFAULT_ONNX = Path(__file__).with_name("default-small.onnx")
 #: the shipped dense-mode model (``bevloc.models.dense``; ``configs/dense.yaml`` says how it was trained)
 DEFAULT_DENSE_CHECKPOINT = Path(__file__).with_name("default-dense.safetensors")
+#: the same model exported to ONNX (``bevloc.models.dense.export_dense_onnx``), for the torch-free install
+DEFAULT_DENSE_ONNX = Path(__file__).with_name("default-dense.onnx")
 
 
 def default_checkpoint() -> Path:

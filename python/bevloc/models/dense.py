@@ -23,34 +23,17 @@ move a score; what remains to learn is the structure.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from ..errors import ConfigError, ShapeError
+from .dense_config import DENSE_KIND, DenseNetConfig, is_dense_checkpoint
 
 __all__ = ["DenseNetConfig", "DenseMatcherNet", "FeatureNet", "rotate_templates", "score_volume", "DENSE_KIND",
-           "save_dense", "load_dense", "is_dense_checkpoint"]
-
-#: the checkpoint kind of a dense model (``bevloc.models.checkpoint``'s metadata ``kind``)
-DENSE_KIND = "bevloc-dense/1"
-
-
-@dataclass(frozen=True)
-class DenseNetConfig:
-    """Sizes of the dense matcher's networks."""
-
-    dim: int = 16  #: feature channels per cell
-    width: int = 32  #: channels of the full-resolution layers (x2 at 1/2, x2 at 1/4)
-    temperature: float = 0.1  #: initial softmax temperature (learned)
-    min_overlap: float = 0.5  #: offsets overlapping less of the template's weight score -inf (as the scan)
-
-    def __post_init__(self) -> None:
-        if self.dim < 1 or self.width < 1 or not self.temperature > 0 or not 0 < self.min_overlap <= 1:
-            raise ConfigError(f"DenseNetConfig: dim, width >= 1, temperature > 0, 0 < min_overlap <= 1, got {self}")
-
+           "save_dense", "load_dense", "is_dense_checkpoint", "export_dense_onnx"]
 
 def _block(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
@@ -92,6 +75,7 @@ class DenseMatcherNet(nn.Module):
     """The dense matcher's two networks and its temperature (module doc)."""
 
     name = "torch"  #: what runs it (as ``EmbeddingBackend.name``)
+    kind = DENSE_KIND  #: what the localizer recognises a dense model by (``OnnxDenseNet`` has it too)
 
     def __init__(self, cfg: DenseNetConfig = DenseNetConfig()) -> None:
         super().__init__()
@@ -129,6 +113,18 @@ class DenseMatcherNet(nn.Module):
 
     def config_dict(self) -> dict:
         return asdict(self.cfg)
+
+    def features(self, colour, weight, target, target_mask):
+        """numpy in and out, for the matcher: colour (3, h, w), weight (h, w), target (3, H, W) and
+        target_mask (H, W) float32 -> (template features (D, h, w), template weight (h, w), target
+        features (D, H, W)) float32 (``OnnxDenseNet.features`` is the same without torch)."""
+        import numpy as np
+
+        with torch.inference_mode():
+            t, a = self.ground_features(torch.from_numpy(colour)[None], torch.from_numpy(weight)[None])
+            x = self.aerial_features(torch.from_numpy(target)[None], torch.from_numpy(target_mask)[None])
+        f = lambda z: np.ascontiguousarray(z[0].numpy(), dtype=np.float32)  # noqa: E731
+        return f(t), f(a), f(x)
 
 
 def rotate_templates(t: torch.Tensor, a: torch.Tensor, yaws: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -189,27 +185,17 @@ def save_dense(path, net: DenseMatcherNet, extra: dict | None = None):
 
     from safetensors.torch import save_file
 
-    from .._atomic import atomic_path
+    import os
+
+    from .._atomic import _umask, atomic_path
 
     path = Path(path)
     header = {"format": DENSE_KIND, "config": asdict(net.cfg), "extra": extra or {}}
     tensors = {k: v.detach().cpu().contiguous().clone() for k, v in net.state_dict().items()}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata={"bevloc": json.dumps(header, default=float)})
+        os.chmod(tmp, 0o666 & ~_umask())  # save_file recreates the file: an ordinary file's permissions
     return path
-
-
-def is_dense_checkpoint(path) -> bool:
-    """Whether ``path`` is a safetensors file written by ``save_dense``."""
-    import json
-
-    from safetensors import safe_open
-
-    try:
-        with safe_open(str(path), framework="numpy") as f:
-            return json.loads((f.metadata() or {}).get("bevloc", "{}")).get("format") == DENSE_KIND
-    except Exception:  # noqa: BLE001 - any unreadable file is simply not one
-        return False
 
 
 def load_dense(path) -> tuple[DenseMatcherNet, dict]:
@@ -240,3 +226,63 @@ def load_dense(path) -> tuple[DenseMatcherNet, dict]:
     except (TypeError, RuntimeError, ConfigError) as e:
         raise CheckpointError(f"dense checkpoint: {path} does not fit this bevloc's dense network: {e}") from e
     return net.eval(), dict(header.get("extra") or {})
+
+
+class _GroundGraph(nn.Module):
+    def __init__(self, net: DenseMatcherNet) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, colour: torch.Tensor, weight: torch.Tensor):
+        return self.net.ground_features(colour, weight)
+
+
+class _AerialGraph(nn.Module):
+    def __init__(self, net: DenseMatcherNet) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, aerial: torch.Tensor, valid: torch.Tensor):
+        return self.net.aerial_features(aerial, valid)
+
+
+def export_dense_onnx(net: DenseMatcherNet, out_dir, opset: int = 18):
+    """Write ``net``'s two networks as ONNX graphs (``ground.onnx``: colour, weight -> features,
+    template weight; ``aerial.onnx``: aerial, valid -> features; any batch and size) and a
+    ``manifest.json`` (``DENSE_KIND``, the config, the learned temperature) to ``out_dir``,
+    replacing it atomically: what ``bevloc.backends.dense_onnx.OnnxDenseNet`` runs without torch."""
+    import json
+    import os
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        net = net.eval()
+        axes = {0: "batch", 2: "height", 3: "width"}
+        plane = {0: "batch", 1: "height", 2: "width"}
+        with torch.no_grad():
+            torch.onnx.export(_GroundGraph(net).eval(), (torch.rand(1, 3, 53, 53), torch.rand(1, 53, 53)), str(tmp / "ground.onnx"),
+                              input_names=["colour", "weight"], output_names=["features", "template_weight"],
+                              dynamic_axes={"colour": axes, "weight": plane, "features": axes, "template_weight": plane},
+                              opset_version=opset, dynamo=False, do_constant_folding=True)
+            torch.onnx.export(_AerialGraph(net).eval(), (torch.rand(1, 3, 81, 81), torch.ones(1, 81, 81)), str(tmp / "aerial.onnx"),
+                              input_names=["aerial", "valid"], output_names=["features"],
+                              dynamic_axes={"aerial": axes, "valid": plane, "features": axes},
+                              opset_version=opset, dynamo=False, do_constant_folding=True)
+        manifest = {"format": DENSE_KIND, "config": asdict(net.cfg), "temperature": net.temperature,
+                    "graphs": {"ground": "ground.onnx", "aerial": "aerial.onnx"}}
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        for f in tmp.iterdir():
+            os.chmod(f, 0o644)
+        os.chmod(tmp, 0o755)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
