@@ -129,6 +129,7 @@ class ClassicalMatcher:
             raise ConfigError(f"ClassicalConfig.grid: the scanner needs a square BEV, got {nx} x {ny}")
         self.cell = float(self.cfg.grid.voxel_size[0])
         self.scan_cfg = DenseScanConfig(normalize="ncc", min_overlap=self.cfg.min_overlap)
+        self.temperature = self.cfg.temperature  #: of the volume's softmax
 
     def cache_stats(self) -> dict[str, int]:
         """No cache: ``{"hits": 0, "misses": 0}`` (``Matcher``)."""
@@ -180,7 +181,7 @@ class ClassicalMatcher:
         target = np.ascontiguousarray(chips.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
         target_mask = chips.valid[0].astype(np.float32)
         yaws = wrap_angle(prior_yaw + yaw_offsets)
-        scores = dense_scan(colour, weight, target, target_mask, np.asarray(yaws), self.scan_cfg)
+        scores = self.score(colour, weight, target, target_mask, np.asarray(yaws))
         diag = RegistrationDiagnostics(scan=ScanVolume(scores, "map", prior_xy, np.asarray(yaws, dtype=np.float64), self.cell, bev=(colour, weight)))
         if not np.isfinite(scores).any():
             return Registration.rejected(stamp, prior_xy, prior_yaw, "no offset overlaps the map enough", diag)
@@ -188,8 +189,13 @@ class ClassicalMatcher:
         # target index a -> world offset (a + 0.5 - S/2) * cell from the chip centre (yaw-0 layout)
         xs = prior_xy[0] + (cu + 0.5 - target_px / 2) * self.cell
         ys = prior_xy[1] + (cv + 0.5 - target_px / 2) * self.cell
-        st = volume_stats(scores, xs, ys, np.asarray(yaws, dtype=np.float64), cfg.temperature, top_k=8, nms_radius=int(round(2.0 / self.cell)))
+        st = volume_stats(scores, xs, ys, np.asarray(yaws, dtype=np.float64), self.temperature, top_k=8,
+                          nms_radius=max(1, int(round(2.0 / self.cell))))
         return self.verdict(stamp, st, coverage, radius, yaw_range, diag)
+
+    def score(self, colour: np.ndarray, weight: np.ndarray, target: np.ndarray, target_mask: np.ndarray, yaws: np.ndarray) -> np.ndarray:
+        """The (R, U, V) volume of the BEV against the aerial crop (``scan``): masked NCC of the colours."""
+        return dense_scan(colour, weight, target, target_mask, yaws, self.scan_cfg)
 
     def verdict(self, stamp: float, st, coverage: float, radius: float, yaw_range: float,
                 diag: RegistrationDiagnostics) -> Registration:
