@@ -7,17 +7,17 @@
 //! `grid_sample(padding_mode="zeros", align_corners=False)` with the matching grid.
 //!
 //! The taps (four neighbour offsets and weights per output cell) depend only on the pose, so
-//! they are computed once per frame and applied to every channel, sixteen channels at a time.
+//! they are computed once per frame and applied to every channel, one plane at a time. The
+//! source index is affine in `(i, j)`, so each output row's inner run (all four neighbours
+//! inside) is solved for rather than tested cell by cell; only the cells outside it are tested.
 
 use rayon::prelude::*;
 
 use super::se::{relative_poses, Se2};
 use crate::error::{BevlocError, Result};
 
-/// Channels per parallel task: each tap is loaded once per block.
+/// Channels per parallel task (warped one plane at a time).
 const BLOCK: usize = 16;
-/// Block size for the channels left over after the full blocks (then one at a time).
-const SMALL_BLOCK: usize = 4;
 
 /// The planar part of a grid: cell size `(vx, vy)` and origin `(x0, y0)`, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,7 +68,6 @@ impl<'a> BevStack<'a> {
 /// An output cell whose four neighbours are all inside: `base` is the top-left neighbour.
 #[derive(Debug, Clone, Copy)]
 struct Inner {
-    out: u32,
     base: u32,
     w: [f32; 4],
 }
@@ -82,14 +81,56 @@ struct Border {
     w: [f32; 4],
 }
 
-/// Bilinear taps of one warp on an `nx × ny` plane. Invariant (established by [`taps`]):
-/// every `out < plane`, every inner `base + ny + 1 < plane`, every border `idx[..n] < plane`.
+/// Bilinear taps of one warp on an `nx × ny` plane, row by row. Output row `i` is
+/// `0 | inner | 0` with the inner run over `rows[i] = (lo, hi)` (its taps consecutive in
+/// `inner`, rows in order); the border cells (some neighbour outside, some inside) lie in the
+/// zero parts and overwrite them. Invariant (established by [`taps`]): `lo <= hi <= ny`,
+/// `inner.len()` is the sum of the runs, every inner `base + ny + 1 < plane`, every border
+/// `out < plane` and `idx[..n] < plane`.
 struct Taps {
+    rows: Vec<(u32, u32)>,
     inner: Vec<Inner>,
     border: Vec<Border>,
     /// The pose is exactly the identity: the warp is a copy.
     identity: bool,
-    plane: usize,
+    nx: usize,
+    ny: usize,
+}
+
+/// The source continuous index `(fi, fj)` of output cell `(i, j)`, affine in `(i, j)`: row `i`
+/// starts at `(fi0 + i·dii, fj0 + i·dji)` and steps by `(dij, djj)` per `j`.
+#[derive(Debug, Clone, Copy)]
+struct Affine {
+    fi0: f64,
+    fj0: f64,
+    dii: f64,
+    dij: f64,
+    dji: f64,
+    djj: f64,
+}
+
+impl Affine {
+    fn new(t: &Se2, grid: &PlaneGrid) -> Self {
+        let [vx, vy] = grid.voxel_xy;
+        let [x0, y0] = grid.origin_xy;
+        let (s, c) = t.yaw.sin_cos();
+        // The centre of cell (0, 0), mapped into the source frame, as a continuous index.
+        let (px, py) = (x0 + 0.5 * vx, y0 + 0.5 * vy);
+        Self {
+            fi0: (t.x + c * px - s * py - x0) / vx - 0.5,
+            fj0: (t.y + s * px + c * py - y0) / vy - 0.5,
+            dii: c,
+            dij: -s * vy / vx,
+            dji: s * vx / vy,
+            djj: c,
+        }
+    }
+
+    /// Row `i`'s continuous index at `j = 0`.
+    #[inline]
+    fn row(&self, i: usize) -> (f64, f64) {
+        (self.fi0 + i as f64 * self.dii, self.fj0 + i as f64 * self.dji)
+    }
 }
 
 /// `floor(x)` for finite `|x| < 2^62` without the libm call (baseline x86-64 has no `roundsd`).
@@ -103,69 +144,130 @@ fn floor_i64(x: f64) -> i64 {
     }
 }
 
+/// The smallest `j` in `[0, n]` with `pred(j)` (`pred(n)` counts as true), for a `pred` that is
+/// false and then true along `j`; the walk starts at `guess` (exact up to rounding, so it takes
+/// a step or two; any guess, NaN included, gives the same answer).
+#[inline]
+fn first(pred: impl Fn(usize) -> bool, guess: f64, n: usize) -> usize {
+    let mut j = if guess >= n as f64 {
+        n
+    } else if guess > 0.0 {
+        guess as usize
+    } else {
+        0
+    };
+    if j < n && !pred(j) {
+        while j < n && !pred(j) {
+            j += 1;
+        }
+    } else {
+        while j > 0 && pred(j - 1) {
+            j -= 1;
+        }
+    }
+    j
+}
+
+/// The run of `j` in `[0, n)` with `lo <= r + j·d < hi`, the value computed as the kernel does
+/// (`r + (j as f64) * d`, which rounds monotonically in `j`, so the set is one run).
+#[inline]
+fn run(r: f64, d: f64, lo: f64, hi: f64, n: usize) -> (usize, usize) {
+    let v = |j: usize| r + j as f64 * d;
+    let (a, b) = if d > 0.0 {
+        (first(|j| v(j) >= lo, ((lo - r) / d).ceil(), n), first(|j| v(j) >= hi, ((hi - r) / d).ceil(), n))
+    } else if d < 0.0 {
+        (first(|j| v(j) < hi, ((hi - r) / d).floor(), n), first(|j| v(j) < lo, ((lo - r) / d).floor(), n))
+    } else if v(0) >= lo && v(0) < hi {
+        (0, n)
+    } else {
+        (0, 0)
+    };
+    (a, b.max(a))
+}
+
+/// The bilinear weights of the neighbours `(i0, j0), (i0, j0 + 1), (i0 + 1, j0), (i0 + 1, j0 + 1)`.
+#[inline]
+fn weights(fi: f64, fj: f64, i0: i64, j0: i64) -> [f32; 4] {
+    let (a, b) = (fi - i0 as f64, fj - j0 as f64);
+    [((1.0 - a) * (1.0 - b)) as f32, ((1.0 - a) * b) as f32, (a * (1.0 - b)) as f32, (a * b) as f32]
+}
+
+/// The border cell `out` sampling `(fi, fj)`, or `None` when no neighbour is inside.
+#[inline]
+fn border_cell(fi: f64, fj: f64, nx: usize, ny: usize, out: u32) -> Option<Border> {
+    // Also rejects NaN; far-away cells have no neighbour inside.
+    if !(fi > -1.0 && fi < nx as f64 && fj > -1.0 && fj < ny as f64) {
+        return None;
+    }
+    let (i0, j0) = (floor_i64(fi), floor_i64(fj));
+    let w = weights(fi, fj, i0, j0);
+    let mut cell = Border { out, n: 0, idx: [0; 4], w: [0.0; 4] };
+    for (k, (di, dj)) in [(0, 0), (0, 1), (1, 0), (1, 1)].into_iter().enumerate() {
+        let (ii, jj) = (i0 + di, j0 + dj);
+        if ii >= 0 && jj >= 0 && ii < nx as i64 && jj < ny as i64 {
+            cell.idx[cell.n as usize] = (ii as usize * ny + jj as usize) as u32;
+            cell.w[cell.n as usize] = w[k];
+            cell.n += 1;
+        }
+    }
+    Some(cell)
+}
+
 fn taps(t: &Se2, grid: &PlaneGrid, nx: usize, ny: usize) -> Taps {
     let identity = t.x == 0.0 && t.y == 0.0 && t.yaw == 0.0;
-    let plane = nx * ny;
-    let mut inner = Vec::new();
-    let mut border = Vec::new();
+    let mut taps = Taps { rows: Vec::new(), inner: Vec::new(), border: Vec::new(), identity, nx, ny };
     if identity {
-        return Taps { inner, border, identity, plane };
+        return taps;
     }
-    let [vx, vy] = grid.voxel_xy;
-    let [x0, y0] = grid.origin_xy;
-    let (s, c) = t.yaw.sin_cos();
-    inner.reserve(plane);
+    let a = Affine::new(t, grid);
+    taps.rows.reserve(nx);
+    taps.inner.reserve(nx * ny);
     for i in 0..nx {
-        let px = x0 + (i as f64 + 0.5) * vx;
-        for j in 0..ny {
-            let py = y0 + (j as f64 + 0.5) * vy;
-            let sx = t.x + c * px - s * py;
-            let sy = t.y + s * px + c * py;
-            let fi = (sx - x0) / vx - 0.5;
-            let fj = (sy - y0) / vy - 0.5;
-            // Also rejects NaN; far-away cells have no neighbour inside.
-            if !(fi > -1.0 && fi < nx as f64 && fj > -1.0 && fj < ny as f64) {
-                continue;
-            }
-            let (i0, j0) = (floor_i64(fi), floor_i64(fj));
-            let (a, b) = (fi - i0 as f64, fj - j0 as f64);
-            let w = [((1.0 - a) * (1.0 - b)) as f32, ((1.0 - a) * b) as f32, (a * (1.0 - b)) as f32, (a * b) as f32];
-            let out = (i * ny + j) as u32;
-            if i0 >= 0 && j0 >= 0 && i0 + 1 < nx as i64 && j0 + 1 < ny as i64 {
-                inner.push(Inner { out, base: (i0 as usize * ny + j0 as usize) as u32, w });
-            } else {
-                let mut cell = Border { out, n: 0, idx: [0; 4], w: [0.0; 4] };
-                for (k, (di, dj)) in [(0, 0), (0, 1), (1, 0), (1, 1)].into_iter().enumerate() {
-                    let (ii, jj) = (i0 + di, j0 + dj);
-                    if ii >= 0 && jj >= 0 && ii < nx as i64 && jj < ny as i64 {
-                        cell.idx[cell.n as usize] = (ii as usize * ny + jj as usize) as u32;
-                        cell.w[cell.n as usize] = w[k];
-                        cell.n += 1;
-                    }
-                }
-                border.push(cell);
+        let (ri, rj) = a.row(i);
+        // Inner: 0 <= fi < nx - 1 and 0 <= fj < ny - 1 (then floor(fi) + 1 < nx, ...).
+        let (ia, ib) = run(ri, a.dij, 0.0, (nx - 1) as f64, ny);
+        let (ja, jb) = run(rj, a.djj, 0.0, (ny - 1) as f64, ny);
+        let (lo, hi) = (ia.max(ja), ib.min(jb));
+        let (lo, hi) = if lo < hi { (lo, hi) } else { (0, 0) };
+        taps.rows.push((lo as u32, hi as u32));
+        for j in lo..hi {
+            let (fi, fj) = (ri + j as f64 * a.dij, rj + j as f64 * a.djj);
+            // Both >= 0 here, so truncation is the floor.
+            let (i0, j0) = (fi as i64, fj as i64);
+            taps.inner.push(Inner { base: (i0 as usize * ny + j0 as usize) as u32, w: weights(fi, fj, i0, j0) });
+        }
+        for j in (0..lo).chain(hi..ny) {
+            let (fi, fj) = (ri + j as f64 * a.dij, rj + j as f64 * a.djj);
+            if let Some(cell) = border_cell(fi, fj, nx, ny, (i * ny + j) as u32) {
+                taps.border.push(cell);
             }
         }
     }
-    Taps { inner, border, identity, plane }
+    taps
 }
 
-/// Warp `B` consecutive planes of `src` into `dst` (both `B × plane`, `dst` zeroed).
-fn apply<const B: usize>(taps: &Taps, ny: usize, src: &[f32], dst: &mut [f32]) {
-    let plane = taps.plane;
-    assert!(src.len() == B * plane && dst.len() == B * plane, "warp: plane buffers do not match the taps");
+/// Warp one plane `src` into `dst` (both `nx × ny`); writes every cell of `dst` (each row:
+/// zeros, the inner run, zeros, then the border cells over the zeros).
+fn apply(taps: &Taps, src: &[f32], dst: &mut [f32]) {
+    let ny = taps.ny;
+    let plane = taps.nx * ny;
+    assert!(src.len() == plane && dst.len() == plane, "warp: plane buffers do not match the taps");
     if taps.identity {
         dst.copy_from_slice(src);
         return;
     }
-    for t in &taps.inner {
-        let (o, b) = (t.out as usize, t.base as usize);
-        for k in 0..B {
-            let (s, d) = (k * plane + b, k * plane + o);
-            // SAFETY: `Taps` invariant: `o < plane` and `b + ny + 1 < plane`, and both buffers
-            // hold `B` planes (asserted above), so every index is in bounds.
+    let mut k = 0;
+    for (row, &(lo, hi)) in dst.chunks_exact_mut(ny).zip(&taps.rows) {
+        let (lo, hi) = (lo as usize, hi as usize);
+        row[..lo].fill(0.0);
+        row[hi..].fill(0.0);
+        let run = &taps.inner[k..k + (hi - lo)];
+        k += hi - lo;
+        for (d, t) in row[lo..hi].iter_mut().zip(run) {
+            let s = t.base as usize;
+            // SAFETY: `Taps` invariant: `s + ny + 1 < plane = src.len()` (asserted above).
             unsafe {
-                *dst.get_unchecked_mut(d) = t.w[0] * *src.get_unchecked(s)
+                *d = t.w[0] * *src.get_unchecked(s)
                     + t.w[1] * *src.get_unchecked(s + 1)
                     + t.w[2] * *src.get_unchecked(s + ny)
                     + t.w[3] * *src.get_unchecked(s + ny + 1);
@@ -173,19 +275,16 @@ fn apply<const B: usize>(taps: &Taps, ny: usize, src: &[f32], dst: &mut [f32]) {
         }
     }
     for t in &taps.border {
-        for k in 0..B {
-            let s = &src[k * plane..(k + 1) * plane];
-            let mut v = 0.0f32;
-            for q in 0..t.n as usize {
-                v += t.w[q] * s[t.idx[q] as usize];
-            }
-            dst[k * plane + t.out as usize] = v;
+        let mut v = 0.0f32;
+        for q in 0..t.n as usize {
+            v += t.w[q] * src[t.idx[q] as usize];
         }
+        dst[t.out as usize] = v;
     }
 }
 
 /// Warp every frame `k` of `stack` with `poses[k]` into `out` (same layout), in parallel over
-/// (frame, block of channels).
+/// frames and, within a frame, over blocks of channels.
 fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) -> Result<Vec<f32>> {
     let plane = stack.plane();
     let (nx, ny, c) = (stack.nx, stack.ny, stack.channels);
@@ -194,28 +293,13 @@ fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) 
     }
     let mut out = vec![0f32; stack.data.len()];
     crate::parallel::install(kernel, || {
-        let taps: Vec<Taps> = poses.par_iter().map(|p| taps(p, grid, nx, ny)).collect();
-        let mut tasks = Vec::new();
-        let mut rest: &mut [f32] = &mut out;
-        for k in 0..stack.count {
-            let mut c0 = 0;
-            while c0 < c {
-                let b = if c - c0 >= BLOCK { BLOCK } else if c - c0 >= SMALL_BLOCK { SMALL_BLOCK } else { 1 };
-                let (head, tail) = rest.split_at_mut(b * plane);
-                tasks.push((k, c0, b, head));
-                rest = tail;
-                c0 += b;
-            }
-        }
-        tasks.into_par_iter().for_each(|(k, c0, b, dst)| {
-            let src = &stack.data[(k * c + c0) * plane..(k * c + c0 + b) * plane];
-            if b == BLOCK {
-                apply::<BLOCK>(&taps[k], ny, src, dst);
-            } else if b == SMALL_BLOCK {
-                apply::<SMALL_BLOCK>(&taps[k], ny, src, dst);
-            } else {
-                apply::<1>(&taps[k], ny, src, dst);
-            }
+        out.par_chunks_mut(c * plane).zip(stack.data.par_chunks(c * plane)).zip(poses).for_each(|((dst, src), pose)| {
+            let taps = taps(pose, grid, nx, ny);
+            dst.par_chunks_mut(BLOCK * plane).zip(src.par_chunks(BLOCK * plane)).for_each(|(dst, src)| {
+                for (d, s) in dst.chunks_exact_mut(plane).zip(src.chunks_exact(plane)) {
+                    apply(&taps, s, d);
+                }
+            });
         });
         Ok(())
     })?;
