@@ -11,6 +11,8 @@
 //! source index is affine in `(i, j)`, so each output row's inner run (all four neighbours
 //! inside) is solved for rather than tested cell by cell; only the cells outside it are tested.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::se::{relative_poses, Se2};
@@ -248,30 +250,31 @@ fn taps(t: &Se2, grid: &PlaneGrid, nx: usize, ny: usize) -> Taps {
 
 /// Warp one plane `src` into `dst` (both `nx × ny`); writes every cell of `dst` (each row:
 /// zeros, the inner run, zeros, then the border cells over the zeros).
-fn apply(taps: &Taps, src: &[f32], dst: &mut [f32]) {
+fn apply(taps: &Taps, src: &[f32], dst: &mut [MaybeUninit<f32>]) {
     let ny = taps.ny;
     let plane = taps.nx * ny;
     assert!(src.len() == plane && dst.len() == plane, "warp: plane buffers do not match the taps");
     if taps.identity {
-        dst.copy_from_slice(src);
+        dst.write_copy_of_slice(src);
         return;
     }
     let mut k = 0;
     for (row, &(lo, hi)) in dst.chunks_exact_mut(ny).zip(&taps.rows) {
         let (lo, hi) = (lo as usize, hi as usize);
-        row[..lo].fill(0.0);
-        row[hi..].fill(0.0);
+        row[..lo].fill(MaybeUninit::new(0.0));
+        row[hi..].fill(MaybeUninit::new(0.0));
         let run = &taps.inner[k..k + (hi - lo)];
         k += hi - lo;
         for (d, t) in row[lo..hi].iter_mut().zip(run) {
             let s = t.base as usize;
             // SAFETY: `Taps` invariant: `s + ny + 1 < plane = src.len()` (asserted above).
-            unsafe {
-                *d = t.w[0] * *src.get_unchecked(s)
+            let v = unsafe {
+                t.w[0] * *src.get_unchecked(s)
                     + t.w[1] * *src.get_unchecked(s + 1)
                     + t.w[2] * *src.get_unchecked(s + ny)
-                    + t.w[3] * *src.get_unchecked(s + ny + 1);
-            }
+                    + t.w[3] * *src.get_unchecked(s + ny + 1)
+            };
+            d.write(v);
         }
     }
     for t in &taps.border {
@@ -279,7 +282,7 @@ fn apply(taps: &Taps, src: &[f32], dst: &mut [f32]) {
         for q in 0..t.n as usize {
             v += t.w[q] * src[t.idx[q] as usize];
         }
-        dst[t.out as usize] = v;
+        dst[t.out as usize].write(v);
     }
 }
 
@@ -291,9 +294,15 @@ fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) 
     if (nx * ny) as u64 > u32::MAX as u64 {
         return Err(BevlocError::value("bev", format!("at most {} cells per BEV, got {}", u32::MAX, nx * ny)));
     }
-    let mut out = vec![0f32; stack.data.len()];
+    if poses.len() != stack.count {
+        return Err(BevlocError::shape("poses", format!("{} poses (one per BEV)", stack.count), poses.len().to_string()));
+    }
+    let n = stack.data.len();
+    let mut out: Vec<f32> = Vec::with_capacity(n);
+    // Not zeroed first: `apply` writes every cell of its plane, and the planes tile `out`.
+    let cells = &mut out.spare_capacity_mut()[..n];
     crate::parallel::install(kernel, || {
-        out.par_chunks_mut(c * plane).zip(stack.data.par_chunks(c * plane)).zip(poses).for_each(|((dst, src), pose)| {
+        cells.par_chunks_mut(c * plane).zip(stack.data.par_chunks(c * plane)).zip(poses).for_each(|((dst, src), pose)| {
             let taps = taps(pose, grid, nx, ny);
             dst.par_chunks_mut(BLOCK * plane).zip(src.par_chunks(BLOCK * plane)).for_each(|(dst, src)| {
                 for (d, s) in dst.chunks_exact_mut(plane).zip(src.chunks_exact(plane)) {
@@ -303,6 +312,9 @@ fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) 
         });
         Ok(())
     })?;
+    // SAFETY: the capacity is `n`, and the tasks above wrote all `n` cells (see `apply`); on a
+    // panic `install` returned an error above and `out` is dropped empty.
+    unsafe { out.set_len(n) };
     Ok(out)
 }
 
