@@ -70,8 +70,9 @@ impl<'a> BevStack<'a> {
 /// An output cell whose four neighbours are all inside: `base` is the top-left neighbour.
 #[derive(Debug, Clone, Copy)]
 struct Inner {
-    base: u32,
+    /// The weights of `base`, `base + 1`, `base + ny`, `base + ny + 1`.
     w: [f32; 4],
+    base: u32,
 }
 
 /// A border cell: up to four in-bounds neighbours (`n` of them).
@@ -170,11 +171,12 @@ fn first(pred: impl Fn(usize) -> bool, guess: f64, n: usize) -> usize {
     j
 }
 
-/// The run of `j` in `[0, n)` with `lo <= r + j·d < hi`, the value computed as the kernel does
-/// (`r + (j as f64) * d`, which rounds monotonically in `j`, so the set is one run).
+/// The run of `j` in `[0, n)` with `lo <= r + j·d < hi`, the value computed exactly as the
+/// kernel does (`r + (j as i64 as f64) * d`: both roundings are monotone in `j`, so the value is
+/// monotone and the set is one run).
 #[inline]
 fn run(r: f64, d: f64, lo: f64, hi: f64, n: usize) -> (usize, usize) {
-    let v = |j: usize| r + j as f64 * d;
+    let v = |j: usize| r + j as i64 as f64 * d;
     let (a, b) = if d > 0.0 {
         (first(|j| v(j) >= lo, ((lo - r) / d).ceil(), n), first(|j| v(j) >= hi, ((hi - r) / d).ceil(), n))
     } else if d < 0.0 {
@@ -232,20 +234,83 @@ fn taps(t: &Se2, grid: &PlaneGrid, nx: usize, ny: usize) -> Taps {
         let (lo, hi) = (ia.max(ja), ib.min(jb));
         let (lo, hi) = if lo < hi { (lo, hi) } else { (0, 0) };
         taps.rows.push((lo as u32, hi as u32));
-        for j in lo..hi {
-            let (fi, fj) = (ri + j as f64 * a.dij, rj + j as f64 * a.djj);
+        // `extend` over a range: one capacity check per row, not per cell.
+        taps.inner.extend((lo..hi).map(|j| {
+            let (fi, fj) = (ri + j as i64 as f64 * a.dij, rj + j as i64 as f64 * a.djj);
+            debug_assert!(fi >= 0.0 && fi < (nx - 1) as f64 && fj >= 0.0 && fj < (ny - 1) as f64);
             // Both >= 0 here, so truncation is the floor.
             let (i0, j0) = (fi as i64, fj as i64);
-            taps.inner.push(Inner { base: (i0 as usize * ny + j0 as usize) as u32, w: weights(fi, fj, i0, j0) });
-        }
+            Inner { base: (i0 as usize * ny + j0 as usize) as u32, w: weights(fi, fj, i0, j0) }
+        }));
         for j in (0..lo).chain(hi..ny) {
-            let (fi, fj) = (ri + j as f64 * a.dij, rj + j as f64 * a.djj);
+            let (fi, fj) = (ri + j as i64 as f64 * a.dij, rj + j as i64 as f64 * a.djj);
             if let Some(cell) = border_cell(fi, fj, nx, ny, (i * ny + j) as u32) {
                 taps.border.push(cell);
             }
         }
     }
     taps
+}
+
+/// `out[k] = (w0·s[b] + w2·s[b + ny]) + (w1·s[b + 1] + w3·s[b + ny + 1])` with `(w, b) = run[k]`,
+/// four cells at a time (SSE2: one 2 + 2 load per cell, the four sums by a transpose).
+///
+/// # Safety
+/// `out.len() == run.len()` and every `run[k].base + ny + 1 < src.len()`.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+unsafe fn sample_run(src: &[f32], ny: usize, run: &[Inner], out: &mut [MaybeUninit<f32>]) {
+    use std::arch::x86_64::*;
+    debug_assert_eq!(out.len(), run.len());
+    let (s, o) = (src.as_ptr(), out.as_mut_ptr() as *mut f32);
+    let n = run.len();
+    let mut k = 0;
+    while k + 4 <= n {
+        // The four neighbours of cell k + q as [s00, s01, s10, s11], times their weights.
+        let cell = |q: usize| {
+            let t = run.get_unchecked(k + q);
+            let p = s.add(t.base as usize);
+            // Two unaligned 8-byte loads (`_mm_load_sd` would need 8-byte alignment).
+            let (top, bottom) = ((p as *const f64).read_unaligned(), (p.add(ny) as *const f64).read_unaligned());
+            let v = _mm_castpd_ps(_mm_set_pd(bottom, top));
+            _mm_mul_ps(v, _mm_loadu_ps(t.w.as_ptr()))
+        };
+        let (m0, m1, m2, m3) = (cell(0), cell(1), cell(2), cell(3));
+        // [m0.0 + m0.2, m1.0 + m1.2, m0.1 + m0.3, m1.1 + m1.3], the same for cells 2 and 3.
+        let t01 = _mm_add_ps(_mm_unpacklo_ps(m0, m1), _mm_unpackhi_ps(m0, m1));
+        let t23 = _mm_add_ps(_mm_unpacklo_ps(m2, m3), _mm_unpackhi_ps(m2, m3));
+        _mm_storeu_ps(o.add(k), _mm_add_ps(_mm_movelh_ps(t01, t23), _mm_movehl_ps(t23, t01)));
+        k += 4;
+    }
+    while k < n {
+        let t = run.get_unchecked(k);
+        *o.add(k) = sample(s, ny, t);
+        k += 1;
+    }
+}
+
+/// `sample_run` without SIMD (same sums in the same order).
+///
+/// # Safety
+/// As for the SSE2 version.
+#[cfg(not(target_arch = "x86_64"))]
+#[inline]
+unsafe fn sample_run(src: &[f32], ny: usize, run: &[Inner], out: &mut [MaybeUninit<f32>]) {
+    debug_assert_eq!(out.len(), run.len());
+    for (d, t) in out.iter_mut().zip(run) {
+        d.write(sample(src.as_ptr(), ny, t));
+    }
+}
+
+/// One inner cell, summed as the SIMD lanes are.
+///
+/// # Safety
+/// `t.base + ny + 1` is in bounds of the plane at `s`.
+#[inline(always)]
+unsafe fn sample(s: *const f32, ny: usize, t: &Inner) -> f32 {
+    let b = t.base as usize;
+    let w = &t.w;
+    (w[0] * *s.add(b) + w[2] * *s.add(b + ny)) + (w[1] * *s.add(b + 1) + w[3] * *s.add(b + ny + 1))
 }
 
 /// Warp one plane `src` into `dst` (both `nx × ny`); writes every cell of `dst` (each row:
@@ -265,17 +330,8 @@ fn apply(taps: &Taps, src: &[f32], dst: &mut [MaybeUninit<f32>]) {
         row[hi..].fill(MaybeUninit::new(0.0));
         let run = &taps.inner[k..k + (hi - lo)];
         k += hi - lo;
-        for (d, t) in row[lo..hi].iter_mut().zip(run) {
-            let s = t.base as usize;
-            // SAFETY: `Taps` invariant: `s + ny + 1 < plane = src.len()` (asserted above).
-            let v = unsafe {
-                t.w[0] * *src.get_unchecked(s)
-                    + t.w[1] * *src.get_unchecked(s + 1)
-                    + t.w[2] * *src.get_unchecked(s + ny)
-                    + t.w[3] * *src.get_unchecked(s + ny + 1)
-            };
-            d.write(v);
-        }
+        // SAFETY: `Taps` invariant: every `base + ny + 1 < plane = src.len()` (asserted above).
+        unsafe { sample_run(src, ny, run, &mut row[lo..hi]) };
     }
     for t in &taps.border {
         let mut v = 0.0f32;
