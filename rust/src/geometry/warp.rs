@@ -196,6 +196,44 @@ fn weights(fi: f64, fj: f64, i0: i64, j0: i64) -> [f32; 4] {
     [((1.0 - a) * (1.0 - b)) as f32, ((1.0 - a) * b) as f32, (a * (1.0 - b)) as f32, (a * b) as f32]
 }
 
+/// The tap of inner cell `j` of the row starting at `(ri, rj)` (`0 <= fi < nx - 1`,
+/// `0 <= fj < ny - 1`, so `nx, ny >= 2` and, as `nx·ny <= u32::MAX`, both `< 2^31`).
+#[cfg(not(target_arch = "x86_64"))]
+#[inline]
+fn inner_tap(ri: f64, rj: f64, a: &Affine, j: usize, ny: usize) -> Inner {
+    let (fi, fj) = (ri + j as i64 as f64 * a.dij, rj + j as i64 as f64 * a.djj);
+    // Both >= 0 here, so truncation is the floor.
+    let (i0, j0) = (fi as i64, fj as i64);
+    Inner { base: (i0 as usize * ny + j0 as usize) as u32, w: weights(fi, fj, i0, j0) }
+}
+
+/// `inner_tap` on SSE2 with `(fi, fj)` in one register: the same operations on the same
+/// values (products in f64, then rounded to f32), so the same taps.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn inner_tap(ri: f64, rj: f64, a: &Affine, j: usize, ny: usize) -> Inner {
+    use std::arch::x86_64::*;
+    // SAFETY: SSE2 is part of the x86_64 baseline; `w` holds the four f32 stored.
+    unsafe {
+        let f = _mm_add_pd(_mm_set_pd(rj, ri), _mm_mul_pd(_mm_set1_pd(j as i64 as f64), _mm_set_pd(a.djj, a.dij)));
+        debug_assert!({
+            let [fi, fj]: [f64; 2] = std::mem::transmute(f);
+            fi >= 0.0 && fj >= 0.0 && fi < i32::MAX as f64 && fj < i32::MAX as f64
+        });
+        // [i0, j0]: truncation, the floor as both are >= 0 and < 2^31.
+        let q = _mm_cvttpd_epi32(f);
+        let frac = _mm_sub_pd(f, _mm_cvtepi32_pd(q)); // [a, b]
+        let rest = _mm_sub_pd(_mm_set1_pd(1.0), frac); // [1 - a, 1 - b]
+        let bs = _mm_unpackhi_pd(rest, frac); // [1 - b, b]
+        let top = _mm_cvtpd_ps(_mm_mul_pd(_mm_unpacklo_pd(rest, rest), bs)); // [(1-a)(1-b), (1-a)b]
+        let bottom = _mm_cvtpd_ps(_mm_mul_pd(_mm_unpacklo_pd(frac, frac), bs)); // [a(1-b), ab]
+        let mut w = [0f32; 4];
+        _mm_storeu_ps(w.as_mut_ptr(), _mm_movelh_ps(top, bottom));
+        let (i0, j0) = (_mm_cvtsi128_si32(q) as u32, _mm_cvtsi128_si32(_mm_shuffle_epi32::<1>(q)) as u32);
+        Inner { base: i0 * ny as u32 + j0, w }
+    }
+}
+
 /// The border cell `out` sampling `(fi, fj)`, or `None` when no neighbour is inside.
 #[inline]
 fn border_cell(fi: f64, fj: f64, nx: usize, ny: usize, out: u32) -> Option<Border> {
@@ -235,13 +273,7 @@ fn taps(t: &Se2, grid: &PlaneGrid, nx: usize, ny: usize) -> Taps {
         let (lo, hi) = if lo < hi { (lo, hi) } else { (0, 0) };
         taps.rows.push((lo as u32, hi as u32));
         // `extend` over a range: one capacity check per row, not per cell.
-        taps.inner.extend((lo..hi).map(|j| {
-            let (fi, fj) = (ri + j as i64 as f64 * a.dij, rj + j as i64 as f64 * a.djj);
-            debug_assert!(fi >= 0.0 && fi < (nx - 1) as f64 && fj >= 0.0 && fj < (ny - 1) as f64);
-            // Both >= 0 here, so truncation is the floor.
-            let (i0, j0) = (fi as i64, fj as i64);
-            Inner { base: (i0 as usize * ny + j0 as usize) as u32, w: weights(fi, fj, i0, j0) }
-        }));
+        taps.inner.extend((lo..hi).map(|j| inner_tap(ri, rj, &a, j, ny)));
         for j in (0..lo).chain(hi..ny) {
             let (fi, fj) = (ri + j as i64 as f64 * a.dij, rj + j as i64 as f64 * a.djj);
             if let Some(cell) = border_cell(fi, fj, nx, ny, (i * ny + j) as u32) {
