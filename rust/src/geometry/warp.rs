@@ -10,6 +10,9 @@
 //! they are computed once per frame and applied to every channel, one plane at a time. The
 //! source index is affine in `(i, j)`, so each output row's inner run (all four neighbours
 //! inside) is solved for rather than tested cell by cell; only the cells outside it are tested.
+//! On x86_64 the inner taps and samples use SSE2 (the baseline, no runtime detection); the
+//! result equals the scalar path's, which other targets use. The output is written once, never
+//! zeroed first.
 
 use std::mem::MaybeUninit;
 
@@ -429,7 +432,94 @@ pub fn temporal_stack(bevs: &BevStack, poses: &[[f64; 3]], grid: &PlaneGrid) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
     use std::f64::consts::FRAC_PI_2;
+
+    /// The definition, cell by cell: the source point of each output cell's centre, its
+    /// continuous index, bilinear with zeros outside (f64 throughout).
+    fn warp_direct(bev: &[f32], c: usize, nx: usize, ny: usize, t: [f64; 3], g: &PlaneGrid) -> Vec<f64> {
+        let ([vx, vy], [x0, y0]) = (g.voxel_xy, g.origin_xy);
+        let (s, co) = t[2].sin_cos();
+        let mut out = vec![0.0; c * nx * ny];
+        for i in 0..nx {
+            for j in 0..ny {
+                let (px, py) = (x0 + (i as f64 + 0.5) * vx, y0 + (j as f64 + 0.5) * vy);
+                let fi = (t[0] + co * px - s * py - x0) / vx - 0.5;
+                let fj = (t[1] + s * px + co * py - y0) / vy - 0.5;
+                let (i0, j0) = (fi.floor(), fj.floor());
+                let (a, b) = (fi - i0, fj - j0);
+                for (di, dj, w) in [(0, 0, (1.0 - a) * (1.0 - b)), (0, 1, (1.0 - a) * b), (1, 0, a * (1.0 - b)), (1, 1, a * b)] {
+                    let (ii, jj) = (i0 as i64 + di, j0 as i64 + dj);
+                    if ii >= 0 && jj >= 0 && (ii as usize) < nx && (jj as usize) < ny {
+                        for ch in 0..c {
+                            out[(ch * nx + i) * ny + j] += w * bev[(ch * nx + ii as usize) * ny + jj as usize] as f64;
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn random_warps_match_the_definition() {
+        // Random grids (square or not, anisotropic cells, 1-cell-wide planes) and poses: general,
+        // exact half-cell shifts and quarter turns (neighbours exactly on the inner run's
+        // bounds), tiny motions, and far away; every cell must be written (the output is not
+        // zeroed first).
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for trial in 0..2000 {
+            let (nx, ny) = if trial % 9 == 0 { (107, 107) } else { (rng.random_range(1..24), rng.random_range(1..24)) };
+            let c = rng.random_range(1..20);
+            let vx = rng.random_range(0.1..2.0);
+            let vy = if trial % 3 == 0 { vx } else { rng.random_range(0.1..2.0) };
+            let g = PlaneGrid::new([vx, vy], [-0.5 * nx as f64 * vx, -0.5 * ny as f64 * vy + (trial % 2) as f64 * 0.37]).unwrap();
+            let t = match trial % 4 {
+                0 => [rng.random_range(-0.4..0.4) * nx as f64 * vx, rng.random_range(-0.4..0.4) * ny as f64 * vy, rng.random_range(-3.2..3.2)],
+                1 => [vx * 0.5 * rng.random_range(-4..=4) as f64, vy * 0.5 * rng.random_range(-4..=4) as f64, FRAC_PI_2 * rng.random_range(-2..=2) as f64],
+                2 => [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.03..0.03)],
+                _ => [rng.random_range(-2.0..2.0) * nx as f64 * vx, rng.random_range(-2.0..2.0) * ny as f64 * vy, rng.random_range(-3.2..3.2)],
+            };
+            let bev: Vec<f32> = (0..c * nx * ny).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let s = BevStack::new(&bev, 1, c, nx, ny, "bev").unwrap();
+            let got = warp_bev(&s, t, &g).unwrap();
+            let want = warp_direct(&bev, c, nx, ny, t, &g);
+            for (q, (a, e)) in got.iter().zip(&want).enumerate() {
+                assert!((*a as f64 - e).abs() < 1e-5, "trial {trial}: {nx} x {ny}, T {t:?}, cell {q}: {a} vs {e}");
+            }
+        }
+    }
+
+    #[test]
+    fn run_is_the_set_of_cells_in_bounds() {
+        // Against the brute-force set, for slopes of both signs, zero, tiny and huge, bounds
+        // hit exactly, and NaN / infinite starts.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let specials = [0.0, -0.0, 1e-300, -1e-300, 1e300, f64::INFINITY, f64::NAN];
+        for trial in 0..20000 {
+            let n = rng.random_range(0..40);
+            let hi = rng.random_range(1..30) as f64;
+            let (r, d) = match trial % 5 {
+                0 => (rng.random_range(-50.0..50.0), rng.random_range(-3.0..3.0)),
+                1 => (rng.random_range(-20..20) as f64 * 0.5, rng.random_range(-4..=4) as f64 * 0.25),
+                2 => (rng.random_range(-50.0..50.0), specials[rng.random_range(0..specials.len())]),
+                3 => (specials[rng.random_range(0..specials.len())], rng.random_range(-3.0..3.0)),
+                _ => (rng.random_range(-1.0..1.0) * hi, rng.random_range(-1.0..1.0) * 1e-9),
+            };
+            let inside: Vec<usize> = (0..n).filter(|&j| {
+                let v = r + j as i64 as f64 * d;
+                v >= 0.0 && v < hi
+            }).collect();
+            let (a, b) = run(r, d, 0.0, hi, n);
+            assert!(a <= b && b <= n, "r {r}, d {d}, hi {hi}, n {n}: ({a}, {b})");
+            if inside.is_empty() {
+                assert_eq!(a, b, "r {r}, d {d}, hi {hi}, n {n}");
+            } else {
+                assert_eq!((a, b), (inside[0], inside[inside.len() - 1] + 1), "r {r}, d {d}, hi {hi}, n {n}");
+                assert_eq!(inside.len(), b - a, "not one run: r {r}, d {d}, hi {hi}, n {n}");
+            }
+        }
+    }
 
     fn grid(n: usize) -> PlaneGrid {
         // Unit cells centred on the robot.
