@@ -7,6 +7,7 @@
 //! * [`voxel`]: camera-frame points -> voxel indices.
 //! * [`pool`]: per-voxel mean + pillar max -> BEV; sorted segments for the torch path.
 //! * [`warp`]: bilinear SE(2) warp of a BEV and the temporal stack.
+//! * `taps` (private): the warp's per-plane kernel (bilinear taps, row by row, and their sampling).
 //! * [`lift`]: the fused depth + features -> BEV path.
 
 pub mod camera;
@@ -14,6 +15,7 @@ pub mod grid;
 pub mod lift;
 pub mod pool;
 pub mod se;
+mod taps;
 pub mod voxel;
 pub mod warp;
 
