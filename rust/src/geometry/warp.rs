@@ -6,18 +6,19 @@
 //! neighbours outside the array contribute 0. This equals torch
 //! `grid_sample(padding_mode="zeros", align_corners=False)` with the matching grid.
 //!
-//! The taps (four neighbour offsets and weights per output cell) depend only on the pose, so
-//! they are computed once per frame and applied to every channel, sixteen channels at a time.
+//! The taps (four neighbour offsets and weights per output cell, module `taps`) depend only
+//! on the pose, so they are computed once per frame and applied to every channel, one plane at
+//! a time; frames and blocks of channels run in parallel. The output is written once, never
+//! zeroed first.
 
 use rayon::prelude::*;
 
 use super::se::{relative_poses, Se2};
+use super::taps::{apply, taps};
 use crate::error::{BevlocError, Result};
 
-/// Channels per parallel task: each tap is loaded once per block.
+/// Channels per parallel task (warped one plane at a time).
 const BLOCK: usize = 16;
-/// Block size for the channels left over after the full blocks (then one at a time).
-const SMALL_BLOCK: usize = 4;
 
 /// The planar part of a grid: cell size `(vx, vy)` and origin `(x0, y0)`, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,160 +66,35 @@ impl<'a> BevStack<'a> {
     }
 }
 
-/// An output cell whose four neighbours are all inside: `base` is the top-left neighbour.
-#[derive(Debug, Clone, Copy)]
-struct Inner {
-    out: u32,
-    base: u32,
-    w: [f32; 4],
-}
-
-/// A border cell: up to four in-bounds neighbours (`n` of them).
-#[derive(Debug, Clone, Copy)]
-struct Border {
-    out: u32,
-    n: u32,
-    idx: [u32; 4],
-    w: [f32; 4],
-}
-
-/// Bilinear taps of one warp on an `nx × ny` plane. Invariant (established by [`taps`]):
-/// every `out < plane`, every inner `base + ny + 1 < plane`, every border `idx[..n] < plane`.
-struct Taps {
-    inner: Vec<Inner>,
-    border: Vec<Border>,
-    /// The pose is exactly the identity: the warp is a copy.
-    identity: bool,
-    plane: usize,
-}
-
-/// `floor(x)` for finite `|x| < 2^62` without the libm call (baseline x86-64 has no `roundsd`).
-#[inline]
-fn floor_i64(x: f64) -> i64 {
-    let t = x as i64;
-    if (t as f64) > x {
-        t - 1
-    } else {
-        t
-    }
-}
-
-fn taps(t: &Se2, grid: &PlaneGrid, nx: usize, ny: usize) -> Taps {
-    let identity = t.x == 0.0 && t.y == 0.0 && t.yaw == 0.0;
-    let plane = nx * ny;
-    let mut inner = Vec::new();
-    let mut border = Vec::new();
-    if identity {
-        return Taps { inner, border, identity, plane };
-    }
-    let [vx, vy] = grid.voxel_xy;
-    let [x0, y0] = grid.origin_xy;
-    let (s, c) = t.yaw.sin_cos();
-    inner.reserve(plane);
-    for i in 0..nx {
-        let px = x0 + (i as f64 + 0.5) * vx;
-        for j in 0..ny {
-            let py = y0 + (j as f64 + 0.5) * vy;
-            let sx = t.x + c * px - s * py;
-            let sy = t.y + s * px + c * py;
-            let fi = (sx - x0) / vx - 0.5;
-            let fj = (sy - y0) / vy - 0.5;
-            // Also rejects NaN; far-away cells have no neighbour inside.
-            if !(fi > -1.0 && fi < nx as f64 && fj > -1.0 && fj < ny as f64) {
-                continue;
-            }
-            let (i0, j0) = (floor_i64(fi), floor_i64(fj));
-            let (a, b) = (fi - i0 as f64, fj - j0 as f64);
-            let w = [((1.0 - a) * (1.0 - b)) as f32, ((1.0 - a) * b) as f32, (a * (1.0 - b)) as f32, (a * b) as f32];
-            let out = (i * ny + j) as u32;
-            if i0 >= 0 && j0 >= 0 && i0 + 1 < nx as i64 && j0 + 1 < ny as i64 {
-                inner.push(Inner { out, base: (i0 as usize * ny + j0 as usize) as u32, w });
-            } else {
-                let mut cell = Border { out, n: 0, idx: [0; 4], w: [0.0; 4] };
-                for (k, (di, dj)) in [(0, 0), (0, 1), (1, 0), (1, 1)].into_iter().enumerate() {
-                    let (ii, jj) = (i0 + di, j0 + dj);
-                    if ii >= 0 && jj >= 0 && ii < nx as i64 && jj < ny as i64 {
-                        cell.idx[cell.n as usize] = (ii as usize * ny + jj as usize) as u32;
-                        cell.w[cell.n as usize] = w[k];
-                        cell.n += 1;
-                    }
-                }
-                border.push(cell);
-            }
-        }
-    }
-    Taps { inner, border, identity, plane }
-}
-
-/// Warp `B` consecutive planes of `src` into `dst` (both `B × plane`, `dst` zeroed).
-fn apply<const B: usize>(taps: &Taps, ny: usize, src: &[f32], dst: &mut [f32]) {
-    let plane = taps.plane;
-    assert!(src.len() == B * plane && dst.len() == B * plane, "warp: plane buffers do not match the taps");
-    if taps.identity {
-        dst.copy_from_slice(src);
-        return;
-    }
-    for t in &taps.inner {
-        let (o, b) = (t.out as usize, t.base as usize);
-        for k in 0..B {
-            let (s, d) = (k * plane + b, k * plane + o);
-            // SAFETY: `Taps` invariant: `o < plane` and `b + ny + 1 < plane`, and both buffers
-            // hold `B` planes (asserted above), so every index is in bounds.
-            unsafe {
-                *dst.get_unchecked_mut(d) = t.w[0] * *src.get_unchecked(s)
-                    + t.w[1] * *src.get_unchecked(s + 1)
-                    + t.w[2] * *src.get_unchecked(s + ny)
-                    + t.w[3] * *src.get_unchecked(s + ny + 1);
-            }
-        }
-    }
-    for t in &taps.border {
-        for k in 0..B {
-            let s = &src[k * plane..(k + 1) * plane];
-            let mut v = 0.0f32;
-            for q in 0..t.n as usize {
-                v += t.w[q] * s[t.idx[q] as usize];
-            }
-            dst[k * plane + t.out as usize] = v;
-        }
-    }
-}
-
 /// Warp every frame `k` of `stack` with `poses[k]` into `out` (same layout), in parallel over
-/// (frame, block of channels).
+/// frames and, within a frame, over blocks of channels.
 fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) -> Result<Vec<f32>> {
     let plane = stack.plane();
     let (nx, ny, c) = (stack.nx, stack.ny, stack.channels);
     if (nx * ny) as u64 > u32::MAX as u64 {
         return Err(BevlocError::value("bev", format!("at most {} cells per BEV, got {}", u32::MAX, nx * ny)));
     }
-    let mut out = vec![0f32; stack.data.len()];
+    if poses.len() != stack.count {
+        return Err(BevlocError::shape("poses", format!("{} poses (one per BEV)", stack.count), poses.len().to_string()));
+    }
+    let n = stack.data.len();
+    let mut out: Vec<f32> = Vec::with_capacity(n);
+    // Not zeroed first: `apply` writes every cell of its plane, and the planes tile `out`.
+    let cells = &mut out.spare_capacity_mut()[..n];
     crate::parallel::install(kernel, || {
-        let taps: Vec<Taps> = poses.par_iter().map(|p| taps(p, grid, nx, ny)).collect();
-        let mut tasks = Vec::new();
-        let mut rest: &mut [f32] = &mut out;
-        for k in 0..stack.count {
-            let mut c0 = 0;
-            while c0 < c {
-                let b = if c - c0 >= BLOCK { BLOCK } else if c - c0 >= SMALL_BLOCK { SMALL_BLOCK } else { 1 };
-                let (head, tail) = rest.split_at_mut(b * plane);
-                tasks.push((k, c0, b, head));
-                rest = tail;
-                c0 += b;
-            }
-        }
-        tasks.into_par_iter().for_each(|(k, c0, b, dst)| {
-            let src = &stack.data[(k * c + c0) * plane..(k * c + c0 + b) * plane];
-            if b == BLOCK {
-                apply::<BLOCK>(&taps[k], ny, src, dst);
-            } else if b == SMALL_BLOCK {
-                apply::<SMALL_BLOCK>(&taps[k], ny, src, dst);
-            } else {
-                apply::<1>(&taps[k], ny, src, dst);
-            }
+        cells.par_chunks_mut(c * plane).zip(stack.data.par_chunks(c * plane)).zip(poses).for_each(|((dst, src), pose)| {
+            let taps = taps(pose, grid, nx, ny);
+            dst.par_chunks_mut(BLOCK * plane).zip(src.par_chunks(BLOCK * plane)).for_each(|(dst, src)| {
+                for (d, s) in dst.chunks_exact_mut(plane).zip(src.chunks_exact(plane)) {
+                    apply(&taps, s, d);
+                }
+            });
         });
         Ok(())
     })?;
+    // SAFETY: the capacity is `n`, and the tasks above wrote all `n` cells (see `apply`); on a
+    // panic `install` returned an error above and `out` is dropped empty.
+    unsafe { out.set_len(n) };
     Ok(out)
 }
 
@@ -245,7 +121,63 @@ pub fn temporal_stack(bevs: &BevStack, poses: &[[f64; 3]], grid: &PlaneGrid) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
     use std::f64::consts::FRAC_PI_2;
+
+    /// The definition, cell by cell: the source point of each output cell's centre, its
+    /// continuous index, bilinear with zeros outside (f64 throughout).
+    fn warp_direct(bev: &[f32], c: usize, nx: usize, ny: usize, t: [f64; 3], g: &PlaneGrid) -> Vec<f64> {
+        let ([vx, vy], [x0, y0]) = (g.voxel_xy, g.origin_xy);
+        let (s, co) = t[2].sin_cos();
+        let mut out = vec![0.0; c * nx * ny];
+        for i in 0..nx {
+            for j in 0..ny {
+                let (px, py) = (x0 + (i as f64 + 0.5) * vx, y0 + (j as f64 + 0.5) * vy);
+                let fi = (t[0] + co * px - s * py - x0) / vx - 0.5;
+                let fj = (t[1] + s * px + co * py - y0) / vy - 0.5;
+                let (i0, j0) = (fi.floor(), fj.floor());
+                let (a, b) = (fi - i0, fj - j0);
+                for (di, dj, w) in [(0, 0, (1.0 - a) * (1.0 - b)), (0, 1, (1.0 - a) * b), (1, 0, a * (1.0 - b)), (1, 1, a * b)] {
+                    let (ii, jj) = (i0 as i64 + di, j0 as i64 + dj);
+                    if ii >= 0 && jj >= 0 && (ii as usize) < nx && (jj as usize) < ny {
+                        for ch in 0..c {
+                            out[(ch * nx + i) * ny + j] += w * bev[(ch * nx + ii as usize) * ny + jj as usize] as f64;
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn random_warps_match_the_definition() {
+        // Random grids (square or not, anisotropic cells, 1-cell-wide planes) and poses: general,
+        // exact half-cell shifts and quarter turns (neighbours exactly on the inner run's
+        // bounds), tiny motions, and far away; every cell must be written (the output is not
+        // zeroed first).
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for trial in 0..2000 {
+            let (nx, ny) = if trial % 9 == 0 { (107, 107) } else { (rng.random_range(1..24), rng.random_range(1..24)) };
+            let c = rng.random_range(1..20);
+            let vx = rng.random_range(0.1..2.0);
+            let vy = if trial % 3 == 0 { vx } else { rng.random_range(0.1..2.0) };
+            let g = PlaneGrid::new([vx, vy], [-0.5 * nx as f64 * vx, -0.5 * ny as f64 * vy + (trial % 2) as f64 * 0.37]).unwrap();
+            let t = match trial % 4 {
+                0 => [rng.random_range(-0.4..0.4) * nx as f64 * vx, rng.random_range(-0.4..0.4) * ny as f64 * vy, rng.random_range(-3.2..3.2)],
+                1 => [vx * 0.5 * rng.random_range(-4..=4) as f64, vy * 0.5 * rng.random_range(-4..=4) as f64, FRAC_PI_2 * rng.random_range(-2..=2) as f64],
+                2 => [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.03..0.03)],
+                _ => [rng.random_range(-2.0..2.0) * nx as f64 * vx, rng.random_range(-2.0..2.0) * ny as f64 * vy, rng.random_range(-3.2..3.2)],
+            };
+            let bev: Vec<f32> = (0..c * nx * ny).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let s = BevStack::new(&bev, 1, c, nx, ny, "bev").unwrap();
+            let got = warp_bev(&s, t, &g).unwrap();
+            let want = warp_direct(&bev, c, nx, ny, t, &g);
+            for (q, (a, e)) in got.iter().zip(&want).enumerate() {
+                assert!((*a as f64 - e).abs() < 1e-5, "trial {trial}: {nx} x {ny}, T {t:?}, cell {q}: {a} vs {e}");
+            }
+        }
+    }
 
     fn grid(n: usize) -> PlaneGrid {
         // Unit cells centred on the robot.
