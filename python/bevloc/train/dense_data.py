@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_path
+from .._progress import progress as progress_bar
 from ..data import BagMapDataset, SampleConfig, SynthDataset
 from ..errors import ConfigError
 from ..maps.tiling import extract_chips
@@ -84,9 +85,7 @@ def build_windows(root: str | Path, split: str, out: str | Path, every: int = 2,
     cell = float(cfg.grid.voxel_size[0])
     cols, weights, aer, val, yaws, groups, names = [], [], [], [], [], [], []
     members = _members(root, split)
-    from tqdm import tqdm
-
-    for name, ds in tqdm(members, desc=f"windows {root.name}/{split}", disable=not progress):
+    for name, ds in progress_bar(members, desc=f"windows {root.name}/{split}", disable=not progress):
         for s, cache in enumerate(ds.caches):
             g = len(names)
             names.append(name if len(ds.caches) == 1 else f"{name}/{cache.bag.stem}")
