@@ -34,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"named LocalizerConfig preset: {' | '.join(preset_names())} (default: the defaults, i.e. 'default'; "
                         "README 'Configuration' says what each changes)")
     p.add_argument("--config", metavar="FILE", default=None,
-                   help="YAML/JSON overrides of LocalizerConfig ({classical: ..., learned: ..., fusion: ...}), applied on top "
+                   help="YAML/JSON overrides of LocalizerConfig ({classical: ..., learned: ..., dense: ..., fusion: ...}), applied on top "
                         "of --preset; the fusion flags below win over both")
     p.add_argument("--rgb-topic", help="colour image topic (Image or CompressedImage; default TartanDrive's)")
     p.add_argument("--depth-topic", help="depth topic registered to the colour image (32FC1 m, 16UC1 mm, compressedDepth)")
