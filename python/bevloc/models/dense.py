@@ -111,9 +111,6 @@ class DenseMatcherNet(nn.Module):
         x = self.aerial_features(aerial, valid)
         return score_volume(t, a, x, valid.to(x.dtype), yaws, self.cfg.min_overlap)
 
-    def config_dict(self) -> dict:
-        return asdict(self.cfg)
-
     def features(self, colour, weight, target, target_mask):
         """numpy in and out, for the matcher: colour (3, h, w), weight (h, w), target (3, H, W) and
         target_mask (H, W) float32 -> (template features (D, h, w), template weight (h, w), target

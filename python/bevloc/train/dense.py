@@ -32,6 +32,7 @@ import torch
 
 from .._atomic import write_json_atomic
 from ..errors import ConfigError
+from ..matching.volume import volume_stats
 from ..models.dense import DenseMatcherNet, DenseNetConfig
 from .dense_data import DenseWindows
 
@@ -126,15 +127,14 @@ def evaluate_dense(net: DenseMatcherNet, w: DenseWindows, cfg: DenseTrainConfig,
             continue
         scores, truth = scores[torch.from_numpy(ok)], truth[ok]
         nll.append(float(_nll(scores, net.log_temperature.exp(), truth)) * len(truth))
-        p = torch.softmax((scores / net.log_temperature.exp()).reshape(len(truth), -1), dim=1).reshape(scores.shape).sum(dim=1).numpy()
-        uu, vv = np.meshgrid(np.arange(p.shape[1]), np.arange(p.shape[2]), indexing="ij")
-        for q, (_, tu, tv) in zip(p, truth):
-            mu = np.array([(q * uu).sum(), (q * vv).sum()])
-            du, dv = uu - mu[0], vv - mu[1]
-            cov = np.array([[(q * du * du).sum(), (q * du * dv).sum()], [(q * du * dv).sum(), (q * dv * dv).sum()]]) * cell**2
-            e = (mu - (tu, tv)) * cell
+        u = np.arange(scores.shape[2]) * cell  # offset index -> metres (the volume's own lattice)
+        v = np.arange(scores.shape[3]) * cell
+        yaws = batch["yaws"][torch.from_numpy(ok)].numpy()
+        for q, (_, tu, tv), y in zip(scores.numpy().astype(np.float32), truth, yaws):
+            st = volume_stats(q, u, v, y.astype(np.float64), net.temperature)
+            e = st.mean - np.array([tu, tv]) * cell
             err.append(float(np.hypot(*e)))
-            d2.append(float(e @ np.linalg.solve(cov + np.eye(2) * 1e-6, e)))
+            d2.append(float(e @ np.linalg.solve(st.cov + np.eye(2) * 1e-6, e)))
     err_a = np.asarray(err)
     return {"nll": float(np.sum(nll) / max(len(err), 1)), "within_1m": float((err_a < 1.0).mean()), "within_2m": float((err_a < 2.0).mean()),
             "median_error_m": float(np.median(err_a)), "mean_d2": float(np.mean(d2)), "temperature": net.temperature}

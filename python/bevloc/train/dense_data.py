@@ -30,7 +30,7 @@ from ..errors import ConfigError
 from ..maps.tiling import extract_chips
 from ..matching.classical import ClassicalConfig, LocalBev
 
-__all__ = ["DenseWindows", "build_windows", "load_windows"]
+__all__ = ["DenseWindows", "build_windows", "load_windows", "cached_windows"]
 
 
 @dataclass
@@ -48,20 +48,6 @@ class DenseWindows:
 
     def __len__(self) -> int:
         return len(self.yaw)
-
-    @staticmethod
-    def concat(parts: list["DenseWindows"]) -> "DenseWindows":
-        if not parts:
-            raise ConfigError("no windows to pool")
-        if len({round(p.cell, 9) for p in parts}) > 1 or len({p.aerial.shape[-1] for p in parts}) > 1:
-            raise ConfigError("dense windows of different cell sizes or crop sizes cannot be pooled")
-        names, groups, off = [], [], 0
-        for p in parts:
-            names += p.names
-            groups.append(p.group + off)
-            off += len(p.names)
-        cat = lambda k: np.concatenate([getattr(p, k) for p in parts])  # noqa: E731
-        return DenseWindows(cat("colour"), cat("weight"), cat("aerial"), cat("valid"), cat("yaw"), np.concatenate(groups), names, parts[0].cell)
 
 
 def _members(root: Path, split: str) -> list[tuple[str, BagMapDataset]]:
