@@ -157,6 +157,16 @@ def test_mode_selection_refuses_mismatched_models(tmp_path):
         Localizer(LocalizerConfig(), m, None, mode="dense")
     path = save_dense(tmp_path / "d.safetensors", net)
     assert mode_from_args(Namespace(mode=None, classical=False, checkpoint=str(path))) == "dense"
+    # the combined mode with a dense model: the classical and the dense matcher, each on its own window
+    from bevloc.localize.run import load_model_for
+    from bevloc.matching.classical import LocalBev
+
+    both = Localizer(LocalizerConfig(), m, net, mode="combined")
+    assert [s.name for s in both.sources] == ["classical", "dense"] and both.mode == "combined"
+    (c, d) = both.sources
+    assert isinstance(c.window, LocalBev) and isinstance(d.window, LocalBev) and c.window is not d.window
+    assert c.window.cfg.grid.voxel_size != d.window.cfg.grid.voxel_size and d.stage == "dense_bev"
+    assert type(load_model_for(Namespace(mode="combined", classical=False, checkpoint=str(path), backend="auto"))) is DenseMatcherNet
     with pytest.raises(ConfigError):
         DenseConfig(temperature=-1.0)
 

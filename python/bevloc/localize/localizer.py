@@ -144,7 +144,8 @@ class Localizer:
     run by the torch backend), or in the dense mode a ``DenseMatcherNet`` (``bevloc.models.dense``) or an
     ``OnnxDenseNet`` (``bevloc.backends.dense_onnx``).
     ``mode`` (``MODES``; None: "dense" with a ``DenseMatcherNet``, "learned" with another model,
-    else "classical"): "combined" runs both matchers, so it needs a model, and "classical" takes
+    else "classical"): "combined" runs the classical matcher and the model's (the learned chip
+    matcher, or the dense one with a dense model), so it needs a model, and "classical" takes
     none. ``config`` is resolved (``resolve_config``) into ``self.config``."""
 
     def __init__(self, config: LocalizerConfig, aerial_map: AerialMap, model=None, mode: str | None = None) -> None:
@@ -156,8 +157,10 @@ class Localizer:
             raise ConfigError(f"mode: expected one of {MODES}, got {mode!r}")
         if (model is None) != (self.mode == "classical"):
             raise ConfigError(f"the {self.mode} mode {'takes no' if model is not None else 'needs a'} model")
-        if is_dense != (self.mode == "dense"):
-            raise ConfigError(f"the {self.mode} mode {'needs a dense model (bevloc train-dense)' if self.mode == 'dense' else 'cannot run a dense model (use --mode dense)'}")
+        if is_dense and self.mode not in ("dense", "combined"):
+            raise ConfigError(f"the {self.mode} mode cannot run a dense model (use --mode dense or combined)")
+        if self.mode == "dense" and not is_dense:
+            raise ConfigError("the dense mode needs a dense model (bevloc train-dense)")
         backend = None
         if model is not None and not is_dense:
             from ..backends import as_backend
@@ -167,14 +170,15 @@ class Localizer:
         self.graph = FusionGraph(config.fusion, to_world=self._to_world)
         #: the matchers, in the order they register (classical first)
         self.sources: list[_Source] = []
-        if self.mode == "dense":
-            self.sources.append(_Source("dense", LocalBev(config.dense, min_frames=config.min_window_frames),
-                                        DenseMatcher(aerial_map, model, config.dense), "colour_bev",
-                                        confirm_travel_for(config, "dense")))
-        elif self.mode != "learned":
+        if self.mode in ("classical", "combined"):
             self.sources.append(_Source("classical", LocalBev(config.classical, min_frames=config.min_window_frames),
                                         ClassicalMatcher(aerial_map, config.classical), "colour_bev",
                                         confirm_travel_for(config, "classical")))
+        if is_dense:  # its own window: the dense grid is coarser than the classical one
+            self.sources.append(_Source("dense", LocalBev(config.dense, min_frames=config.min_window_frames),
+                                        DenseMatcher(aerial_map, model, config.dense),
+                                        "colour_bev" if self.mode == "dense" else "dense_bev",
+                                        confirm_travel_for(config, "dense")))
         if backend is not None:
             self.sources.append(_Source("learned", LearnedGround(backend), LearnedMatcher(aerial_map, backend, config.learned),
                                         "ground_frame", confirm_travel_for(config, "learned")))
@@ -185,6 +189,7 @@ class Localizer:
         #: the scanned volume of the latest registration that scanned one (for pictures; combined
         #: mode: of the registration ``StepResult.registration`` shows when it scanned), or None
         self.last_scan: ScanVolume | None = None
+        self.last_scan_source: str | None = None  #: the source ("classical", "dense", ...) of ``last_scan``
         self._checked_start = False
         self._times: dict[str, array] = {}  # stage -> seconds of each call (8 bytes a call)
 
@@ -261,9 +266,9 @@ class Localizer:
             prior = self._timed("estimate", self.graph.estimate)
             tried = tuple(self._register(s, prior) for s in ready)
         shown = next((t for t in tried if t[2] == "ok"), tried[-1] if tried else (None, None, None))
-        scans = [t[1].diagnostics.scan for t in (shown, *tried) if t[1] is not None and t[1].diagnostics.scan is not None]
+        scans = [(t[0], t[1].diagnostics.scan) for t in (shown, *tried) if t[1] is not None and t[1].diagnostics.scan is not None]
         if scans:  # the shown registration's scan, else another one of this frame's
-            self.last_scan = scans[0]
+            self.last_scan_source, self.last_scan = scans[0]
         return StepResult(self._timed("estimate", self.graph.estimate), shown[1], shown[2], odom, fallback, tried, shown[0])
 
     def save_volume_picture(self, path, title: str) -> None:
@@ -280,7 +285,7 @@ class Localizer:
             plot_fine_volume(path, chip, scan.volume[0], half, title)
         else:
             colour, weight = scan.bev
-            plot_volume(path, colour, weight, scan.volume, title, "dot score" if self.mode == "dense" else "NCC")
+            plot_volume(path, colour, weight, scan.volume, title, "dot score" if self.last_scan_source == "dense" else "NCC")
 
     def smooth(self) -> list[Estimate]:
         """The batch (Levenberg-Marquardt) result over every keyframe so far."""

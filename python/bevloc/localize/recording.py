@@ -118,7 +118,7 @@ def blueprint(mode: str, with_gt: bool, start: np.ndarray | None = None):
         "learned": ("BEV features, PCA (forward up)", "fine scores at the window yaw (forward up)"),
         "dense": ("colour BEV (forward up)", "max dot score over yaw (north up)"),
     }.get(mode, ("the shown registration's BEV: colour or feature PCA (forward up)",
-                 "its volume: max NCC over yaw (north up) or fine scores (forward up)"))
+                 "its volume: max NCC or dot score over yaw (north up), or fine scores (forward up)"))
     eye = None
     if start is not None:
         x, y = float(start[0]), float(start[1])

@@ -95,9 +95,7 @@ def mode_from_args(args: Any) -> str:
         mode = "classical"
     ckpt = getattr(args, "checkpoint", None)
     if mode is None and ckpt:
-        from ..models.dense_config import is_dense_checkpoint, is_dense_onnx
-
-        mode = "dense" if is_dense_checkpoint(ckpt) or is_dense_onnx(ckpt) else "learned"
+        mode = "dense" if _is_dense_file(ckpt) else "learned"
     mode = mode or DEFAULT_MODE
     if mode == "classical" and ckpt:
         raise ConfigError("--checkpoint: the classical mode runs no model (use --mode learned, combined or dense)")
@@ -112,9 +110,16 @@ def load_model_for(args: Any):
     mode = mode_from_args(args)
     if mode == "classical":
         return None
-    if mode == "dense":
+    if mode == "dense" or (mode == "combined" and _is_dense_file(args.checkpoint)):
         return load_dense_model(args.checkpoint, getattr(args, "backend", "auto"))
     return load_backend(args.checkpoint, getattr(args, "backend", "auto"))
+
+
+def _is_dense_file(path) -> bool:
+    """Whether ``path`` is a dense model (a ``bevloc train-dense`` checkpoint or its ONNX export)."""
+    from ..models.dense_config import is_dense_checkpoint, is_dense_onnx
+
+    return bool(path) and (is_dense_checkpoint(path) or is_dense_onnx(path))
 
 
 def load_dense_model(path=None, backend: str = "auto"):
