@@ -6,8 +6,8 @@
 # Outputs go to out/quickstart/ (world/, localize/: trajectory.tum/.csv/.png, summary.json, volumes/).
 # BEVLOC_LANDCOVER=DIR generates the world with real NAIP land cover instead (e.g. ../shared/data;
 # see `bevloc synth --help`); BEVLOC_QUICKSTART_MODE=classical|learned|combined|dense picks the
-# localization mode (default: dense, the shipped dense model on ONNX Runtime, which is also what
-# `bevloc localize` alone runs).
+# localization mode (default: combined, the classical matcher and the shipped dense model on ONNX
+# Runtime, which is also what `bevloc localize` alone runs).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # The light install: `pip install .` (no torch; the learned and dense modes run on ONNX Runtime) into its own
@@ -22,7 +22,7 @@ CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}" "$VENV/bin/python" -m pip i
 OUT="$ROOT/out/quickstart"
 WORLD="$OUT/world"
 LANDCOVER="${BEVLOC_LANDCOVER:-procedural}"
-MODE="${BEVLOC_QUICKSTART_MODE:-dense}"
+MODE="${BEVLOC_QUICKSTART_MODE:-combined}"
 BAG="$WORLD/test_00.bag"
 if [ ! -f "$WORLD/splits.json" ] || [ ! -e "$BAG" ]; then
   rm -rf "$WORLD"  # an older quick start's world (one 30 s train bag) is replaced

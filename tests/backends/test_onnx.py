@@ -188,7 +188,7 @@ def test_localize_without_torch(tiny_world, tmp_path):
         f"assert main(['localize', {str(bag)!r}, '--map', {str(world / 'map.tif')!r}, '--out', {str(tmp_path / 'x')!r},"
         " '--mode', 'learned', '--backend', 'torch']) == 2\n"
         f"assert main(['localize', {str(bag)!r}, '--map', {str(world / 'map.tif')!r}, '--out', {str(tmp_path / 'd')!r}, '--gps', 'first',"
-        " '--volumes', '1']) == 0\n"  # the default mode: dense, its shipped model on ONNX Runtime
+        " '--volumes', '1']) == 0\n"  # the default mode: combined, the shipped dense model on ONNX Runtime
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=600)
     assert r.returncode == 0, r.stderr
@@ -196,7 +196,9 @@ def test_localize_without_torch(tiny_world, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["mode"] == "learned" and summary["frames"] == 25 and summary["fusion"]["registrations"] >= 1
     dense = json.loads((tmp_path / "d" / "summary.json").read_text())
-    assert dense["mode"] == "dense" and dense["frames"] == 25 and dense["fusion"]["registrations"] >= 1
+    assert dense["mode"] == "combined" and dense["frames"] == 25 and dense["fusion"]["registrations"] >= 1
+    sources = {row.split(",")[1] for row in (tmp_path / "d" / "registrations.csv").read_text().splitlines()[1:]}
+    assert sources == {"classical", "dense"}
 
 
 @needs_renderer

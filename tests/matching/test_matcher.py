@@ -151,7 +151,7 @@ def test_mode_from_the_command_line():
     from bevloc.localize.run import DEFAULT_MODE, mode_from_args
 
     ns = argparse.Namespace
-    assert mode_from_args(ns(mode=None, classical=False, checkpoint=None)) == DEFAULT_MODE == "dense"
+    assert mode_from_args(ns(mode=None, classical=False, checkpoint=None)) == DEFAULT_MODE == "combined"
     assert mode_from_args(ns(mode=None, classical=False, checkpoint="m.safetensors")) == "learned"
     assert mode_from_args(ns(mode=None, classical=True, checkpoint=None)) == "classical"
     assert mode_from_args(ns(mode="combined", classical=False, checkpoint="m.safetensors")) == "combined"

@@ -15,18 +15,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--checkpoint", metavar="CKPT", default=None,
-                      help="the learned/combined modes' model: a safetensors checkpoint (`bevloc export` output; torch backend) "
-                           "or an ONNX export folder (`bevloc export --onnx`; onnx backend); default: the shipped model; "
-                           "without --mode it selects the learned mode")
+                      help="the model of the learned, dense or combined mode: a safetensors checkpoint (`bevloc export` or "
+                           "`bevloc train-dense` output; torch backend) or an ONNX export folder (onnx backend); default: the "
+                           "shipped model of the mode (combined: the dense one); without --mode it selects the learned mode, or "
+                           "the dense mode for a dense model")
     mode.add_argument("--classical", action="store_true", help="= --mode classical")
     p.add_argument("--mode", choices=("classical", "learned", "combined", "dense"), default=None,
                    help="classical: RGB local-map registration (no model); learned: the model's coarse-to-fine matching; "
-                        "combined: both, each registration gated on its own; dense: learned features on the classical "
-                        "window, NLL-trained (`bevloc train-dense`; a dense --checkpoint selects it) (default: dense, the best on the real "
-                        "development places; README 'Modes on real imagery')")
+                        "dense: learned features on the classical window, NLL-trained (`bevloc train-dense`); combined: the "
+                        "classical matcher and the model's (dense, or the learned one with a chip --checkpoint), each registration "
+                        "gated on its own (default: combined with the shipped dense model, the best on the real development "
+                        "places; README 'Modes on real imagery')")
     p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto",
                    help="learned mode: run the networks with torch or ONNX Runtime (CPU); auto = torch when it is installed, "
-                        "else onnx (an ONNX export given as --checkpoint always runs on onnx); dense mode: the shipped model "
+                        "else onnx (an ONNX export given as --checkpoint always runs on onnx); dense and combined modes: the shipped dense model "
                         "runs on onnx unless torch is asked for, a --checkpoint .safetensors on torch")
     from ..config import preset_names
 

@@ -103,14 +103,15 @@ def mode_from_args(args: Any) -> str:
 
 
 def load_model_for(args: Any):
-    """The embedding backend ``bevloc localize`` runs (``bevloc.backends``): None in the classical
-    mode (``mode_from_args``), else the ``--checkpoint`` file or the shipped default model, on
-    ``--backend``; in the dense mode the ``DenseMatcherNet`` of ``--checkpoint`` or the shipped
-    dense model (torch)."""
+    """The model ``bevloc localize`` runs: None in the classical mode (``mode_from_args``); in the
+    dense mode, and in the combined mode without a ``--checkpoint`` or with a dense one, the dense
+    model (``load_dense_model``: ``--checkpoint`` or the shipped one); else (the learned mode, the
+    combined mode with a chip checkpoint) the embedding backend (``bevloc.backends``) of the
+    ``--checkpoint`` file or the shipped chip model, on ``--backend``."""
     mode = mode_from_args(args)
     if mode == "classical":
         return None
-    if mode == "dense" or (mode == "combined" and _is_dense_file(args.checkpoint)):
+    if mode == "dense" or (mode == "combined" and (args.checkpoint is None or _is_dense_file(args.checkpoint))):
         return load_dense_model(args.checkpoint, getattr(args, "backend", "auto"))
     return load_backend(args.checkpoint, getattr(args, "backend", "auto"))
 
@@ -144,8 +145,9 @@ def load_dense_model(path=None, backend: str = "auto"):
 
 
 #: ``bevloc localize``'s mode without ``--mode``, ``--classical`` or ``--checkpoint``: the mode
-#: with the best pooled APE on the real development places (README "Modes on real imagery")
-DEFAULT_MODE = "dense"
+#: with the best pooled APE on the real development places (README "Modes on real imagery"): the
+#: classical and the shipped dense matcher together
+DEFAULT_MODE = "combined"
 
 
 def localize_bag(
