@@ -1,20 +1,34 @@
-"""End-to-end speed of ``bevloc localize`` (classical and learned modes) with per-stage timings.
+"""End-to-end speed and memory of ``bevloc localize`` in each mode, with per-stage timings.
 
-Generates a synthetic bag (small preset, 512 x 384 camera, ``--frames`` images; cached in
-``--work``), then runs the same loop as the CLI — bag decoding, ``Localizer.step`` (fusion, lifting
-into the local BEV, registration) — and times each stage. The reference is the camera rate: a
-real-time factor > 1 means faster than the 10 Hz the frames were recorded at. Prints a table,
-then as the last line one JSON object (``fps_classical``, ``fps_learned`` with the shipped model on
-the torch backend, the same as ``fps_learned_torch``, and ``fps_learned_onnx`` on the ONNX Runtime
-backend (``bevloc.backends``) over the same bag in the same process, and ``fps_dense`` for the dense mode with
-the shipped dense model (or ``--dense CKPT``; torch); stage medians in ms, real-time
-factors, and the resident memory of the torch learned run: the peak and its growth per 1000 frames,
-extrapolated to a 10-minute bag). Without torch installed only the onnx learned run is made. With the
-rerun SDK installed (``bevloc[viz]``) each mode is also run a second time writing a ``--rerun``
-recording (``bevloc.localize.recording``, closed inside the timed pass): ``fps_*_rerun``, the overhead
-in per cent of the frame rate and the recording's size per frame (``--no-rerun`` skips it).
+Generates a synthetic bag (small preset, 512 x 384 camera, a test drive of ``--frames`` images at
+10 Hz; cached in ``--work``; 6000 frames = a 10-minute bag, about 12 minutes to write), then runs
+the same loop as the CLI — bag decoding, ``Localizer.step`` (fusion, lifting into the local BEV,
+registration) — once per mode, each mode in a fresh process of its own so that its peak memory is
+its own, and times each stage. The reference is the camera rate: a real-time factor > 1 means
+faster than the 10 Hz the frames were recorded at.
 
-    python benchmarks/bench_localize.py [--frames N] [--work DIR] [--threads N] [--checkpoint CKPT] [--onnx DIR] [--dense CKPT] [--no-rerun]
+Modes (``--modes``, default all): ``classical``; ``learned`` (the shipped chip model or
+``--checkpoint``, torch backend; skipped without torch); ``learned_onnx`` (the same on ONNX Runtime,
+``--onnx``); ``dense`` (the shipped dense model or ``--dense``, loaded as ``bevloc localize`` does:
+ONNX Runtime for the shipped one or an export folder, torch for a .safetensors file); ``combined``
+(``bevloc localize --mode combined`` with the same model as ``dense``).
+
+Prints a table, then as the last line one JSON object: per mode ``fps_<mode>`` and
+``realtime_factor_<mode>``, its stage medians in ms (``<mode>_<stage>_ms``), and its memory: the
+peak resident set (``peak_rss_mb_<mode>``), its growth per 1000 frames fitted after the warm-up
+(``rss_mb_per_1000_frames_<mode>``) with the 10-minute-bag extrapolation, and the drift of the cost
+per frame (``step_ms_last_over_first_<mode>``: the mean step time of the last minute of frames over
+that of the first minute after the warm-up; tenths of the run for runs under 2 minutes).
+``peak_rss_mb``, ``rss_mb_per_1000_frames``, ``est_rss_mb_10min_bag`` and
+``step_ms_last_over_first_tenth`` unsuffixed are those of the product's default mode (combined;
+``memory_mode`` names the mode they come from when it was not run).
+``fps_learned`` is the torch learned run (= ``fps_learned_torch``).
+With the rerun SDK installed (``bevloc[viz]``) each mode is also run a second time writing a
+``--rerun`` recording (``bevloc.localize.recording``, closed inside the timed pass):
+``fps_*_rerun``, the overhead in per cent of the frame rate and the recording's size per frame
+(``--no-rerun`` skips it).
+
+    python benchmarks/bench_localize.py [--frames N] [--modes M ...] [--work DIR] [--threads N] [--checkpoint CKPT] [--onnx DIR] [--dense CKPT] [--no-rerun]
 """
 
 from __future__ import annotations
@@ -23,6 +37,8 @@ import argparse
 import importlib.util
 import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -41,24 +57,23 @@ def _world(work: Path, frames: int) -> Path:
     from bevloc.synth import preset
     from bevloc.synth.pipeline import generate
 
-    out = work / f"bench_localize_{frames}"
+    out = work / f"bench_localize_test_{frames}"
     if not (out / "splits.json").is_file():
         cfg = preset("small")
-        cfg = replace(cfg, splits=replace(cfg.splits, frames=frames), world=replace(cfg.world, size=500.0))
+        # only the test drive is timed: the train and validation drives get the minimum of 2 images
+        cfg = replace(cfg, splits=replace(cfg.splits, frames=2, test_frames=frames), world=replace(cfg.world, size=500.0))
         print(f"generating a {frames}-frame bag in {out} (once)")
-        generate(cfg, out, progress=False)
+        generate(cfg, out, progress=frames >= 1000)
     return out
 
 
-def _run(bag: Path, m, model, rerun: Path | None = None) -> dict:
+def _run(bag: Path, m, model, rerun: Path | None = None, mode: str | None = None) -> dict:
     """One pass over the bag with a fresh Localizer; frames/s, stage medians and memory. ``rerun``:
     also record the run there, as ``bevloc localize --rerun`` does (the recorder is closed, i.e. the
     file finished, inside the timed pass)."""
-    import resource
-
     from bevloc.localize.recording import open_recorder
 
-    loc = Localizer(LocalizerConfig(), m, model)
+    loc = Localizer(LocalizerConfig(), m, model, mode=mode)
     recorder = open_recorder(rerun, m, loc.mode)
     decode, step, record, rss = [], [], [], []
     t_all = time.perf_counter()
@@ -91,72 +106,121 @@ def _run(bag: Path, m, model, rerun: Path | None = None) -> dict:
     warm = max(100, n // 4)
     tail = [(a, b) for a, b in rss if a >= warm]
     slope = float(np.polyfit([a for a, _ in tail], [b for _, b in tail], 1)[0]) if len(tail) >= 3 else float("nan")
-    tenth = max(1, (n - warm) // 10)
-    first_ms = float(np.median(step[warm:warm + tenth])) if n > warm else float("nan")
-    last_ms = float(np.median(step[-tenth:])) if n > warm else float("nan")
+    span = 600 if n - warm >= 1200 else max(1, (n - warm) // 10)  # a minute at 10 Hz, else a tenth
+    first_ms = float(np.mean(step[warm:warm + span])) if n > warm else float("nan")
+    last_ms = float(np.mean(step[-span:])) if n > warm else float("nan")
     return {"fps": n / wall, "frames": n, "decode_ms": float(np.median(decode)), "step_ms": float(np.median(step)),
             "stages": loc.timings(), "registrations": len(loc.graph.registrations),
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "peak_rss_mb": _rss_mb("VmHWM"),
             "rss_mb_per_1000_frames": 1000.0 * slope, "rss_fit_from_frame": warm,
-            "step_ms_first_tenth": first_ms, "step_ms_last_tenth": last_ms, "rrd_mb": rerun.stat().st_size / 1e6 if rerun is not None else None,
+            "step_ms_first": first_ms, "step_ms_last": last_ms, "drift_span_frames": span, "rrd_mb": rerun.stat().st_size / 1e6 if rerun is not None else None,
             "record_ms_mean": float(np.mean(record)) if record else 0.0, "record_ms_median": float(np.median(record)) if record else 0.0,
             "close_ms": close_ms, "record_share": (sum(record) / 1e3 + close_ms / 1e3) / wall if record else 0.0}
 
 
-def _rss_mb() -> float:
+def _rss_mb(field: str = "VmRSS") -> float:
+    """This process's resident set (``VmHWM``: its peak) in MB. The peak is read here, not from
+    ``getrusage``, whose ``ru_maxrss`` survives ``exec`` and so starts at the parent's peak."""
     with open("/proc/self/status") as f:
         for line in f:
-            if line.startswith("VmRSS:"):
+            if line.startswith(f"{field}:"):
                 return int(line.split()[1]) / 1024.0
     return float("nan")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "bevloc-bench"))
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--checkpoint", default=None, help="model for the torch learned run (default: the shipped one)")
-    ap.add_argument("--onnx", default=None, help="ONNX export for the onnx learned run (default: the shipped one)")
-    ap.add_argument("--dense", default=None, help="model for the dense run (default: the shipped dense model, when there is one)")
-    ap.add_argument("--no-rerun", action="store_true", help="skip the passes that write a rerun recording")
-    args = ap.parse_args()
-    from bevloc.backends import torch_available
-    from bevloc.backends.onnx_backend import OnnxBackend
-    from bevloc.models import default_onnx
+MODES = ("classical", "learned", "learned_onnx", "dense", "combined")
 
-    bevloc.set_num_threads(args.threads)
-    world = _world(Path(args.work), args.frames)
-    bag = sorted(world.glob("*.bag"))[0]
-    m = load_map(world / "map.tif")
-    res = {"classical": _run(bag, m, None)}
-    models: dict = {"classical": None}
-    if torch_available():
+
+def _model(mode: str, args):
+    """The model a mode runs and its Localizer mode ("skip": it cannot run in this install)."""
+    from bevloc.backends import torch_available
+
+    if mode == "classical":
+        return None, None
+    if mode == "learned":
+        if not torch_available():
+            return None, "skip"
         import torch
 
         from bevloc.backends.torch_backend import TorchBackend
         from bevloc.models import default_checkpoint
 
         torch.set_num_threads(args.threads)
-        models["learned"] = TorchBackend.from_checkpoint(args.checkpoint or default_checkpoint())
-        res["learned"] = _run(bag, m, models["learned"])
-        from bevloc.models import DEFAULT_DENSE_CHECKPOINT
-        from bevloc.models.dense import load_dense
+        return TorchBackend.from_checkpoint(args.checkpoint or default_checkpoint()), "learned"
+    if mode == "learned_onnx":
+        from bevloc.backends.onnx_backend import OnnxBackend
+        from bevloc.models import default_onnx
 
-        dense = args.dense or (DEFAULT_DENSE_CHECKPOINT if DEFAULT_DENSE_CHECKPOINT.is_file() else None)
-        if dense is not None:
-            models["dense"] = load_dense(dense)[0]
-            res["dense"] = _run(bag, m, models["dense"])
-    models["learned_onnx"] = OnnxBackend(args.onnx or default_onnx(), threads=args.threads)
-    res["learned_onnx"] = _run(bag, m, models["learned_onnx"])
-    rec: dict = {}
+        return OnnxBackend(args.onnx or default_onnx(), threads=args.threads), "learned"
+    from bevloc.localize.run import load_dense_model
+
+    if args.dense is not None and str(args.dense).endswith(".safetensors"):
+        import torch
+
+        torch.set_num_threads(args.threads)
+    return load_dense_model(args.dense), mode
+
+
+def _one(mode: str, args) -> dict:
+    """This process's run of one mode (and its rerun pass): the ``_run`` dicts."""
+    bevloc.set_num_threads(args.threads)
+    bag = _world(Path(args.work), args.frames) / "test_00.bag"
+    model, loc_mode = _model(mode, args)
+    if loc_mode == "skip":
+        return {"skipped": "torch is not installed"}
+    m = load_map(bag.parent / "map.tif")
+    out = {"run": _run(bag, m, model, mode=loc_mode)}
     if not args.no_rerun and importlib.util.find_spec("rerun") is not None:
         with tempfile.TemporaryDirectory() as tmp:
-            rec = {mode: _run(bag, m, models[mode], Path(tmp) / f"{mode}.rrd") for mode in res}
-    print(f"{args.frames} frames of {bag.name} (512 x 384), {args.threads} threads, load average {os.getloadavg()[0]:.1f}")
+            out["rerun"] = _run(bag, m, model, Path(tmp) / f"{mode}.rrd", mode=loc_mode)
+    return out
+
+
+def _child_args(args) -> list[str]:
+    out = ["--frames", str(args.frames), "--work", str(args.work), "--threads", str(args.threads)]
+    for k in ("checkpoint", "onnx", "dense"):
+        if getattr(args, k) is not None:
+            out += [f"--{k}", str(getattr(args, k))]
+    return out + (["--no-rerun"] if args.no_rerun else [])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300, help="images in the test drive (6000 = a 10-minute bag)")
+    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="modes to run (default: all)")
+    ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "bevloc-bench"))
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--checkpoint", default=None, help="model for the torch learned run (default: the shipped one)")
+    ap.add_argument("--onnx", default=None, help="ONNX export for the onnx learned run (default: the shipped one)")
+    ap.add_argument("--dense", default=None, help="model for the dense and combined runs (default: the shipped dense model)")
+    ap.add_argument("--no-rerun", action="store_true", help="skip the passes that write a rerun recording")
+    ap.add_argument("--one", default=None, choices=MODES, help=argparse.SUPPRESS)  # internal: one mode, in this process
+    args = ap.parse_args()
+    if args.one is not None:
+        print(json.dumps(_one(args.one, args)))
+        return
+    bag = _world(Path(args.work), args.frames) / "test_00.bag"  # generated once, before the timed children
+    res, rec = {}, {}
+    load = {}
+    for mode in args.modes:
+        load[mode] = round(os.getloadavg()[0], 2)
+        r = subprocess.run([sys.executable, __file__, "--one", mode, *_child_args(args)], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise SystemExit(f"bench_localize: the {mode} run failed:\n{r.stderr[-3000:]}")
+        got = json.loads(r.stdout.strip().splitlines()[-1])
+        if "skipped" in got:
+            print(f"-- {mode}: skipped ({got['skipped']})")
+            continue
+        res[mode] = got["run"]
+        if "rerun" in got:
+            rec[mode] = got["rerun"]
+    print(f"{args.frames} frames of {bag} (512 x 384), {args.threads} threads, each mode in its own process; "
+          f"load average before each: {load}")
     for mode, r in res.items():
         print(f"-- {mode}: {r['fps']:.1f} frames/s (real-time factor {r['fps'] / 10.0:.2f} at 10 Hz), "
-              f"{r['registrations']} registrations, peak RSS {r['peak_rss_mb']:.0f} MB")
+              f"{r['registrations']} registrations, peak RSS {r['peak_rss_mb']:.0f} MB, "
+              f"growth {r['rss_mb_per_1000_frames']:.1f} MB per 1000 frames (from frame {r['rss_fit_from_frame']}), "
+              f"step {r['step_ms_first']:.1f} -> {r['step_ms_last']:.1f} ms (first / last {r['drift_span_frames']} frames)")
         print(f"{'stage':<16}{'median ms':>10}")
         print(f"{'decode':<16}{r['decode_ms']:>10.2f}")
         for k, v in r["stages"].items():
@@ -168,26 +232,24 @@ def main() -> None:
                   f"recording {q['record_ms_mean']:.2f} ms per frame (mean; median {q['record_ms_median']:.2f}; "
                   f"{100.0 * q['record_share']:.1f} % of the pass with the closing), "
                   f"closing {q['close_ms']:.0f} ms, file {q['rrd_mb']:.1f} MB ({1e3 * q['rrd_mb'] / q['frames']:.0f} kB/frame)")
-    c, on = res["classical"], res["learned_onnx"]
-    lr = res.get("learned", on)  # the memory figures: the torch run when there is one
-    # a 10-minute bag at 10 Hz: the peak of this run plus the measured growth per frame
-    growth = lr["rss_mb_per_1000_frames"]
-    mem10 = lr["peak_rss_mb"] + (max(0.0, growth) if np.isfinite(growth) else 0.0) * max(0, 6000 - lr["frames"]) / 1000.0
-    fps_torch = round(res["learned"]["fps"], 2) if "learned" in res else None
-    out = {"fps_classical": round(c["fps"], 2), "fps_learned": fps_torch, "fps_learned_torch": fps_torch,
-           "fps_learned_onnx": round(on["fps"], 2),
-           "realtime_factor_classical": round(c["fps"] / 10.0, 3),
-           "realtime_factor_learned": round(fps_torch / 10.0, 3) if fps_torch is not None else None,
-           "realtime_factor_learned_onnx": round(on["fps"] / 10.0, 3),
-           "frames": c["frames"], "decode_ms": round(c["decode_ms"], 3),
-           **{f"classical_{k}_ms": v for k, v in c["stages"].items()},
-           **({f"learned_{k}_ms": v for k, v in res["learned"]["stages"].items()} if "learned" in res else {}),
-           **{f"learned_onnx_{k}_ms": v for k, v in on["stages"].items()},
-           **({"fps_dense": round(res["dense"]["fps"], 2), "realtime_factor_dense": round(res["dense"]["fps"] / 10.0, 3),
-               **{f"dense_{k}_ms": v for k, v in res["dense"]["stages"].items()}} if "dense" in res else {}),
-           "peak_rss_mb": round(lr["peak_rss_mb"], 1), "rss_mb_per_1000_frames": round(lr["rss_mb_per_1000_frames"], 2),
-           "est_rss_mb_10min_bag": round(mem10, 1), "rss_fit_from_frame": lr["rss_fit_from_frame"],
-           "step_ms_last_over_first_tenth": round(lr["step_ms_last_tenth"] / lr["step_ms_first_tenth"], 3)}
+    out: dict = {"frames": next((r["frames"] for r in res.values()), 0), "load_average_before": load}
+    for mode, r in res.items():
+        growth = r["rss_mb_per_1000_frames"]
+        # a 10-minute bag at 10 Hz: the peak of this run plus the measured growth per frame
+        mem10 = r["peak_rss_mb"] + (max(0.0, growth) if np.isfinite(growth) else 0.0) * max(0, 6000 - r["frames"]) / 1000.0
+        out.update({f"fps_{mode}": round(r["fps"], 2), f"realtime_factor_{mode}": round(r["fps"] / 10.0, 3),
+                    f"decode_ms_{mode}": round(r["decode_ms"], 3),
+                    **{f"{mode}_{k}_ms": v for k, v in r["stages"].items()},
+                    f"peak_rss_mb_{mode}": round(r["peak_rss_mb"], 1),
+                    f"rss_mb_per_1000_frames_{mode}": round(growth, 2), f"est_rss_mb_10min_bag_{mode}": round(mem10, 1),
+                    f"step_ms_last_over_first_{mode}": round(r["step_ms_last"] / r["step_ms_first"], 3)})
+    if "learned" in res:
+        out["fps_learned_torch"] = out["fps_learned"]
+    default = next((k for k in ("combined", "dense", "classical") if k in res), next(iter(res), None))
+    if default is not None:  # the product's default mode (bevloc localize without --mode: combined)
+        out.update({"peak_rss_mb": out[f"peak_rss_mb_{default}"], "rss_mb_per_1000_frames": out[f"rss_mb_per_1000_frames_{default}"],
+                    "est_rss_mb_10min_bag": out[f"est_rss_mb_10min_bag_{default}"], "rss_fit_from_frame": res[default]["rss_fit_from_frame"],
+                    "step_ms_last_over_first_tenth": out[f"step_ms_last_over_first_{default}"], "memory_mode": default})
     for mode, q in rec.items():
         out[f"fps_{mode}_rerun"] = round(q["fps"], 2)
         out[f"rerun_overhead_{mode}_pct"] = round(100.0 * (1.0 - q["fps"] / res[mode]["fps"]), 1)
