@@ -28,7 +28,12 @@ With the rerun SDK installed (``bevloc[viz]``) each mode is also run a second ti
 ``fps_*_rerun``, the overhead in per cent of the frame rate and the recording's size per frame
 (``--no-rerun`` skips it).
 
-    python benchmarks/bench_localize.py [--frames N] [--modes M ...] [--work DIR] [--threads N] [--checkpoint CKPT] [--onnx DIR] [--dense CKPT] [--no-rerun]
+The bag is read as ``bevloc localize`` reads it (``localize.stream.prefetch_frames_for``: a few
+frames ahead in a background thread in the classical mode, in the loop in the others; ``--prefetch
+N`` forces N); ``--prefetch-reference`` also runs each mode with the other choice, in the same
+process, and prints the ratio of reading ahead to reading in the loop (``prefetch_speedup_<mode>``).
+
+    python benchmarks/bench_localize.py [--frames N] [--modes M ...] [--work DIR] [--threads N] [--checkpoint CKPT] [--onnx DIR] [--dense CKPT] [--prefetch N] [--prefetch-reference] [--no-rerun]
 """
 
 from __future__ import annotations
@@ -49,7 +54,8 @@ import numpy as np
 import bevloc
 from bevloc.io import BagReader
 from bevloc.localize import Localizer, LocalizerConfig
-from bevloc.localize.stream import RELEASE_EVERY, release_free_heap
+from bevloc.io.prefetch import Prefetch
+from bevloc.localize.stream import PREFETCH_FRAMES, RELEASE_EVERY, prefetch_frames_for, release_free_heap
 from bevloc.maps import load_map
 
 
@@ -67,7 +73,8 @@ def _world(work: Path, frames: int) -> Path:
     return out
 
 
-def _run(bag: Path, m, model, rerun: Path | None = None, mode: str | None = None) -> dict:
+def _run(bag: Path, m, model, rerun: Path | None = None, mode: str | None = None, prefetch: int = PREFETCH_FRAMES,
+         max_frames: int | None = None) -> dict:
     """One pass over the bag with a fresh Localizer; frames/s, stage medians and memory. ``rerun``:
     also record the run there, as ``bevloc localize --rerun`` does (the recorder is closed, i.e. the
     file finished, inside the timed pass)."""
@@ -77,12 +84,15 @@ def _run(bag: Path, m, model, rerun: Path | None = None, mode: str | None = None
     recorder = open_recorder(rerun, m, loc.mode)
     decode, step, record, rss = [], [], [], []
     t_all = time.perf_counter()
-    it = iter(BagReader(bag).frames())
+    # as bevloc localize's frame loop reads the bag: ``prefetch`` frames ahead in a thread (0: in the loop)
+    it = Prefetch(BagReader(bag).frames(), depth=prefetch) if prefetch > 0 else iter(BagReader(bag).frames())
     n = 0
     while True:
         t0 = time.perf_counter()
-        frame = next(it, None)
+        frame = next(it, None) if max_frames is None or n < max_frames else None
         if frame is None:
+            if isinstance(it, Prefetch):
+                it.close()
             break
         t1 = time.perf_counter()
         r = loc.step(frame)
@@ -169,15 +179,22 @@ def _one(mode: str, args) -> dict:
     if loc_mode == "skip":
         return {"skipped": "torch is not installed"}
     m = load_map(bag.parent / "map.tif")
-    out = {"run": _run(bag, m, model, mode=loc_mode)}
+    pf = prefetch_frames_for(loc_mode or "classical") if args.prefetch is None else args.prefetch
+    if args.prefetch_reference:  # two passes to compare: warm up first, so that neither gets the warm-up
+        _run(bag, m, model, mode=loc_mode, prefetch=pf, max_frames=30)
+    out = {"run": _run(bag, m, model, mode=loc_mode, prefetch=pf) | {"prefetch": pf}}
+    if args.prefetch_reference:  # the other choice, in this process: read ahead or in the loop
+        other = 0 if pf > 0 else PREFETCH_FRAMES
+        out["prefetch_reference"] = _run(bag, m, model, mode=loc_mode, prefetch=other) | {"prefetch": other}
     if not args.no_rerun and importlib.util.find_spec("rerun") is not None:
         with tempfile.TemporaryDirectory() as tmp:
-            out["rerun"] = _run(bag, m, model, Path(tmp) / f"{mode}.rrd", mode=loc_mode)
+            out["rerun"] = _run(bag, m, model, Path(tmp) / f"{mode}.rrd", mode=loc_mode, prefetch=pf)
     return out
 
 
 def _child_args(args) -> list[str]:
     out = ["--frames", str(args.frames), "--work", str(args.work), "--threads", str(args.threads)]
+    out += (["--prefetch", str(args.prefetch)] if args.prefetch is not None else []) + (["--prefetch-reference"] if args.prefetch_reference else [])
     for k in ("checkpoint", "onnx", "dense"):
         if getattr(args, k) is not None:
             out += [f"--{k}", str(getattr(args, k))]
@@ -194,13 +211,18 @@ def main() -> None:
     ap.add_argument("--onnx", default=None, help="ONNX export for the onnx learned run (default: the shipped one)")
     ap.add_argument("--dense", default=None, help="model for the dense and combined runs (default: the shipped dense model)")
     ap.add_argument("--no-rerun", action="store_true", help="skip the passes that write a rerun recording")
+    ap.add_argument("--prefetch", type=int, default=None,
+                    help=f"frames read ahead in a thread (default: as bevloc localize does, {PREFETCH_FRAMES} in the classical mode "
+                         "and 0, read in the loop, in the others)")
+    ap.add_argument("--prefetch-reference", action="store_true",
+                    help="also run each mode with the other choice (reading ahead or in the loop): prefetch_speedup_<mode>")
     ap.add_argument("--one", default=None, choices=MODES, help=argparse.SUPPRESS)  # internal: one mode, in this process
     args = ap.parse_args()
     if args.one is not None:
         print(json.dumps(_one(args.one, args)))
         return
     bag = _world(Path(args.work), args.frames) / "test_00.bag"  # generated once, before the timed children
-    res, rec = {}, {}
+    res, rec, ref = {}, {}, {}
     load = {}
     for mode in args.modes:
         load[mode] = round(os.getloadavg()[0], 2)
@@ -214,6 +236,8 @@ def main() -> None:
         res[mode] = got["run"]
         if "rerun" in got:
             rec[mode] = got["rerun"]
+        if "prefetch_reference" in got:
+            ref[mode] = got["prefetch_reference"]
     print(f"{args.frames} frames of {bag} (512 x 384), {args.threads} threads, each mode in its own process; "
           f"load average before each: {load}")
     for mode, r in res.items():
@@ -232,7 +256,8 @@ def main() -> None:
                   f"recording {q['record_ms_mean']:.2f} ms per frame (mean; median {q['record_ms_median']:.2f}; "
                   f"{100.0 * q['record_share']:.1f} % of the pass with the closing), "
                   f"closing {q['close_ms']:.0f} ms, file {q['rrd_mb']:.1f} MB ({1e3 * q['rrd_mb'] / q['frames']:.0f} kB/frame)")
-    out: dict = {"frames": next((r["frames"] for r in res.values()), 0), "load_average_before": load}
+    out: dict = {"frames": next((r["frames"] for r in res.values()), 0), "load_average_before": load,
+                 **{f"prefetch_{mode}": r["prefetch"] for mode, r in res.items()}}
     for mode, r in res.items():
         growth = r["rss_mb_per_1000_frames"]
         # a 10-minute bag at 10 Hz: the peak of this run plus the measured growth per frame
@@ -250,6 +275,12 @@ def main() -> None:
         out.update({"peak_rss_mb": out[f"peak_rss_mb_{default}"], "rss_mb_per_1000_frames": out[f"rss_mb_per_1000_frames_{default}"],
                     "est_rss_mb_10min_bag": out[f"est_rss_mb_10min_bag_{default}"], "rss_fit_from_frame": res[default]["rss_fit_from_frame"],
                     "step_ms_last_over_first_tenth": out[f"step_ms_last_over_first_{default}"], "memory_mode": default})
+    for mode, q in ref.items():
+        ahead, inloop = (res[mode], q) if res[mode]["prefetch"] > 0 else (q, res[mode])
+        print(f"-- {mode}: {ahead['fps']:.1f} frames/s reading the bag {ahead['prefetch']} frames ahead, "
+              f"{inloop['fps']:.1f} reading it in the loop: reading ahead is {ahead['fps'] / inloop['fps']:.2f}x")
+        out[f"fps_{mode}_prefetch_{q['prefetch']}"] = round(q["fps"], 2)
+        out[f"prefetch_speedup_{mode}"] = round(ahead["fps"] / inloop["fps"], 3)
     for mode, q in rec.items():
         out[f"fps_{mode}_rerun"] = round(q["fps"], 2)
         out[f"rerun_overhead_{mode}_pct"] = round(100.0 * (1.0 - q["fps"] / res[mode]["fps"]), 1)

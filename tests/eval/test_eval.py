@@ -231,6 +231,32 @@ def test_classical_cell_score_peaks_in_the_cell_of_the_pose(world):
 
 
 @needs_renderer
+def test_dense_cell_scores_peak_in_the_cell_of_the_pose(world):
+    """The same for the dense mode's shipped networks (``eval.coarse.dense_recall``'s scores)."""
+    from bevloc.localize.run import load_dense_model
+    from bevloc.maps import load_map
+    from bevloc.maps.tiling import extract_cells, extract_chips
+    from bevloc.matching.dense import DenseMatcher
+    from bevloc.eval.coarse import classical_cell_scores
+
+    m = load_map(world / "map.tif")
+    matcher = DenseMatcher(m, load_dense_model())
+    n = matcher.cfg.grid.shape[0]
+    centre = m.pixel_to_world(np.array([[m.width / 2, m.height / 2]]))[0]
+    pose = centre + np.array([3.1, -2.2])
+    yaw = 0.6
+    chip = extract_chips(m, pose[None], [yaw], n, chip_resolution=matcher.cell)
+    colour = np.ascontiguousarray(chip.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
+    weight = np.ones((n, n), np.float32)
+    cell_px = 107
+    cells = extract_cells(m, centre, 3 * cell_px, cell_px)
+    best, at_centre = classical_cell_scores(matcher, colour, weight, centre, yaw, cells.centers, cell_px * m.resolution)
+    own = int(np.nonzero(in_cell(pose[None], cells.centers, cell_px * m.resolution)[0])[0][0])
+    assert int(np.argmax(best)) == own
+    assert best.shape == at_centre.shape == (9,) and np.all(at_centre <= best + 1e-6)
+
+
+@needs_renderer
 def test_eval_end_to_end_writes_every_table(evaluated):
     res = json.loads((evaluated / "results.json").read_text())
     assert set(res["worlds"]) == {"test", "heldout"}

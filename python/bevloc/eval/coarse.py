@@ -17,6 +17,8 @@ query with no containing candidate is counted as ``uncovered``, never as a hit.
   truth, the true cell's centre *is* the ground truth, so the search mostly gives the wrong cells
   more chances; the score at the cell centre alone is reported too (``classical (cell centre)``). A window whose BEV overlaps
   nothing scores -inf everywhere and counts as a miss at every k.
+* Dense (``dense_recall``): the same, with the dense mode's networks on its 0.6 m grid
+  (``matching.dense``): a cell's score is the best feature dot product inside it.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from ..data import BagMapDataset, SampleConfig
 from ..maps import load_map
 from ..maps.tiling import extract_chips
 from ..matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
-from ..matching.volume import dense_scan, offset_centres
+from ..matching.volume import offset_centres
 from ..train.run import RunConfig
 from ..train.samples import TrainSamples
 from ..train.validate import ValidationConfig, evaluate_queries, query_indices
@@ -40,7 +42,7 @@ from .config import EvalConfig
 from .data import EvalWorld
 from .metrics import RecallResult, coarse_hits, in_cell, recall_at_k
 
-__all__ = ["sample_config", "learned_recall", "classical_recall", "classical_cell_scores"]
+__all__ = ["sample_config", "learned_recall", "classical_recall", "dense_recall", "classical_cell_scores"]
 
 
 def sample_config(model_cfg, resolution: float, cells_per_axis: int) -> SampleConfig:
@@ -69,16 +71,18 @@ def _extend(h: np.ndarray, k_max: int) -> np.ndarray:
 
 def classical_cell_scores(matcher, colour: np.ndarray, weight: np.ndarray, gt_xy: np.ndarray, gt_yaw: float,
                           centers: np.ndarray, cell_size_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per cell [M] the masked NCC of the BEV (colour (3, n, n), weight (n, n)) at heading
-    ``gt_yaw``: (the best over the offsets inside the cell, the one at the offset nearest the cell
-    centre); cells: centres [M x 2] m, side ``cell_size_m``; -inf where nothing overlaps enough."""
+    """Per cell [M] the registration score of the BEV (colour (3, n, n), weight (n, n)) at heading
+    ``gt_yaw`` (``matcher.score``: the masked NCC of a ``ClassicalMatcher``, the feature dot product
+    of a ``DenseMatcher``): (the best over the offsets inside the cell, the one at the offset
+    nearest the cell centre); cells: centres [M x 2] m, side ``cell_size_m``; -inf where nothing
+    overlaps enough."""
     res = matcher.cell
     reach = np.abs(np.asarray(centers) - np.asarray(gt_xy)[None]).max() + cell_size_m / 2 if len(centers) else 0.0
     target_px = colour.shape[1] + 2 * int(math.ceil(reach / res)) + 1
     chips = extract_chips(matcher.map, np.asarray(gt_xy, dtype=np.float64)[None], [0.0], target_px, chip_resolution=res)
     target = np.ascontiguousarray(chips.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
     mask = chips.valid[0].astype(np.float32)
-    vol = dense_scan(colour, weight, target, mask, np.array([gt_yaw], dtype=np.float64), matcher.scan_cfg)[0]
+    vol = matcher.score(colour, weight, target, mask, np.array([gt_yaw], dtype=np.float64))[0]
     cu, cv = offset_centres(target.shape, colour.shape)
     xs = gt_xy[0] + (cu + 0.5 - target_px / 2) * res
     ys = gt_xy[1] + (cv + 0.5 - target_px / 2) * res
@@ -97,14 +101,31 @@ def classical_cell_scores(matcher, colour: np.ndarray, weight: np.ndarray, gt_xy
 def classical_recall(world: EvalWorld, cfg: EvalConfig, cache_dir: Path, model_cfg) -> dict[str, RecallResult]:
     """Recall@1..k_max of the classical baseline on the windows and cells of ``model_cfg``:
     ``{"classical": best offset inside each cell, "classical (cell centre)": the NCC at the centre}``."""
+    return _registration_recall("classical", lambda m, window: ClassicalMatcher(m, replace(ClassicalConfig(), window_frames=window)),
+                                world, cfg, cache_dir, model_cfg)
+
+
+def dense_recall(net, world: EvalWorld, cfg: EvalConfig, cache_dir: Path, model_cfg) -> dict[str, RecallResult]:
+    """Recall@1..k_max of the dense mode's networks (``net``: a ``DenseMatcherNet`` or an
+    ``OnnxDenseNet``) used as a coarse localizer, scored as the classical baseline is on the same
+    windows and cells of ``model_cfg``, on the dense grid: ``{"dense": ..., "dense (cell centre)": ...}``."""
+    from ..matching.dense import DenseConfig, DenseMatcher
+
+    return _registration_recall("dense", lambda m, window: DenseMatcher(m, net, DenseConfig(window_frames=window)),
+                                world, cfg, cache_dir, model_cfg)
+
+
+def _registration_recall(name: str, make_matcher, world: EvalWorld, cfg: EvalConfig, cache_dir: Path,
+                         model_cfg) -> dict[str, RecallResult]:
+    """Recall of a registration matcher (``make_matcher(aerial_map, window_frames)``) over the
+    crops of ``model_cfg``'s queries: the best score inside each cell and the score at its centre."""
     ds = _dataset(world, cache_dir, sample_config(model_cfg, world.resolution, cfg.cells_per_axis))
-    ccfg = replace(ClassicalConfig(), window_frames=ds.config.window)
-    matcher = ClassicalMatcher(load_map(world.map_tif), ccfg)
+    matcher = make_matcher(load_map(world.map_tif), ds.config.window)
     cell_m = ds.config.cell_size * world.resolution
-    hits: dict[str, list[np.ndarray | None]] = {"classical": [], "classical (cell centre)": []}
+    hits: dict[str, list[np.ndarray | None]] = {name: [], f"{name} (cell centre)": []}
     for k in query_indices(len(ds), cfg.max_queries):
         s = ds[int(k)]
-        bev = LocalBev(ccfg)
+        bev = LocalBev(matcher.cfg)
         T = s["T_base_cam"].numpy()
         for i in range(len(s["rgb"])):
             bev.add_images(s["rgb"][i].numpy(), s["depth"][i].numpy(), s["K"][i].numpy(), T, s["odom"][i].numpy())
@@ -112,10 +133,10 @@ def classical_recall(world: EvalWorld, cfg: EvalConfig, cache_dir: Path, model_c
         gt = s["gt"][-1].numpy()
         centers = s["cell_centers"].numpy()
         on_map = s["cells_valid"].numpy().reshape(len(centers), -1).mean(axis=1) >= 0.5
-        for name, scores in zip(hits, classical_cell_scores(matcher, colour, weight, gt[:2], float(gt[2]), centers, cell_m)):
+        for key, scores in zip(hits, classical_cell_scores(matcher, colour, weight, gt[:2], float(gt[2]), centers, cell_m)):
             scores[~on_map] = -np.inf
             h = coarse_hits(scores, centers, cell_m, gt[:2], cfg.k_max)
             if h is not None and not np.isfinite(scores).any():
                 h = np.zeros(cfg.k_max, dtype=bool)  # nothing scored: a miss, not a lucky tie order
-            hits[name].append(h)
-    return {name: recall_at_k(h, cfg.k_max) for name, h in hits.items()}
+            hits[key].append(h)
+    return {key: recall_at_k(h, cfg.k_max) for key, h in hits.items()}

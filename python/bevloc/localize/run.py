@@ -28,7 +28,7 @@ from .localizer import Localizer, LocalizerConfig
 from .outputs import TrajectoryWriter, convert_rows, finalize_registrations, write_registrations, write_trajectory_tum
 from .plots import plot_trajectory
 from .recording import open_recorder
-from .stream import StreamResult, loop_stages_ms, stream_frames
+from .stream import StreamResult, loop_stages_ms, prefetch_frames_for, stream_frames
 
 __all__ = ["localize_bag", "load_model_for"]
 
@@ -166,6 +166,7 @@ def localize_bag(
     gt_crs: Any = None,
     rerun: str | Path | None = None,
     mode: str | None = None,
+    prefetch: int | None = None,
 ) -> dict:
     """Localize ``bag`` in the map at ``map_path``; writes ``out``/trajectory.tum, trajectory_online.tum,
     trajectory.csv, trajectory.png, volumes/ and summary.json, and returns the summary.
@@ -180,6 +181,7 @@ def localize_bag(
     (default: the map file's CRS).
     Metrics are in working-frame metres.
     ``rerun``: also write a rerun recording of the run there (``recording``; None: nothing, no import).
+    ``prefetch``: frames read ahead in a background thread (None: ``stream.prefetch_frames_for`` the mode).
     """
     t_start = time.perf_counter()
     out = output_dir(out, "out")
@@ -195,7 +197,8 @@ def localize_bag(
     writer = TrajectoryWriter(out, to_out)
     (out / "volumes").mkdir(exist_ok=True)
     clock = {"setup": time.perf_counter() - t_start}
-    run = stream_frames(reader.frames(), loc, m, writer, recorder, out, max_frames, volumes, progress)
+    prefetch = prefetch_frames_for(loc.mode) if prefetch is None else int(prefetch)
+    run = stream_frames(reader.frames(), loc, m, writer, recorder, out, max_frames, volumes, progress, prefetch)
     clock["loop"] = run.seconds
     if not run.est_rows:
         raise ConfigError(
@@ -279,6 +282,7 @@ def _summary(bag: Any, map_path: Any, m: AerialMap, to_out: Any, reader: BagRead
         "bag": str(bag), "map": str(map_path), "mode": loc.mode, "frames": n, "seconds": round(elapsed, 2),
         "frames_per_second": round(n / max(elapsed, 1e-9), 2),
         "ms_per_frame": round(1e3 * elapsed / max(n, 1), 3), "stage_ms_per_frame": loop_stages_ms(run, loc),
+        "prefetch_frames": run.prefetch,
         "reader": dataclasses.asdict(reader.stats) if dataclasses.is_dataclass(reader.stats) else {},
         "fusion": loc.graph.stats(), "timings_ms": loc.timings(),
         "chip_cache": loc.matcher.cache_stats(),

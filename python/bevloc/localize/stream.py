@@ -1,8 +1,10 @@
 """The frame loop of ``localize_bag``: each frame of the bag through the ``Localizer``, its outputs
 written as it goes (``outputs.TrajectoryWriter``, the rerun recorder, a few volume pictures), and
 the progress bar; what the rest of the run needs is gathered in a ``StreamResult``, with the
-loop's wall time split by part (``loop_stages_ms``). Every ``RELEASE_EVERY`` frames the heap that
-is free but still mapped goes back to the OS (``release_free_heap``).
+loop's wall time split by part (``loop_stages_ms``). In the classical mode the bag is read
+``PREFETCH_FRAMES`` frames ahead in a background thread (``prefetch_frames_for``,
+``bevloc.io.prefetch.Prefetch``). Every ``RELEASE_EVERY`` frames the
+heap that is free but still mapped goes back to the OS (``release_free_heap``).
 """
 
 from __future__ import annotations
@@ -19,16 +21,31 @@ import numpy as np
 from .._progress import progress as progress_bar
 from ..errors import InvalidValueError
 from ..io.frame import GpsFix
+from ..io.prefetch import Prefetch
 from ..maps import AerialMap
 from .localizer import Localizer, StepResult
 from .outputs import TrajectoryWriter
 
-__all__ = ["StreamResult", "gps_in_world", "stream_frames", "loop_stages_ms", "release_free_heap", "VOLUME_EVERY", "RELEASE_EVERY"]
+__all__ = ["StreamResult", "gps_in_world", "stream_frames", "loop_stages_ms", "release_free_heap", "VOLUME_EVERY", "RELEASE_EVERY",
+           "PREFETCH_FRAMES", "prefetch_frames_for"]
 
 #: a volume picture is drawn for registration k when ``k % VOLUME_EVERY == 1`` (up to ``volumes``)
 VOLUME_EVERY = 25
 #: frames between two ``release_free_heap`` calls
 RELEASE_EVERY = 10
+#: frames the bag is read ahead of the localizer in a background thread (``bevloc.io.prefetch``),
+#: in the modes where that pays (``prefetch_frames_for``)
+PREFETCH_FRAMES = 2
+
+
+def prefetch_frames_for(mode: str) -> int:
+    """Frames to read ahead in ``mode``: ``PREFETCH_FRAMES`` in the classical mode, 0 (read in the
+    loop) in the modes that run a network. Measured on 2 cores with ``benchmarks/bench_localize.py
+    --frames 600 --prefetch-reference`` (three runs): reading ahead made the classical mode
+    1.13-1.29x as fast, the dense mode 0.84-0.98x and the combined mode 0.92-1.03x, as their
+    networks and the Rust kernels already keep both cores busy and the reading thread competes
+    with them."""
+    return PREFETCH_FRAMES if mode == "classical" else 0
 
 
 def _malloc_trim():
@@ -64,6 +81,7 @@ class StreamResult:
     #: (first estimate [x, y, yaw], its odometry pose): anchors the odometry track in the world
     first: tuple[np.ndarray, np.ndarray] | None = None
     accepted: int = 0  #: registrations that became factors when tried (the progress bar's count)
+    prefetch: int = 0  #: frames the bag was read ahead in a background thread (0: in the loop)
     #: wall seconds of the loop's parts: "read", "step", "recorder", "outputs", "pictures",
     #: "memory", "progress", "close" (``loop_stages_ms`` splits "step" further)
     stage_seconds: dict[str, float] = field(default_factory=dict)
@@ -98,16 +116,19 @@ def _lap(seconds: dict[str, float], name: str, since: float) -> float:
 
 
 def stream_frames(frames: Any, loc: Localizer, m: AerialMap, writer: TrajectoryWriter, recorder: Any, out: Path,
-                  max_frames: int | None = None, volumes: int = 4, progress: bool = True) -> StreamResult:
+                  max_frames: int | None = None, volumes: int = 4, progress: bool = True,
+                  prefetch: int = 0) -> StreamResult:
     """Run ``loc`` over ``frames`` (at most ``max_frames``), writing each estimate with ``writer``
     and each frame to ``recorder``; the writer and the recorder are closed at the end, also on
-    error. The loop's wall time is split into ``StreamResult.stage_seconds``."""
-    res = StreamResult()
+    error. ``prefetch`` > 0: ``frames`` is read that many frames ahead in a background thread
+    (``bevloc.io.prefetch``); 0: in the loop. The loop's wall time is split into
+    ``StreamResult.stage_seconds`` ("read" is then the time the loop waited for a frame)."""
+    res = StreamResult(prefetch=max(0, int(prefetch)))
     sec = res.stage_seconds
     sec.update(dict.fromkeys(("read", "step", "recorder", "outputs", "pictures", "memory", "progress", "close"), 0.0))
     t0 = t = time.perf_counter()
     bar = progress_bar(unit="frame", file=sys.stderr, desc=f"localize ({loc.mode})", disable=not progress)
-    it = iter(frames)
+    it = Prefetch(frames, depth=prefetch, limit=max_frames) if prefetch > 0 else iter(frames)
     try:
         t = _lap(sec, "progress", t)
         while max_frames is None or res.frames < max_frames:
@@ -143,6 +164,8 @@ def stream_frames(frames: Any, loc: Localizer, m: AerialMap, writer: TrajectoryW
                 bar.set_postfix(fps=f"{res.frames / max(1e-9, time.perf_counter() - t0):.1f}", reg=res.accepted)
             t = _lap(sec, "progress", t)
     finally:
+        if isinstance(it, Prefetch):
+            it.close()
         bar.close()
         t = _lap(sec, "progress", t)
         writer.close()
@@ -154,7 +177,7 @@ def stream_frames(frames: Any, loc: Localizer, m: AerialMap, writer: TrajectoryW
 
 def loop_stages_ms(res: StreamResult, loc: Localizer) -> dict[str, float]:
     """Milliseconds per frame (means) of each part of the loop: ``read`` (bag reading, decoding,
-    synchronisation), the localizer's stages (``Localizer.stage_seconds``), ``recorder``,
+    synchronisation; with ``prefetch`` the time the loop waited for the reading thread), the localizer's stages (``Localizer.stage_seconds``), ``recorder``,
     ``outputs`` (trajectory files, in-memory rows), ``pictures``, ``memory`` (``release_free_heap``
     every ``RELEASE_EVERY`` frames), ``progress``, ``close`` (the
     final flush and fsync) and ``other``, the rest of the loop's wall time; they add up to
