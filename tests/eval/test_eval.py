@@ -205,42 +205,13 @@ def evaluated(world, checkpoint, tmp_path_factory) -> Path:
     return out
 
 
-@needs_renderer
-def test_classical_cell_score_peaks_in_the_cell_of_the_pose(world):
-    from bevloc.maps import load_map
-    from bevloc.maps.tiling import extract_cells, extract_chips
-    from bevloc.matching.classical import ClassicalMatcher
+def _cell_scores_at_a_pose(matcher):
+    """``classical_cell_scores`` of the BEV the robot would see 3.1 m, -2.2 m off the centre of a
+    3 x 3-cell crop (the map chip there at heading 0.6 rad): (best, at_centre, the pose's cell)."""
     from bevloc.eval.coarse import classical_cell_scores
-
-    m = load_map(world / "map.tif")
-    matcher = ClassicalMatcher(m)
-    n = matcher.cfg.grid.shape[0]
-    centre = m.pixel_to_world(np.array([[m.width / 2, m.height / 2]]))[0]
-    pose = centre + np.array([3.1, -2.2])
-    yaw = 0.6
-    chip = extract_chips(m, pose[None], [yaw], n, chip_resolution=matcher.cell)  # the BEV the robot would see
-    colour = np.ascontiguousarray(chip.images[0][..., :3].transpose(2, 0, 1) / 255.0, dtype=np.float32)
-    weight = np.ones((n, n), np.float32)
-    cell_px = 107
-    cells = extract_cells(m, centre, 3 * cell_px, cell_px)
-    best, at_centre = classical_cell_scores(matcher, colour, weight, centre, yaw, cells.centers, cell_px * m.resolution)
-    own = int(np.nonzero(in_cell(pose[None], cells.centers, cell_px * m.resolution)[0])[0][0])
-    assert int(np.argmax(best)) == own and best[own] > 0.95
-    assert best.shape == at_centre.shape == (9,) and np.all(at_centre <= best + 1e-6)
-    assert at_centre[own] < best[own]  # the pose is 3.1 m, -2.2 m off the cell centre
-
-
-@needs_renderer
-def test_dense_cell_scores_peak_in_the_cell_of_the_pose(world):
-    """The same for the dense mode's shipped networks (``eval.coarse.dense_recall``'s scores)."""
-    from bevloc.localize.run import load_dense_model
-    from bevloc.maps import load_map
     from bevloc.maps.tiling import extract_cells, extract_chips
-    from bevloc.matching.dense import DenseMatcher
-    from bevloc.eval.coarse import classical_cell_scores
 
-    m = load_map(world / "map.tif")
-    matcher = DenseMatcher(m, load_dense_model())
+    m = matcher.map
     n = matcher.cfg.grid.shape[0]
     centre = m.pixel_to_world(np.array([[m.width / 2, m.height / 2]]))[0]
     pose = centre + np.array([3.1, -2.2])
@@ -252,8 +223,29 @@ def test_dense_cell_scores_peak_in_the_cell_of_the_pose(world):
     cells = extract_cells(m, centre, 3 * cell_px, cell_px)
     best, at_centre = classical_cell_scores(matcher, colour, weight, centre, yaw, cells.centers, cell_px * m.resolution)
     own = int(np.nonzero(in_cell(pose[None], cells.centers, cell_px * m.resolution)[0])[0][0])
-    assert int(np.argmax(best)) == own
     assert best.shape == at_centre.shape == (9,) and np.all(at_centre <= best + 1e-6)
+    return best, at_centre, own
+
+
+@needs_renderer
+def test_classical_cell_score_peaks_in_the_cell_of_the_pose(world):
+    from bevloc.maps import load_map
+    from bevloc.matching.classical import ClassicalMatcher
+
+    best, at_centre, own = _cell_scores_at_a_pose(ClassicalMatcher(load_map(world / "map.tif")))
+    assert int(np.argmax(best)) == own and best[own] > 0.95
+    assert at_centre[own] < best[own]  # the pose is 3.1 m, -2.2 m off the cell centre
+
+
+@needs_renderer
+def test_dense_cell_scores_peak_in_the_cell_of_the_pose(world):
+    """The same for the dense mode's shipped networks (``eval.coarse.dense_recall``'s scores)."""
+    from bevloc.localize.run import load_dense_model
+    from bevloc.maps import load_map
+    from bevloc.matching.dense import DenseMatcher
+
+    best, _, own = _cell_scores_at_a_pose(DenseMatcher(load_map(world / "map.tif"), load_dense_model()))
+    assert int(np.argmax(best)) == own
 
 
 @needs_renderer
