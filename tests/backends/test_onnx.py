@@ -175,7 +175,7 @@ def test_commands_that_need_torch_say_so(tmp_path):
 @needs_renderer
 def test_localize_without_torch(tiny_world, tmp_path):
     """With torch unimportable, ``bevloc localize --mode learned`` (auto) runs on ONNX Runtime;
-    ``--backend torch`` fails with a clear error; the default mode (dense) runs its shipped model
+    ``--backend torch`` fails with a clear error; the default mode (combined) runs the shipped dense model
     on ONNX Runtime."""
     world = tiny_world(25)
     bag = sorted(world.glob("*.bag"))[0]
