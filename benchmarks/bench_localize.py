@@ -152,11 +152,10 @@ def _model(mode: str, args):
             return None, "skip"
         import torch
 
-        from bevloc.backends.torch_backend import TorchBackend
-        from bevloc.models import default_checkpoint
+        from bevloc.backends import load_backend
 
         torch.set_num_threads(args.threads)
-        return TorchBackend.from_checkpoint(args.checkpoint or default_checkpoint()), "learned"
+        return load_backend(args.checkpoint, "torch"), "learned"
     if mode == "learned_onnx":
         from bevloc.backends.onnx_backend import OnnxBackend
         from bevloc.models import default_onnx

@@ -39,6 +39,15 @@ def _pooled(entries: list[dict]) -> dict:
     return {"queries": sum(e["queries"] for e in entries), "uncovered": sum(e["uncovered"] for e in entries), "recall": rec}
 
 
+def _labelled(items: list[str], default_label) -> dict[str, Path]:
+    """``LABEL=PATH`` or ``PATH`` arguments as {label: path}; ``default_label(path)`` names a bare path."""
+    out = {}
+    for c in items:
+        label, _, path = c.rpartition("=")
+        out[label or default_label(Path(path))] = Path(path)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("data", type=Path)
@@ -49,18 +58,12 @@ def main() -> None:
     ap.add_argument("--places", nargs="*", default=None, help="only these development places")
     args = ap.parse_args()
     cfg = EvalConfig(max_queries=args.max_queries)
-    ckpts = {"shipped": Path(default_checkpoint())}
-    for c in args.checkpoint:
-        label, _, path = c.rpartition("=")
-        ckpts[label or Path(path).parent.name] = Path(path)
+    ckpts = {"shipped": Path(default_checkpoint()), **_labelled(args.checkpoint, lambda p: p.parent.name)}
     models = {k: BEVLocModel.from_checkpoint(p).eval() for k, p in ckpts.items()}
     from bevloc.localize.run import load_dense_model
     from bevloc.models import DEFAULT_DENSE_ONNX
 
-    dense_paths = {"dense": DEFAULT_DENSE_ONNX}
-    for c in args.dense:
-        label, _, path = c.rpartition("=")
-        dense_paths[f"dense {label or Path(path).stem}"] = Path(path)
+    dense_paths = {"dense": DEFAULT_DENSE_ONNX, **{f"dense {k}": v for k, v in _labelled(args.dense, lambda p: p.stem).items()}}
     dense = {k: load_dense_model(p) for k, p in dense_paths.items()}
     pdocs = {p.parent.name: json.loads(p.read_text()) for p in sorted((args.data / "places").glob("*/splits.json"))}
     dev = sorted(n for n, d in pdocs.items() if d.get("place_split") == "dev" and (not args.places or n in args.places))

@@ -225,22 +225,17 @@ def load_dense(path) -> tuple[DenseMatcherNet, dict]:
     return net.eval(), dict(header.get("extra") or {})
 
 
-class _GroundGraph(nn.Module):
-    def __init__(self, net: DenseMatcherNet) -> None:
+class _Graph(nn.Module):
+    """One of ``net``'s two networks (``method``: "ground_features" or "aerial_features") as a
+    module of its own, for ``torch.onnx.export``."""
+
+    def __init__(self, net: DenseMatcherNet, method: str) -> None:
         super().__init__()
         self.net = net
+        self.method = method
 
-    def forward(self, colour: torch.Tensor, weight: torch.Tensor):
-        return self.net.ground_features(colour, weight)
-
-
-class _AerialGraph(nn.Module):
-    def __init__(self, net: DenseMatcherNet) -> None:
-        super().__init__()
-        self.net = net
-
-    def forward(self, aerial: torch.Tensor, valid: torch.Tensor):
-        return self.net.aerial_features(aerial, valid)
+    def forward(self, image: torch.Tensor, mask: torch.Tensor):
+        return getattr(self.net, self.method)(image, mask)
 
 
 def export_dense_onnx(net: DenseMatcherNet, out_dir, opset: int = 18):
@@ -262,11 +257,11 @@ def export_dense_onnx(net: DenseMatcherNet, out_dir, opset: int = 18):
         axes = {0: "batch", 2: "height", 3: "width"}
         plane = {0: "batch", 1: "height", 2: "width"}
         with torch.no_grad():
-            torch.onnx.export(_GroundGraph(net).eval(), (torch.rand(1, 3, 53, 53), torch.rand(1, 53, 53)), str(tmp / "ground.onnx"),
+            torch.onnx.export(_Graph(net, "ground_features").eval(), (torch.rand(1, 3, 53, 53), torch.rand(1, 53, 53)), str(tmp / "ground.onnx"),
                               input_names=["colour", "weight"], output_names=["features", "template_weight"],
                               dynamic_axes={"colour": axes, "weight": plane, "features": axes, "template_weight": plane},
                               opset_version=opset, dynamo=False, do_constant_folding=True)
-            torch.onnx.export(_AerialGraph(net).eval(), (torch.rand(1, 3, 81, 81), torch.ones(1, 81, 81)), str(tmp / "aerial.onnx"),
+            torch.onnx.export(_Graph(net, "aerial_features").eval(), (torch.rand(1, 3, 81, 81), torch.ones(1, 81, 81)), str(tmp / "aerial.onnx"),
                               input_names=["aerial", "valid"], output_names=["features"],
                               dynamic_axes={"aerial": axes, "valid": plane, "features": axes},
                               opset_version=opset, dynamo=False, do_constant_folding=True)
