@@ -27,6 +27,8 @@ RUNS = {
     "learned_torch_gps_first": ["--mode", "learned", "--backend", "torch", "--gps", "first"],
     "learned_onnx_gps_first": ["--mode", "learned", "--backend", "onnx", "--gps", "first"],
     "learned_torch_gps_sparse": ["--mode", "learned", "--backend", "torch"],
+    "dense_gps_first": ["--mode", "dense", "--gps", "first"],
+    "combined_gps_first": ["--mode", "combined", "--gps", "first"],
 }
 #: trajectory.csv columns that are timings (they differ from run to run and are not compared)
 TIMING_WORDS = ("time_ms", "_ms", "fps", "wall")

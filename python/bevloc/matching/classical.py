@@ -95,10 +95,14 @@ class LocalBev:
         """rgb (H, W, 3) uint8, depth (H, W) float32 m, K (3, 3), T_base_cam (4, 4), odom (3,)."""
         s = self.cfg.stride
         h, w = depth.shape
-        small = rgb[s // 2 : (h // s) * s : s, s // 2 : (w // s) * s : s].astype(np.float32) / 255.0
-        feats = np.concatenate([small.transpose(2, 0, 1), np.ones((1, *small.shape[:2]), np.float32)])
+        small = rgb[s // 2 : (h // s) * s : s, s // 2 : (w // s) * s : s]
+        # (r, g, b, 1) channel-major, written in place: one allocation, no temporaries (the same
+        # float32 values as ``astype(np.float32) / 255``)
+        feats = np.empty((4, *small.shape[:2]), np.float32)
+        np.divide(small.transpose(2, 0, 1), np.float32(255.0), out=feats[:3])
+        feats[3] = 1.0
         bev, _ = geometry.lift_bev(
-            np.ascontiguousarray(feats), depth.astype(np.float32, copy=False), K, T_base_cam, self.cfg.grid,
+            feats, depth.astype(np.float32, copy=False), K, T_base_cam, self.cfg.grid,
             stride=s, min_depth=self.cfg.min_depth, max_depth=self.cfg.max_depth,
         )
         self._frames.append((bev, np.asarray(odom, dtype=np.float64)))

@@ -329,8 +329,11 @@ impl<'a> Job<'a> {
             plan.forward_padded(img, rows, cols, &mut sp, &mut plan.scratch());
             sp
         };
-        let f_m = fwd(&img_m, hh, ww);
-        let f_x2 = fwd(&img_x2, hh, ww);
+        let full = self.tgmask.iter().all(|&m| m == 1.0);
+        let ncc = self.params.normalize == Normalize::Ncc;
+        // (a target valid everywhere needs no mask spectrum, the dot score no squares)
+        let f_m = if full { Vec::new() } else { fwd(&img_m, hh, ww) };
+        let f_x2 = if ncc { fwd(&img_x2, hh, ww) } else { Vec::new() };
         let f_mx: Vec<Vec<Cpx>> = (0..c)
             .into_par_iter()
             .map(|ch| {
@@ -338,34 +341,30 @@ impl<'a> Job<'a> {
                 fwd(&img, hh, ww)
             })
             .collect();
-        let ncc = self.params.normalize == Normalize::Ncc;
-        let mut out = vec![0.0f32; yaws.len() * u * v];
-        out.par_chunks_mut(u * v).zip(yaws.par_iter()).for_each(|(dst, &yaw)| {
+        // A target valid everywhere (`full`: the robot well inside the map): every valid offset
+        // overlaps the whole canvas, so the template-side sums (`n`, `stt`, each channel's `st_c`)
+        // are the same at every offset and are summed directly instead of correlated.
+        let uv = u * v;
+        let mut out = vec![0.0f32; yaws.len() * uv];
+        out.par_chunks_mut(uv).zip(yaws.par_iter()).for_each(|(dst, &yaw)| {
             let rot = self.rotate(yaw);
-            let total: f64 = rot.weight.iter().map(|&x| x as f64).sum();
+            let a: &[Real] = &rot.weight;
+            let feat = |ch: usize, k: usize| rot.features[ch * s * s + k];
+            let total: f64 = a.iter().map(|&x| x as f64).sum();
             let mut sc = plan.scratch();
-            let a: Vec<Real> = rot.weight.clone();
             let mut img = vec![0.0 as Real; s * s];
             let (mut fa, mut fb, mut prod) = (vec![Cpx::default(); len], vec![Cpx::default(); len], vec![Cpx::default(); len]);
             let mut f_stx = vec![Cpx::default(); len];
             let mut buf = vec![0.0 as Real; p * q];
-            let mut st = vec![0.0 as Real; u * q];
-            // Accumulators over the valid window (f64): sum_c st*sx, st^2, sx^2.
-            let (mut acc_tx, mut acc_tt, mut acc_xx) = (vec![0.0f64; u * v], vec![0.0f64; u * v], vec![0.0f64; u * v]);
-            plan.forward_padded(&a, s, s, &mut fa, &mut sc);
+            let mut sx = vec![0.0 as Real; u * q];
             let inv = |spec_a: &[Cpx], spec_b: &[Cpx], prod: &mut Vec<Cpx>, buf: &mut Vec<Real>, sc: &mut _| {
                 for ((o, x), y) in prod.iter_mut().zip(spec_a).zip(spec_b) {
                     *o = x.conj() * y;
                 }
                 plan.inverse_rows(prod, u, buf, sc);
             };
-            // sum_c a*t_c^2.
-            for k in 0..s * s {
-                img[k] = (0..c).map(|ch| a[k] * rot.features[ch * s * s + k].powi(2)).sum();
-            }
-            plan.forward_padded(&img, s, s, &mut fb, &mut sc);
             let window = |buf: &[Real]| -> Vec<f64> {
-                let mut wv = vec![0.0f64; u * v];
+                let mut wv = vec![0.0f64; uv];
                 for i in 0..u {
                     for j in 0..v {
                         wv[i * v + j] = buf[i * q + j] as f64;
@@ -373,37 +372,80 @@ impl<'a> Job<'a> {
                 }
                 wv
             };
-            inv(&fb, &f_m, &mut prod, &mut buf, &mut sc);
-            let stt = window(&buf);
-            inv(&fa, &f_m, &mut prod, &mut buf, &mut sc);
-            let n = window(&buf);
-            inv(&fa, &f_x2, &mut prod, &mut buf, &mut sc);
-            let sxx = window(&buf);
+            // Per offset: n, stt = sum a t^2 (NCC), sxx = sum a x^2 (NCC), and the accumulators
+            // (f64) of sum_c st_c sx_c, sum_c st_c^2, sum_c sx_c^2 (NCC).
+            let (mut acc_tx, mut acc_tt, mut acc_xx) = (vec![0.0f64; uv], vec![0.0f64; uv], vec![0.0f64; uv]);
+            let (n, stt, sxx, st_const) = if full {
+                let st_c: Vec<f64> = (0..c).map(|ch| (0..s * s).map(|k| a[k] as f64 * feat(ch, k) as f64).sum()).collect();
+                let stt_c: f64 = (0..s * s).map(|k| a[k] as f64 * (0..c).map(|ch| (feat(ch, k) as f64).powi(2)).sum::<f64>()).sum();
+                acc_tt.iter_mut().for_each(|x| *x = st_c.iter().map(|t| t * t).sum());
+                let sxx = if ncc {
+                    plan.forward_padded(a, s, s, &mut fa, &mut sc);
+                    inv(&fa, &f_x2, &mut prod, &mut buf, &mut sc);
+                    window(&buf)
+                } else {
+                    vec![0.0; uv]
+                };
+                (vec![total; uv], vec![stt_c; uv], sxx, Some(st_c))
+            } else {
+                plan.forward_padded(a, s, s, &mut fa, &mut sc);
+                inv(&fa, &f_m, &mut prod, &mut buf, &mut sc);
+                let n = window(&buf);
+                let (stt, sxx) = if ncc {
+                    for k in 0..s * s {
+                        img[k] = (0..c).map(|ch| a[k] * feat(ch, k).powi(2)).sum();
+                    }
+                    plan.forward_padded(&img, s, s, &mut fb, &mut sc);
+                    inv(&fb, &f_m, &mut prod, &mut buf, &mut sc);
+                    let stt = window(&buf);
+                    inv(&fa, &f_x2, &mut prod, &mut buf, &mut sc);
+                    (stt, window(&buf))
+                } else {
+                    (vec![0.0; uv], vec![0.0; uv])
+                };
+                (n, stt, sxx, None)
+            };
             for (ch, f_mx_c) in f_mx.iter().enumerate() {
                 for k in 0..s * s {
-                    img[k] = a[k] * rot.features[ch * s * s + k];
+                    img[k] = a[k] * feat(ch, k);
                 }
                 plan.forward_padded(&img, s, s, &mut fb, &mut sc);
                 for ((o, x), y) in f_stx.iter_mut().zip(&fb).zip(f_mx_c) {
                     *o += x.conj() * y;
                 }
-                if ncc {
-                    inv(&fb, &f_m, &mut prod, &mut buf, &mut sc);
-                    st.copy_from_slice(&buf[..u * q]);
-                    inv(&fa, f_mx_c, &mut prod, &mut buf, &mut sc);
-                    for i in 0..u {
-                        for j in 0..v {
-                            let (t, x) = (st[i * q + j] as f64, buf[i * q + j] as f64);
-                            acc_tx[i * v + j] += t * x;
-                            acc_tt[i * v + j] += t * t;
-                            acc_xx[i * v + j] += x * x;
+                if !ncc {
+                    continue;
+                }
+                // sx_c = sum a m x_c over the overlap; st_c = sum a t_c m (a constant when `full`)
+                inv(&fa, f_mx_c, &mut prod, &mut buf, &mut sc);
+                sx.copy_from_slice(&buf[..u * q]);
+                match &st_const {
+                    Some(st_c) => {
+                        let t = st_c[ch];
+                        for i in 0..u {
+                            for j in 0..v {
+                                let x = sx[i * q + j] as f64;
+                                acc_tx[i * v + j] += t * x;
+                                acc_xx[i * v + j] += x * x;
+                            }
+                        }
+                    }
+                    None => {
+                        inv(&fb, &f_m, &mut prod, &mut buf, &mut sc);
+                        for i in 0..u {
+                            for j in 0..v {
+                                let (t, x) = (buf[i * q + j] as f64, sx[i * q + j] as f64);
+                                acc_tx[i * v + j] += t * x;
+                                acc_tt[i * v + j] += t * t;
+                                acc_xx[i * v + j] += x * x;
+                            }
                         }
                     }
                 }
             }
             plan.inverse_rows(&mut f_stx, u, &mut buf, &mut sc);
             let stx = window(&buf);
-            for k in 0..u * v {
+            for k in 0..uv {
                 let sums = Sums { n: n[k], stt: stt[k], sxx: sxx[k], stx: stx[k], st_sx: acc_tx[k], st_st: acc_tt[k], sx_sx: acc_xx[k] };
                 dst[k] = self.score(&sums, total);
             }
@@ -460,6 +502,27 @@ mod tests {
                 }
             }
             assert!(finite > 100);
+        }
+    }
+
+    #[test]
+    fn fft_matches_direct_on_a_target_valid_everywhere() {
+        // the all-valid target takes the FFT path's constant template-side sums
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let (c, h, hh, ww) = (3usize, 9usize, 21usize, 18usize);
+        let t = random(c * h * h, &mut rng);
+        let x = random(c * hh * ww, &mut rng);
+        let tm: Vec<f32> = (0..h * h).map(|_| if rng.random::<f32>() < 0.3 { 0.0 } else { rng.random::<f32>() }).collect();
+        let xm = vec![1.0f32; hh * ww];
+        let yaws = [0.0, 0.4, -1.1, std::f64::consts::PI, 2.2];
+        for normalize in [Normalize::Ncc, Normalize::Dot] {
+            let base = ScanParams { normalize, min_overlap: 0.5, canvas: Some(11), method: Method::Direct };
+            let d = scan(&t, [c, h, h], &tm, &x, [c, hh, ww], &xm, &yaws, base);
+            let f = scan(&t, [c, h, h], &tm, &x, [c, hh, ww], &xm, &yaws, ScanParams { method: Method::Fft, ..base });
+            assert_eq!(d.shape, [5, 11, 8]);
+            for (a, b) in d.scores.iter().zip(&f.scores) {
+                assert!(a.is_finite() && (a - b).abs() < 2e-3, "{normalize:?}: direct {a} vs fft {b}");
+            }
         }
     }
 

@@ -116,9 +116,8 @@ fn rotate_bilinear(mf: &[f32], m: &[f32], c: usize, s: usize, angle: f64) -> (Ve
             // Source = centre + R(-angle) d.
             let si = ctr + cs * di + sn * dj;
             let sj = ctr - sn * di + cs * dj;
-            let (i0, j0) = (si.floor(), sj.floor());
-            let (fi, fj) = ((si - i0) as f32, (sj - j0) as f32);
-            let (i0, j0) = (i0 as i64, j0 as i64);
+            let (i0, j0) = (floor_i64(si), floor_i64(sj));
+            let (fi, fj) = ((si - i0 as f64) as f32, (sj - j0 as f64) as f32);
             let taps = [
                 (i0, j0, (1.0 - fi) * (1.0 - fj)),
                 (i0, j0 + 1, (1.0 - fi) * fj),
@@ -142,6 +141,18 @@ fn rotate_bilinear(mf: &[f32], m: &[f32], c: usize, s: usize, angle: f64) -> (Ve
         }
     }
     (out_mf, out_m)
+}
+
+/// `x.floor() as i64` for `|x| < 2^52`, inlined: the baseline x86-64 target has no rounding
+/// instruction, so `f64::floor` is a libm call (a fifth of the rotation's time).
+#[inline(always)]
+fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x {
+        t - 1
+    } else {
+        t
+    }
 }
 
 #[cfg(test)]
