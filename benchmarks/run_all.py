@@ -195,9 +195,11 @@ def headline(benches: list[dict], results: dict | None) -> str:
     for b in benches:
         if b["bench"] == "bench_localize" and "result" in b and "fps_classical" in b["result"]:
             r = b["result"]
-            lines.append(f"- `bevloc localize`: {_fmt(r['fps_classical'])} frames/s classical, "
-                         f"{_fmt(r.get('fps_learned'))} frames/s learned (the shipped model; "
-                         f"{_fmt(r.get('fps_learned_onnx'))} on the onnx backend)")
+            lines.append(f"- `bevloc localize`: {_fmt(r.get('fps_combined'))} frames/s combined (the default), "
+                         f"{_fmt(r['fps_classical'])} classical, {_fmt(r.get('fps_dense'))} dense, "
+                         f"{_fmt(r.get('fps_learned'))} learned (the shipped chip model; "
+                         f"{_fmt(r.get('fps_learned_onnx'))} on the onnx backend); peak RSS "
+                         f"{_fmt(r.get('peak_rss_mb'))} MB in the combined mode over {r.get('frames')} frames")
         if b["bench"] == "bench_reference" and "result" in b and "classical_vs_reference" in b["result"]:
             r = b["result"]
             lines.append(f"- classical pipeline vs the same in plain numpy/OpenCV (`bevloc.reference`): "
@@ -263,7 +265,16 @@ def main(argv: list[str] | None = None) -> int:
         data = quick_world(out / "world") if a.quick else ROOT / "data" / "standard"
     if data is not None and not a.eval_results and not (data / "splits.json").is_file():
         subprocess.run(_bevloc("synth", str(data), "--preset", "standard"), check=True, env=_env(), cwd=ROOT)
-    benches = read_bench_json(Path(a.bench_json)) if a.bench_json else run_benchmarks(a.quick, data)
+    sys.path.insert(0, str(ROOT / "python"))
+    from bevloc._atomic import write_bytes_atomic
+
+    if a.bench_json:
+        benches = read_bench_json(Path(a.bench_json))
+    else:
+        benches = run_benchmarks(a.quick, data)
+        # kept before the evaluation runs: ``--bench-json OUT/benchmarks.jsonl`` renders them again
+        out.mkdir(parents=True, exist_ok=True)
+        write_bytes_atomic(out / "benchmarks.jsonl", "".join(json.dumps(b) + "\n" for b in benches).encode())
     if a.eval_results:
         results = json.loads(Path(a.eval_results).read_text())
     else:
@@ -274,9 +285,6 @@ def main(argv: list[str] | None = None) -> int:
         results = json.loads((out / "results.json").read_text())
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     bm = Path(a.benchmarks_md) if a.benchmarks_md else (out / "BENCHMARKS.md" if a.quick else ROOT / "BENCHMARKS.md")
-    sys.path.insert(0, str(ROOT / "python"))
-    from bevloc._atomic import write_bytes_atomic
-
     write_bytes_atomic(bm, render_benchmarks(benches, results, machine(), command, date).encode())
     readme = Path(a.readme) if a.readme else (None if a.quick else ROOT / "README.md")
     if readme is not None:

@@ -331,7 +331,7 @@ def test_run_all_quick_renders_benchmarks_and_readme(evaluated, world, checkpoin
     mod = _run_all()
     canned = tmp_path / "bench.jsonl"
     canned.write_text(json.dumps({"bench": "bench_localize", "command": "python benchmarks/bench_localize.py",
-                                  "result": {"fps_classical": 12.5, "realtime_factor": 1.25}}) + "\n"
+                                  "result": {"fps_classical": 12.5, "fps_combined": 7.25, "realtime_factor": 1.25}}) + "\n"
                       + json.dumps({"bench": "bench_scan", "command": "python benchmarks/bench_scan.py", "error": "boom"}) + "\n")
     readme = tmp_path / "README.md"
     readme.write_text(f"# x\n\n## Results\n\n{mod.START}\nold\n{mod.END}\n\nrest\n")
@@ -344,7 +344,7 @@ def test_run_all_quick_renders_benchmarks_and_readme(evaluated, world, checkpoin
               "python benchmarks/run_all.py", "### test world", "R@10 (%)", "APE gps_first_only (m)"):
         assert s in text, s
     r = readme.read_text()
-    assert "old" not in r and "rest" in r and "12.5 frames/s" in r and "coarse recall@1" in r and "[BENCHMARKS.md]" in r
+    assert "old" not in r and "rest" in r and "7.25 frames/s combined (the default), 12.5 classical" in r and "coarse recall@1" in r and "[BENCHMARKS.md]" in r
     readme.write_text("no markers\n")
     with pytest.raises(SystemExit, match="markers"):
         mod.main([str(world), "--quick", "--out", str(evaluated), "--bench-json", str(canned), "--eval-results",
