@@ -18,7 +18,11 @@ Prints a table, then as the last line one JSON object: per mode ``fps_<mode>`` a
 peak resident set (``peak_rss_mb_<mode>``), its growth per 1000 frames fitted after the warm-up
 (``rss_mb_per_1000_frames_<mode>``) with the 10-minute-bag extrapolation, and the drift of the cost
 per frame (``step_ms_last_over_first_<mode>``: the mean step time of the last minute of frames over
-that of the first minute after the warm-up; tenths of the run for runs under 2 minutes).
+that of the first minute after the warm-up; tenths of the run for runs under 2 minutes) and of its
+part outside the matchers' own stages (``rest_ms_last_over_first_<mode>``: the step less each
+registration's render, scan and statistics, whose cost follows the scene and the search window
+rather than the length of the drive), and per stage called once a frame (graph, odometry, lifting)
+the same ratio (``<mode>_<stage>_last_over_first``).
 ``peak_rss_mb``, ``rss_mb_per_1000_frames``, ``est_rss_mb_10min_bag`` and
 ``step_ms_last_over_first_tenth`` unsuffixed are those of the product's default mode (combined;
 ``memory_mode`` names the mode they come from when it was not run).
@@ -82,7 +86,7 @@ def _run(bag: Path, m, model, rerun: Path | None = None, mode: str | None = None
 
     loc = Localizer(LocalizerConfig(), m, model, mode=mode)
     recorder = open_recorder(rerun, m, loc.mode)
-    decode, step, record, rss = [], [], [], []
+    decode, step, record, rss, scans = [], [], [], [], []
     t_all = time.perf_counter()
     # as bevloc localize's frame loop reads the bag: ``prefetch`` frames ahead in a thread (0: in the loop)
     it = Prefetch(BagReader(bag).frames(), depth=prefetch) if prefetch > 0 else iter(BagReader(bag).frames())
@@ -101,6 +105,9 @@ def _run(bag: Path, m, model, rerun: Path | None = None, mode: str | None = None
         record.append(1e3 * (time.perf_counter() - t2))
         decode.append(1e3 * (t1 - t0))
         step.append(1e3 * (t2 - t1))
+        # the matchers' own stages of this step (render, scan, statistics): their cost follows the
+        # scene and the search window, the rest of the step is what could grow with the drive
+        scans.append(1e3 * sum(sum(reg.diagnostics.seconds.values()) for _, reg, _ in r.registrations))
         n += 1
         if n % RELEASE_EVERY == 0:  # as bevloc localize's frame loop does (localize.stream)
             release_free_heap()
@@ -119,11 +126,19 @@ def _run(bag: Path, m, model, rerun: Path | None = None, mode: str | None = None
     span = 600 if n - warm >= 1200 else max(1, (n - warm) // 10)  # a minute at 10 Hz, else a tenth
     first_ms = float(np.mean(step[warm:warm + span])) if n > warm else float("nan")
     last_ms = float(np.mean(step[-span:])) if n > warm else float("nan")
+    # the stages called once per frame, first minute against last (what grows, if anything)
+    per_frame = {k: v for k, v in loc.stage_calls().items() if len(v) == n}
+    stage_drift = {k: round(float(np.mean(v[-span:]) / np.mean(v[warm:warm + span])), 3)
+                   for k, v in per_frame.items() if n > warm and np.mean(v[warm:warm + span]) > 0}
+    rest = np.asarray(step) - np.asarray(scans)
+    rest_first = float(np.mean(rest[warm:warm + span])) if n > warm else float("nan")
+    rest_last = float(np.mean(rest[-span:])) if n > warm else float("nan")
     return {"fps": n / wall, "frames": n, "decode_ms": float(np.median(decode)), "step_ms": float(np.median(step)),
             "stages": loc.timings(), "registrations": len(loc.graph.registrations),
             "peak_rss_mb": _rss_mb("VmHWM"),
             "rss_mb_per_1000_frames": 1000.0 * slope, "rss_fit_from_frame": warm,
-            "step_ms_first": first_ms, "step_ms_last": last_ms, "drift_span_frames": span, "rrd_mb": rerun.stat().st_size / 1e6 if rerun is not None else None,
+            "step_ms_first": first_ms, "step_ms_last": last_ms, "drift_span_frames": span,
+            "rest_ms_first": rest_first, "rest_ms_last": rest_last, "stage_last_over_first": stage_drift, "rrd_mb": rerun.stat().st_size / 1e6 if rerun is not None else None,
             "record_ms_mean": float(np.mean(record)) if record else 0.0, "record_ms_median": float(np.median(record)) if record else 0.0,
             "close_ms": close_ms, "record_share": (sum(record) / 1e3 + close_ms / 1e3) / wall if record else 0.0}
 
@@ -243,7 +258,9 @@ def main() -> None:
         print(f"-- {mode}: {r['fps']:.1f} frames/s (real-time factor {r['fps'] / 10.0:.2f} at 10 Hz), "
               f"{r['registrations']} registrations, peak RSS {r['peak_rss_mb']:.0f} MB, "
               f"growth {r['rss_mb_per_1000_frames']:.1f} MB per 1000 frames (from frame {r['rss_fit_from_frame']}), "
-              f"step {r['step_ms_first']:.1f} -> {r['step_ms_last']:.1f} ms (first / last {r['drift_span_frames']} frames)")
+              f"step {r['step_ms_first']:.1f} -> {r['step_ms_last']:.1f} ms, outside the matchers' stages "
+              f"{r['rest_ms_first']:.1f} -> {r['rest_ms_last']:.1f} ms (first / last {r['drift_span_frames']} frames)")
+        print("per-frame stages, last minute / first: " + ", ".join(f"{k} {v:.2f}" for k, v in r["stage_last_over_first"].items()))
         print(f"{'stage':<16}{'median ms':>10}")
         print(f"{'decode':<16}{r['decode_ms']:>10.2f}")
         for k, v in r["stages"].items():
@@ -266,7 +283,9 @@ def main() -> None:
                     **{f"{mode}_{k}_ms": v for k, v in r["stages"].items()},
                     f"peak_rss_mb_{mode}": round(r["peak_rss_mb"], 1),
                     f"rss_mb_per_1000_frames_{mode}": round(growth, 2), f"est_rss_mb_10min_bag_{mode}": round(mem10, 1),
-                    f"step_ms_last_over_first_{mode}": round(r["step_ms_last"] / r["step_ms_first"], 3)})
+                    f"step_ms_last_over_first_{mode}": round(r["step_ms_last"] / r["step_ms_first"], 3),
+                    f"rest_ms_last_over_first_{mode}": round(r["rest_ms_last"] / r["rest_ms_first"], 3),
+                    **{f"{mode}_{k}_last_over_first": v for k, v in r["stage_last_over_first"].items()}})
     if "learned" in res:
         out["fps_learned_torch"] = out["fps_learned"]
     default = next((k for k in ("combined", "dense", "classical") if k in res), next(iter(res), None))

@@ -90,6 +90,9 @@ def test_a_fake_matcher_drives_the_localizer():
         assert window is loc.window and prior.stamp == r.registration.stamp
         assert r.registration_status == "ok"
     assert "register" in loc.timings() and "colour_bev" in loc.timings()
+    calls = loc.stage_calls()  # every call, in order: once a frame for the window, once a registration for the matcher
+    assert len(calls["colour_bev"]) == 10 and len(calls["register"]) == len(regs)
+    assert np.all(calls["graph"] >= 0) and calls["graph"].sum() == pytest.approx(loc.stage_seconds()["graph"])
     assert loc.last_scan is regs[-1].registration.diagnostics.scan
     assert loc.last_volume.shape == (1, 3, 3)
     e = results[-1].estimate

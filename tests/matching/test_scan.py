@@ -56,6 +56,19 @@ def test_dense_matches_reference_with_holes_and_invalid_region(normalize, method
     assert_volume_close(got, want, 2e-4)
 
 
+@pytest.mark.parametrize("normalize", ["ncc", "dot"])
+def test_dense_fft_on_a_target_valid_everywhere_matches_reference(normalize):
+    # an all-ones target mask takes the FFT path's constant template-side sums
+    rng = np.random.default_rng(3)
+    t, tm, x, _ = random_case(rng, holes=0.3)
+    xm = np.ones(x.shape[1:], np.float32)
+    cfg = DenseScanConfig(normalize=normalize, min_overlap=0.5, canvas=9, method="fft")
+    got = dense_scan(t, tm, x, xm, YAWS_90, cfg)
+    want = ref.dense_scan(t, tm, x, xm, YAWS_90, normalize=normalize, min_overlap=0.5, canvas=9)
+    assert np.isfinite(got).all()
+    assert_volume_close(got, want, 2e-4)
+
+
 def test_dense_non_square_template_and_strided_inputs():
     rng = np.random.default_rng(1)
     t, tm, x, xm = random_case(rng, c=2, h=5, w=9, hh=14, ww=13)

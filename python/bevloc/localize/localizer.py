@@ -207,6 +207,10 @@ class Localizer:
         ``step`` has the rest of it, ``loop_stages_ms``'s "step_other")."""
         return {k: sum(v) for k, v in self._times.items()}
 
+    def stage_calls(self) -> dict[str, np.ndarray]:
+        """Seconds of every call of each stage so far, in call order (a copy)."""
+        return {k: np.frombuffer(v, dtype=np.float64).copy() for k, v in self._times.items()}
+
     def _add_time(self, name: str, seconds: float) -> None:
         self._times.setdefault(name, array("d")).append(seconds)
 
