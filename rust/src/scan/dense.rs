@@ -478,20 +478,34 @@ mod tests {
         dense_scan(t, ts, tm, x, xs, xm, yaws, &p).unwrap()
     }
 
-    #[test]
-    fn fft_matches_direct_with_holes() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-        let (c, h, hh, ww) = (3usize, 9usize, 20usize, 23usize);
+    /// The direct and the FFT volume, for both normalisations, of a random 3-channel 9 x 9
+    /// template (a fifth of its mask 0, the rest random weights) over a random `hh x ww` target
+    /// with mask `xm`, at 5 yaws on an 11 x 11 canvas.
+    fn direct_and_fft(seed: u64, hh: usize, ww: usize, xm: &[f32], min_overlap: f64) -> Vec<(Normalize, DenseScan, DenseScan)> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let (c, h) = (3usize, 9usize);
         let t = random(c * h * h, &mut rng);
         let x = random(c * hh * ww, &mut rng);
         let tm: Vec<f32> = (0..h * h).map(|_| if rng.random::<f32>() < 0.2 { 0.0 } else { rng.random::<f32>() }).collect();
+        let yaws = [0.0, 0.3, -0.7, std::f64::consts::FRAC_PI_2, 2.5];
+        [Normalize::Ncc, Normalize::Dot]
+            .into_iter()
+            .map(|normalize| {
+                let base = ScanParams { normalize, min_overlap, canvas: Some(11), method: Method::Direct };
+                let d = scan(&t, [c, h, h], &tm, &x, [c, hh, ww], xm, &yaws, base);
+                let f = scan(&t, [c, h, h], &tm, &x, [c, hh, ww], xm, &yaws, ScanParams { method: Method::Fft, ..base });
+                (normalize, d, f)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn fft_matches_direct_with_holes() {
+        let (hh, ww) = (20usize, 23usize);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(8);
         let mut xm: Vec<f32> = (0..hh * ww).map(|_| if rng.random::<f32>() < 0.2 { 0.0 } else { 1.0 }).collect();
         xm[..9 * ww].iter_mut().for_each(|v| *v = 0.0); // an all-invalid band
-        let yaws = [0.0, 0.3, -0.7, std::f64::consts::FRAC_PI_2, 2.5];
-        for normalize in [Normalize::Ncc, Normalize::Dot] {
-            let base = ScanParams { normalize, min_overlap: 0.4, canvas: Some(11), method: Method::Direct };
-            let d = scan(&t, [c, h, h], &tm, &x, [c, hh, ww], &xm, &yaws, base);
-            let f = scan(&t, [c, h, h], &tm, &x, [c, hh, ww], &xm, &yaws, ScanParams { method: Method::Fft, ..base });
+        for (normalize, d, f) in direct_and_fft(7, hh, ww, &xm, 0.4) {
             assert_eq!(d.shape, [5, 10, 13]);
             assert!(d.scores[0].is_infinite(), "the invalid band must score -inf");
             let mut finite = 0;
@@ -508,17 +522,7 @@ mod tests {
     #[test]
     fn fft_matches_direct_on_a_target_valid_everywhere() {
         // the all-valid target takes the FFT path's constant template-side sums
-        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        let (c, h, hh, ww) = (3usize, 9usize, 21usize, 18usize);
-        let t = random(c * h * h, &mut rng);
-        let x = random(c * hh * ww, &mut rng);
-        let tm: Vec<f32> = (0..h * h).map(|_| if rng.random::<f32>() < 0.3 { 0.0 } else { rng.random::<f32>() }).collect();
-        let xm = vec![1.0f32; hh * ww];
-        let yaws = [0.0, 0.4, -1.1, std::f64::consts::PI, 2.2];
-        for normalize in [Normalize::Ncc, Normalize::Dot] {
-            let base = ScanParams { normalize, min_overlap: 0.5, canvas: Some(11), method: Method::Direct };
-            let d = scan(&t, [c, h, h], &tm, &x, [c, hh, ww], &xm, &yaws, base);
-            let f = scan(&t, [c, h, h], &tm, &x, [c, hh, ww], &xm, &yaws, ScanParams { method: Method::Fft, ..base });
+        for (normalize, d, f) in direct_and_fft(11, 21, 18, &[1.0f32; 21 * 18], 0.5) {
             assert_eq!(d.shape, [5, 11, 8]);
             for (a, b) in d.scores.iter().zip(&f.scores) {
                 assert!(a.is_finite() && (a - b).abs() < 2e-3, "{normalize:?}: direct {a} vs fft {b}");
