@@ -279,7 +279,7 @@ def _summary(bag: Any, map_path: Any, m: AerialMap, to_out: Any, reader: BagRead
     """summary.json without the metrics: counts, timings, reader and fusion statistics, topics, CRS."""
     n, elapsed = run.frames, run.seconds
     return {
-        "bag": str(bag), "map": str(map_path), "mode": loc.mode, "frames": n, "seconds": round(elapsed, 2),
+        "bag": str(bag), "map": str(map_path), "mode": loc.mode, "frames": n, "seconds": round(elapsed, 3),
         "frames_per_second": round(n / max(elapsed, 1e-9), 2),
         "ms_per_frame": round(1e3 * elapsed / max(n, 1), 3), "stage_ms_per_frame": loop_stages_ms(run, loc),
         "prefetch_frames": run.prefetch,
