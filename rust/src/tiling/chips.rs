@@ -2,6 +2,8 @@
 //! module root (`tiling`). Parallel over all chip rows of the batch, so one large chip and many
 //! small ones both keep every thread busy.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::image::ImageView;
@@ -204,6 +206,13 @@ impl<'a, T: Lanes> Sampler<'a, T> {
     }
 }
 
+/// Fill `buf` with `value` and view it as initialised.
+fn init<V: Copy>(buf: &mut [MaybeUninit<V>], value: V) -> &mut [V] {
+    buf.fill(MaybeUninit::new(value));
+    // SAFETY: every element was written just above; `MaybeUninit<V>` has the layout of `V`.
+    unsafe { &mut *(buf as *mut [MaybeUninit<V>] as *mut [V]) }
+}
+
 fn check_inputs(centers: &[[f64; 2]], yaws: &[f64], size: usize, scale: f64) -> Result<()> {
     if yaws.len() != centers.len() {
         return Err(BevlocError::shape("yaws", format!("(B,) with B = {} (rows of centers)", centers.len()), fmt_shape(&[yaws.len()])));
@@ -236,18 +245,24 @@ pub fn extract_chips<T: Lanes>(image: &ImageView<'_, T>, centers: &[[f64; 2]], y
     let too_big = || BevlocError::value("size", format!("{batch} chips of {size} x {size} x {ch} do not fit in memory"));
     let samples = batch.checked_mul(size).and_then(|n| n.checked_mul(size)).ok_or_else(too_big)?;
     let total = samples.checked_mul(ch).filter(|&n| n <= isize::MAX as usize / 4).ok_or_else(too_big)?;
-    let mut data = vec![0f32; total];
-    let mut valid = vec![false; samples];
+    // Not zeroed up front: a zeroed 10 MB batch costs a serial memset (or page clearing) in the
+    // calling thread before the parallel part starts. Each task zeroes its own rows instead
+    // (in cache, just before they are written) and the tasks tile both buffers.
+    let mut data: Vec<f32> = Vec::with_capacity(total);
+    let mut valid: Vec<bool> = Vec::with_capacity(samples);
     if samples > 0 {
         let sampler = Sampler::new(image);
         let half = size as f64 / 2.0;
         let min_rows = (4096 / (size * ch)).max(1);
+        let (cells, flags) = (&mut data.spare_capacity_mut()[..total], &mut valid.spare_capacity_mut()[..samples]);
         parallel::install("extract_chips", || {
-            data.par_chunks_mut(size * ch)
-                .zip(valid.par_chunks_mut(size))
+            cells
+                .par_chunks_mut(size * ch)
+                .zip(flags.par_chunks_mut(size))
                 .enumerate()
                 .with_min_len(min_rows)
                 .for_each(|(r, (out, ok))| {
+                    let (out, ok) = (init(out, 0.0), init(ok, false));
                     let (b, i) = (r / size, r % size);
                     let (sin, cos) = yaws[b].sin_cos();
                     let x = (i as f64 + 0.5 - half) * scale;
@@ -263,6 +278,13 @@ pub fn extract_chips<T: Lanes>(image: &ImageView<'_, T>, centers: &[[f64; 2]], y
                 });
             Ok(())
         })?;
+        // SAFETY: the capacities are `total` and `samples`, and the tasks above initialised every
+        // element (`init` on chunks that tile both buffers); on a panic `install` returned an
+        // error above and both vectors are dropped empty.
+        unsafe {
+            data.set_len(total);
+            valid.set_len(samples);
+        }
     }
     Ok(Chips { data, valid, batch, size, channels: ch })
 }
