@@ -11,7 +11,7 @@ from bevloc.io.frame import Frame
 from bevloc.errors import ConfigError
 from bevloc.localize.localizer import COMBINED_INNOVATION_WINDOW, LEARNED_CONFIRM_TRAVEL_M, Localizer, LocalizerConfig, confirm_travel_for, resolve_config
 from bevloc.maps import AerialMap
-from bevloc.matching.base import GroundWindow, Matcher
+from bevloc.matching.base import GroundWindow, Matcher, StackBuffer
 from bevloc.matching.classical import ClassicalConfig, ClassicalMatcher, LocalBev
 from bevloc.matching.learned import DEFAULT_TEMPERATURE, LearnedConfig
 from bevloc.types import Registration, RegistrationDiagnostics, ScanVolume
@@ -197,3 +197,19 @@ def test_learned_search_windows_that_reach_past_the_map_edge_are_left_out():
     assert not reg.accepted and reg.reason == "no search window lies on the map"
     inside = matcher.windows(e_g, np.array([60.0, 60.0]), 0.0, prior_sigma=0.5)[0]
     assert len(inside) == 1
+
+
+def test_stack_buffer_equals_np_stack_and_keeps_its_buffer():
+    rng = np.random.default_rng(3)
+    buf = StackBuffer()
+    arrays = [rng.normal(size=(4, 5, 6)).astype(np.float32) for _ in range(3)]
+    first = buf.stack(arrays)
+    np.testing.assert_array_equal(first, np.stack(arrays))
+    arrays[0] = arrays[0] + 1.0
+    second = buf.stack(arrays)
+    assert second is first  # the same memory, overwritten
+    np.testing.assert_array_equal(second, np.stack(arrays))
+    # a window still filling up (fewer frames), or another dtype: a new buffer of that shape
+    short = buf.stack(arrays[:2])
+    assert short.shape == (2, 4, 5, 6) and short is not first
+    np.testing.assert_array_equal(buf.stack([a.astype(np.float64) for a in arrays]), np.stack(arrays).astype(np.float64))

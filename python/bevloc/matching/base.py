@@ -15,13 +15,14 @@ refuses an estimate outside the map, and reports its stage timings and the scann
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from ..types import Estimate, Registration
 
-__all__ = ["GroundWindow", "Matcher"]
+__all__ = ["GroundWindow", "Matcher", "StackBuffer"]
 
 
 @runtime_checkable
@@ -53,3 +54,22 @@ class Matcher(Protocol):
         """``{"hits": ..., "misses": ...}``: aerial embeddings served from / added to the matcher's
         cache so far (0 and 0 for a matcher without one)."""
         ...
+
+
+class StackBuffer:
+    """``np.stack`` into one buffer kept between calls: a window's per-frame BEVs are stacked at
+    every registration, and a fresh array of that size each time costs hundreds of page faults
+    (the allocator hands such blocks back to the system between calls). The returned array is
+    overwritten by the next ``stack``: read it before calling again."""
+
+    def __init__(self) -> None:
+        self._buf: np.ndarray | None = None
+
+    def stack(self, arrays: Sequence[np.ndarray]) -> np.ndarray:
+        """``np.stack(arrays)``, written into the kept buffer (reallocated when the shape or
+        dtype changes)."""
+        first = np.asarray(arrays[0])
+        shape = (len(arrays), *first.shape)
+        if self._buf is None or self._buf.shape != shape or self._buf.dtype != first.dtype:
+            self._buf = np.empty(shape, first.dtype)
+        return np.stack(arrays, out=self._buf)

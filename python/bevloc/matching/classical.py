@@ -25,6 +25,7 @@ from ..grid import GridSpec
 from ..maps import AerialMap
 from ..maps.tiling import extract_chips
 from ..types import Estimate, Registration, RegistrationDiagnostics, ScanVolume, wrap_angle
+from .base import StackBuffer
 from .volume import DenseScanConfig, dense_scan, offset_centres, volume_stats
 
 __all__ = ["ClassicalConfig", "LocalBev", "ClassicalMatcher"]
@@ -82,6 +83,7 @@ class LocalBev:
         self.cfg = cfg
         self.min_frames = int(min_frames)  #: frames needed before ``ready()`` (the localizer's ``min_window_frames``)
         self._frames: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.window_frames)
+        self._stack = StackBuffer()  # the window's BEVs, stacked at every render
 
     def add(self, frame, odom: np.ndarray) -> None:
         """Add a ``bevloc.io.Frame`` at odometry pose ``odom`` (3,) (``GroundWindow``)."""
@@ -112,7 +114,7 @@ class LocalBev:
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
         """(colour (3, nx, ny) float32 in [0, 1], weight (nx, ny) float32 in [0, 1])."""
-        bevs = np.stack([b for b, _ in self._frames])
+        bevs = self._stack.stack([b for b, _ in self._frames])
         poses = np.stack([p for _, p in self._frames])
         stack = geometry.temporal_stack(bevs, poses, self.cfg.grid).reshape(len(bevs), 4, *bevs.shape[2:])
         wsum = stack[:, 3].sum(axis=0)

@@ -8,6 +8,7 @@ from collections import deque
 import numpy as np
 
 from ...backends import EmbeddingBackend, as_backend
+from ..base import StackBuffer
 
 __all__ = ["LearnedGround", "as_numpy"]
 
@@ -29,6 +30,7 @@ class LearnedGround:
     def __init__(self, model: EmbeddingBackend | object) -> None:
         self.backend = as_backend(model)
         self._frames: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=self.backend.cfg.ground.frames)
+        self._stack = StackBuffer()  # the window's BEVs, stacked at every embedding
 
     def __len__(self) -> int:
         return len(self._frames)
@@ -60,6 +62,6 @@ class LearnedGround:
 
     def embedding(self) -> np.ndarray:
         """E_G [D] float32 of the current window (needs ``ready()``)."""
-        bevs = np.stack([b for b, _, _ in self._frames])[None]
+        bevs = self._stack.stack([b for b, _, _ in self._frames])[None]
         poses = np.stack([p for _, p, _ in self._frames])[None]
         return self.backend.encode_ground(bevs, poses)[0]
