@@ -460,6 +460,36 @@ def test_temporal_stack_matches_reference(rng, b):
     np.testing.assert_allclose(got[:3], _core.warp_bev(bevs[0], rel[0], *XY), atol=1e-6)  # frame 0 first
 
 
+def test_temporal_stack_into_a_kept_buffer(rng):
+    bevs = rng.normal(size=(4, 3, 12, 10)).astype(np.float32)
+    poses = np.cumsum(rng.normal(scale=[0.3, 0.3, 0.2], size=(4, 3)), axis=0)
+    out = np.full((12, 12, 10), np.nan, np.float32)
+    assert _core.temporal_stack(bevs, poses, *XY, out=out) is out
+    np.testing.assert_array_equal(out, _core.temporal_stack(bevs, poses, *XY))
+    np.testing.assert_allclose(out, ref.temporal_stack(bevs, poses, *XY), rtol=1e-4, atol=1e-5)
+    # a non-contiguous input is copied once; the output is still the same buffer
+    assert _core.temporal_stack(bevs[:, ::-1].copy()[:, ::-1], poses, *XY, out=out) is out
+
+
+def test_temporal_stack_rejects_a_bad_out():
+    bevs = np.zeros((2, 3, 4, 4), np.float32)
+    poses = np.zeros((2, 3))
+    with pytest.raises(E.DtypeError, match="out.*float32"):
+        _core.temporal_stack(bevs, poses, *XY, out=np.zeros((6, 4, 4)))
+    with pytest.raises(E.DtypeError, match="out"):
+        _core.temporal_stack(bevs, poses, *XY, out=[0.0] * 96)
+    with pytest.raises(E.ShapeError, match=r"out.*\(6, 4, 4\)"):
+        _core.temporal_stack(bevs, poses, *XY, out=np.zeros((3, 4, 4), np.float32))
+    with pytest.raises(E.InvalidValueError, match="out.*C-contiguous"):
+        _core.temporal_stack(bevs, poses, *XY, out=np.zeros((6, 4, 8), np.float32)[:, :, ::2])
+    with pytest.raises(E.InvalidValueError, match="out.*share memory"):
+        _core.temporal_stack(bevs, poses, *XY, out=bevs.reshape(6, 4, 4))
+    frozen = np.zeros((6, 4, 4), np.float32)
+    frozen.flags.writeable = False
+    with pytest.raises(E.InvalidValueError, match="out.*writeable"):
+        _core.temporal_stack(bevs, poses, *XY, out=frozen)
+
+
 def test_temporal_stack_rejects_bad_input():
     bevs = np.zeros((2, 1, 4, 4), np.float32)
     with pytest.raises(E.ShapeError, match="poses"):

@@ -168,11 +168,15 @@ def temporal_stack(
     poses: npt.NDArray[np.float64],
     voxel_xy: tuple[float, float],
     origin_xy: tuple[float, float],
+    out: npt.NDArray[np.float32] | None = None,
 ) -> npt.NDArray[np.float32]:
     """The paper's ``BEV_G``: each of ``bevs`` (B, C, X, Y) float32 warped with
     ``warp_bev(bevs[k], relative_poses(poses)[k])`` into the frame of the last pose, stacked
     channel-wise in frame order -> (B*C, X, Y) (frame 0's channels first, the reference's last).
-    ``poses``: (B, 3) float64 odometry poses [x, y, yaw].
+    ``poses``: (B, 3) float64 odometry poses [x, y, yaw]. ``out``: a writeable C-contiguous
+    float32 (B*C, X, Y) array, written and returned instead of a new one (``DtypeError``,
+    ``ShapeError``, or ``InvalidValueError`` when it is not contiguous, read-only or shares
+    memory with ``bevs``).
     """
 
 # --- tiling ---------------------------------------------------------------------------------

@@ -102,7 +102,9 @@ def relative_poses(poses: npt.ArrayLike) -> F64:
     return _core.relative_poses(_f64(poses))
 
 
-def temporal_stack(bevs: F32, poses: npt.ArrayLike, grid: GridSpec = _DEFAULT_GRID) -> F32:
+def temporal_stack(bevs: F32, poses: npt.ArrayLike, grid: GridSpec = _DEFAULT_GRID, out: F32 | None = None) -> F32:
     """BEVs (B, C, nx, ny) float32 with odometry poses (B, 3) -> each warped into the last
-    pose's frame, stacked channel-wise (B*C, nx, ny), frame 0 first (the paper's BEV_G)."""
-    return _core.temporal_stack(bevs, _f64(poses), grid.voxel_size[:2], grid.origin[:2])
+    pose's frame, stacked channel-wise (B*C, nx, ny), frame 0 first (the paper's BEV_G).
+    ``out``: a C-contiguous float32 (B*C, nx, ny) array to write into and return (a buffer kept
+    between calls: no new allocation); it may not share memory with ``bevs``."""
+    return _core.temporal_stack(bevs, _f64(poses), grid.voxel_size[:2], grid.origin[:2], out=out)

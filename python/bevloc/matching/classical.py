@@ -84,6 +84,7 @@ class LocalBev:
         self.min_frames = int(min_frames)  #: frames needed before ``ready()`` (the localizer's ``min_window_frames``)
         self._frames: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.window_frames)
         self._stack = StackBuffer()  # the window's BEVs, stacked at every render
+        self._warped: np.ndarray | None = None  # and warped into the newest frame (the same buffer each time)
 
     def add(self, frame, odom: np.ndarray) -> None:
         """Add a ``bevloc.io.Frame`` at odometry pose ``odom`` (3,) (``GroundWindow``)."""
@@ -116,7 +117,10 @@ class LocalBev:
         """(colour (3, nx, ny) float32 in [0, 1], weight (nx, ny) float32 in [0, 1])."""
         bevs = self._stack.stack([b for b, _ in self._frames])
         poses = np.stack([p for _, p in self._frames])
-        stack = geometry.temporal_stack(bevs, poses, self.cfg.grid).reshape(len(bevs), 4, *bevs.shape[2:])
+        b, c, nx, ny = bevs.shape
+        if self._warped is None or self._warped.shape != (b * c, nx, ny):
+            self._warped = np.empty((b * c, nx, ny), np.float32)
+        stack = geometry.temporal_stack(bevs, poses, self.cfg.grid, out=self._warped).reshape(b, c, nx, ny)
         wsum = stack[:, 3].sum(axis=0)
         colour = stack[:, :3].sum(axis=0) / np.maximum(wsum, 1e-6)
         return colour.astype(np.float32), np.clip(wsum, 0.0, 1.0).astype(np.float32)

@@ -25,4 +25,4 @@ pub use lift::lift_bev;
 pub use pool::{pool_bev, voxel_segments, Bev, Features, Segments};
 pub use se::{relative_poses, wrap_angle, Rigid3, Se2};
 pub use voxel::voxelize;
-pub use warp::{temporal_stack, warp_bev, BevStack, PlaneGrid};
+pub use warp::{temporal_stack, temporal_stack_into, warp_bev, BevStack, PlaneGrid};

@@ -11,6 +11,8 @@
 //! a time; frames and blocks of channels run in parallel. The output is written once, never
 //! zeroed first.
 
+use std::mem::MaybeUninit;
+
 use rayon::prelude::*;
 
 use super::se::{relative_poses, Se2};
@@ -66,9 +68,9 @@ impl<'a> BevStack<'a> {
     }
 }
 
-/// Warp every frame `k` of `stack` with `poses[k]` into `out` (same layout), in parallel over
-/// frames and, within a frame, over blocks of channels.
-fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) -> Result<Vec<f32>> {
+/// Warp every frame `k` of `stack` with `poses[k]` into `out` (same layout, every element
+/// written), in parallel over frames and, within a frame, over blocks of channels.
+fn warp_frames_into(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str, out: &mut [MaybeUninit<f32>]) -> Result<()> {
     let plane = stack.plane();
     let (nx, ny, c) = (stack.nx, stack.ny, stack.channels);
     if (nx * ny) as u64 > u32::MAX as u64 {
@@ -77,12 +79,11 @@ fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) 
     if poses.len() != stack.count {
         return Err(BevlocError::shape("poses", format!("{} poses (one per BEV)", stack.count), poses.len().to_string()));
     }
-    let n = stack.data.len();
-    let mut out: Vec<f32> = Vec::with_capacity(n);
-    // Not zeroed first: `apply` writes every cell of its plane, and the planes tile `out`.
-    let cells = &mut out.spare_capacity_mut()[..n];
+    if out.len() != stack.data.len() {
+        return Err(BevlocError::shape("out", format!("{} values (as the input)", stack.data.len()), out.len().to_string()));
+    }
     crate::parallel::install(kernel, || {
-        cells.par_chunks_mut(c * plane).zip(stack.data.par_chunks(c * plane)).zip(poses).for_each(|((dst, src), pose)| {
+        out.par_chunks_mut(c * plane).zip(stack.data.par_chunks(c * plane)).zip(poses).for_each(|((dst, src), pose)| {
             let taps = taps(pose, grid, nx, ny);
             dst.par_chunks_mut(BLOCK * plane).zip(src.par_chunks(BLOCK * plane)).for_each(|(dst, src)| {
                 for (d, s) in dst.chunks_exact_mut(plane).zip(src.chunks_exact(plane)) {
@@ -91,9 +92,17 @@ fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) 
             });
         });
         Ok(())
-    })?;
-    // SAFETY: the capacity is `n`, and the tasks above wrote all `n` cells (see `apply`); on a
-    // panic `install` returned an error above and `out` is dropped empty.
+    })
+}
+
+/// [`warp_frames_into`] a new vector.
+fn warp_frames(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &str) -> Result<Vec<f32>> {
+    let n = stack.data.len();
+    let mut out: Vec<f32> = Vec::with_capacity(n);
+    // Not zeroed first: `apply` writes every cell of its plane, and the planes tile `out`.
+    warp_frames_into(stack, poses, grid, kernel, &mut out.spare_capacity_mut()[..n])?;
+    // SAFETY: the capacity is `n`, and `warp_frames_into` returned Ok, so it wrote all `n`
+    // cells (see `apply`); on an error or a panic (an error from `install`) `out` is dropped empty.
     unsafe { out.set_len(n) };
     Ok(out)
 }
@@ -110,12 +119,25 @@ pub fn warp_bev(bev: &BevStack, t_src_dst: [f64; 3], grid: &PlaneGrid) -> Result
 /// Warp each of `B` BEVs into the frame of the last pose and stack them channel-wise:
 /// `(B, C, X, Y)` -> `(B·C, X, Y)`, frame 0 first. `poses[k] = T_odom_base_k = [x, y, yaw]`.
 pub fn temporal_stack(bevs: &BevStack, poses: &[[f64; 3]], grid: &PlaneGrid) -> Result<Vec<f32>> {
+    warp_frames(bevs, &stack_poses(bevs, poses)?, grid, "temporal_stack")
+}
+
+/// [`temporal_stack`] into `out` (`B·C·X·Y` values, overwritten), for a caller that keeps one
+/// output buffer between calls instead of a new allocation each time.
+pub fn temporal_stack_into(bevs: &BevStack, poses: &[[f64; 3]], grid: &PlaneGrid, out: &mut [f32]) -> Result<()> {
+    let rel = stack_poses(bevs, poses)?;
+    // SAFETY: `MaybeUninit<f32>` has the layout of `f32`, and the kernel only ever writes
+    // initialised values through this view, so `out` stays initialised whatever happens.
+    let out = unsafe { &mut *(out as *mut [f32] as *mut [MaybeUninit<f32>]) };
+    warp_frames_into(bevs, &rel, grid, "temporal_stack", out)
+}
+
+/// Each frame's pose in the last frame (`relative_poses`), one per BEV.
+fn stack_poses(bevs: &BevStack, poses: &[[f64; 3]]) -> Result<Vec<Se2>> {
     if poses.len() != bevs.count {
         return Err(BevlocError::shape("poses", format!("({}, 3) (one per BEV)", bevs.count), format!("({}, 3)", poses.len())));
     }
-    let rel = relative_poses(poses)?;
-    let rel: Vec<Se2> = rel.into_iter().map(|p| Se2 { x: p[0], y: p[1], yaw: p[2] }).collect();
-    warp_frames(bevs, &rel, grid, "temporal_stack")
+    Ok(relative_poses(poses)?.into_iter().map(|p| Se2 { x: p[0], y: p[1], yaw: p[2] }).collect())
 }
 
 #[cfg(test)]
@@ -247,6 +269,11 @@ mod tests {
             assert!((a - e).abs() < 1e-5);
         }
         assert!(matches!(temporal_stack(&s, &poses[..2], &grid(n)), Err(BevlocError::Shape { .. })));
+        // Into a caller's buffer (holding other values first): the same values.
+        let mut into = vec![f32::NAN; bevs.len()];
+        temporal_stack_into(&s, &poses, &grid(n), &mut into).unwrap();
+        assert_eq!(into, out);
+        assert!(matches!(temporal_stack_into(&s, &poses, &grid(n), &mut into[1..]), Err(BevlocError::Shape { .. })));
         assert!(matches!(BevStack::new(&[], 0, 1, 1, 1, "bevs"), Err(BevlocError::Empty { .. })));
         assert!(matches!(warp_bev(&one, [f64::NAN, 0.0, 0.0], &grid(n)), Err(BevlocError::Value { .. })));
     }

@@ -4,11 +4,11 @@
 use std::borrow::Cow;
 
 use numpy::ndarray::{ArrayView, Dimension, Ix1, Ix2, Ix3, Ix4};
-use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray3, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use super::{borrow, check_shape, to_py_err};
-use crate::error::BevlocError;
+use crate::error::{fmt_shape, BevlocError};
 use crate::geometry::{self as g, BevStack, DepthImage, DepthRange, Features, GridSpec, Intrinsics, PlaneGrid, Rigid3};
 
 type Py1<'py, T> = Bound<'py, PyArray1<T>>;
@@ -214,8 +214,15 @@ fn relative_poses<'py>(py: Python<'py>, poses: &Bound<'py, PyAny>) -> PyResult<B
 }
 
 #[pyfunction]
-#[pyo3(signature = (bevs, poses, voxel_xy, origin_xy))]
-fn temporal_stack<'py>(py: Python<'py>, bevs: &Bound<'py, PyAny>, poses: &Bound<'py, PyAny>, voxel_xy: &Bound<'py, PyAny>, origin_xy: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+#[pyo3(signature = (bevs, poses, voxel_xy, origin_xy, out = None))]
+fn temporal_stack<'py>(
+    py: Python<'py>,
+    bevs: &Bound<'py, PyAny>,
+    poses: &Bound<'py, PyAny>,
+    voxel_xy: &Bound<'py, PyAny>,
+    origin_xy: &Bound<'py, PyAny>,
+    out: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
     let b = borrow::<f32, Ix4>(bevs, "bevs", "(B, C, X, Y)")?;
     let (nb, c, x, y) = bev_stack_dims(b.shape());
     let p = poses_arg(poses, "poses")?;
@@ -225,8 +232,25 @@ fn temporal_stack<'py>(py: Python<'py>, bevs: &Bound<'py, PyAny>, poses: &Bound<
     let grid = plane_grid(voxel_xy, origin_xy)?;
     let bv = b.as_array();
     let data = contiguous(&bv);
-    let out = py.detach(|| BevStack::new(&data, nb, c, x, y, "bevs").and_then(|s| g::temporal_stack(&s, &p, &grid))).map_err(to_py_err)?;
-    Ok(PyArray1::from_vec(py, out).reshape([nb * c, x, y])?.into_any())
+    let Some(out) = out else {
+        let warped = py.detach(|| BevStack::new(&data, nb, c, x, y, "bevs").and_then(|s| g::temporal_stack(&s, &p, &grid))).map_err(to_py_err)?;
+        return Ok(PyArray1::from_vec(py, warped).reshape([nb * c, x, y])?.into_any());
+    };
+    let expected = format!("({}, {x}, {y})", nb * c);
+    let arr = out.cast::<PyArray3<f32>>().map_err(|_| {
+        let actual = match out.cast::<PyUntypedArray>() {
+            Ok(a) => format!("{} array of {}", fmt_shape(a.shape()), a.dtype()),
+            Err(_) => type_name(out),
+        };
+        to_py_err(BevlocError::Dtype { arg: "out".into(), expected: format!("float32 array {expected}"), actual })
+    })?;
+    check_shape("out", arr.shape(), &[Some(nb * c), Some(x), Some(y)], &expected)?;
+    // The borrow fails when `out` is read-only or shares memory with `bevs` (numpy's borrow
+    // tracking); the slice when it is not C-contiguous.
+    let mut rw = arr.try_readwrite().map_err(|e| to_py_err(BevlocError::value("out", format!("cannot be written ({e}): a writeable array that does not share memory with bevs"))))?;
+    let dst = rw.as_slice_mut().map_err(|_| to_py_err(BevlocError::value("out", "must be C-contiguous")))?;
+    py.detach(|| BevStack::new(&data, nb, c, x, y, "bevs").and_then(|s| g::temporal_stack_into(&s, &p, &grid, dst))).map_err(to_py_err)?;
+    Ok(out.clone())
 }
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
