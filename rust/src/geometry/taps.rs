@@ -292,7 +292,11 @@ unsafe fn sample(s: *const f32, ny: usize, t: &Inner) -> f32 {
 
 /// Warp one plane `src` into `dst` (both `nx × ny`); writes every cell of `dst` (each row:
 /// zeros, the inner run, zeros, then the border cells over the zeros).
-pub(super) fn apply(taps: &Taps, src: &[f32], dst: &mut [MaybeUninit<f32>]) {
+///
+/// `next`: the plane warped after this one (if any), fetched into the cache a slice per row
+/// meanwhile: a rotated warp reads its source along slanted lines, which the hardware
+/// prefetcher does not follow, and the stack's planes come from memory, not the cache.
+pub(super) fn apply(taps: &Taps, src: &[f32], dst: &mut [MaybeUninit<f32>], next: Option<&[f32]>) {
     let ny = taps.ny;
     let plane = taps.nx * ny;
     assert!(src.len() == plane && dst.len() == plane, "warp: plane buffers do not match the taps");
@@ -301,7 +305,14 @@ pub(super) fn apply(taps: &Taps, src: &[f32], dst: &mut [MaybeUninit<f32>]) {
         return;
     }
     let mut k = 0;
-    for (row, &(lo, hi)) in dst.chunks_exact_mut(ny).zip(&taps.rows) {
+    // 16 f32 per 64-byte line; row `i` prefetches lines `i·L/nx .. (i + 1)·L/nx`.
+    let lines = plane.div_ceil(16);
+    for (i, (row, &(lo, hi))) in dst.chunks_exact_mut(ny).zip(&taps.rows).enumerate() {
+        if let Some(n) = next {
+            for line in i * lines / taps.nx..(i + 1) * lines / taps.nx {
+                prefetch(n, line * 16);
+            }
+        }
         let (lo, hi) = (lo as usize, hi as usize);
         row[..lo].fill(MaybeUninit::new(0.0));
         row[hi..].fill(MaybeUninit::new(0.0));
@@ -317,6 +328,18 @@ pub(super) fn apply(taps: &Taps, src: &[f32], dst: &mut [MaybeUninit<f32>]) {
         }
         dst[t.out as usize].write(v);
     }
+}
+
+/// Hint that `s[k]` is read soon (into the L2 cache); no effect off x86_64.
+#[inline(always)]
+fn prefetch(s: &[f32], k: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(v) = s.get(k) {
+        // SAFETY: a prefetch only hints the cache; the address is in bounds anyway.
+        unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(v as *const f32 as *const i8) };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (s, k);
 }
 
 #[cfg(test)]

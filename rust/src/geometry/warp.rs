@@ -86,8 +86,8 @@ fn warp_frames_into(stack: &BevStack, poses: &[Se2], grid: &PlaneGrid, kernel: &
         out.par_chunks_mut(c * plane).zip(stack.data.par_chunks(c * plane)).zip(poses).for_each(|((dst, src), pose)| {
             let taps = taps(pose, grid, nx, ny);
             dst.par_chunks_mut(BLOCK * plane).zip(src.par_chunks(BLOCK * plane)).for_each(|(dst, src)| {
-                for (d, s) in dst.chunks_exact_mut(plane).zip(src.chunks_exact(plane)) {
-                    apply(&taps, s, d);
+                for (k, d) in dst.chunks_exact_mut(plane).enumerate() {
+                    apply(&taps, &src[k * plane..(k + 1) * plane], d, src.get((k + 1) * plane..(k + 2) * plane));
                 }
             });
         });
