@@ -164,6 +164,34 @@ impl<'a, T: Lanes> Sampler<'a, T> {
         });
     }
 
+    /// Hint the cache to fetch rows `rows` of the square `centre ± radius` (pixels, clamped to
+    /// the image): a slice of the next chip's footprint, fetched while this chip is sampled, as
+    /// chips lie at scattered places and a steep row walk reads a new image row at every sample,
+    /// which the hardware prefetcher does not follow.
+    #[inline(always)]
+    fn prefetch_square(&self, centre: [f64; 2], radius: f64, rows: std::ops::Range<usize>) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let clamp = |x: f64, hi: usize| (x.max(0.0) as usize).min(hi - 1);
+            let (v0, u0, u1) = (centre[1] - radius, clamp(centre[0] - radius, self.width), clamp(centre[0] + radius, self.width));
+            let line = 64 / std::mem::size_of::<T>();
+            for r in rows {
+                let v = v0 + r as f64;
+                if v < 0.0 || v >= self.height as f64 {
+                    continue;
+                }
+                let start = (v as usize * self.width + u0) * self.channels;
+                let end = (v as usize * self.width + u1 + 1) * self.channels;
+                for q in (start..end).step_by(line) {
+                    // SAFETY: a prefetch only hints the cache; `q < end <= data.len()`.
+                    unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(self.data.as_ptr().add(q) as *const i8) };
+                }
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (centre, radius, rows);
+    }
+
     /// One chip row for any channel count.
     fn row_any(&self, line: RowLine, out: &mut [f32], ok: &mut [bool]) {
         let ch = self.channels;
@@ -254,6 +282,8 @@ pub fn extract_chips<T: Lanes>(image: &ImageView<'_, T>, centers: &[[f64; 2]], y
         let sampler = Sampler::new(image);
         let half = size as f64 / 2.0;
         let min_rows = (4096 / (size * ch)).max(1);
+        // Half the diagonal of a chip, in map pixels: every sample lies within it of the centre.
+        let reach = (half * scale * std::f64::consts::SQRT_2).ceil() as usize + 1;
         let (cells, flags) = (&mut data.spare_capacity_mut()[..total], &mut valid.spare_capacity_mut()[..samples]);
         parallel::install("extract_chips", || {
             cells
@@ -265,16 +295,18 @@ pub fn extract_chips<T: Lanes>(image: &ImageView<'_, T>, centers: &[[f64; 2]], y
                     let (out, ok) = (init(out, 0.0), init(ok, false));
                     let (b, i) = (r / size, r % size);
                     let (sin, cos) = yaws[b].sin_cos();
-                    let x = (i as f64 + 0.5 - half) * scale;
                     let y0 = (0.5 - half) * scale;
                     // world offset R(yaw) [x, y]; u grows east, v grows south.
-                    let line = RowLine {
-                        u0: centers[b][0] + cos * x - sin * y0,
-                        v0: centers[b][1] - (sin * x + cos * y0),
-                        du: -sin * scale,
-                        dv: -cos * scale,
+                    let row = |i: usize| {
+                        let x = (i as f64 + 0.5 - half) * scale;
+                        RowLine { u0: centers[b][0] + cos * x - sin * y0, v0: centers[b][1] - (sin * x + cos * y0), du: -sin * scale, dv: -cos * scale }
                     };
-                    sampler.row_dispatch(line, out, ok);
+                    if let Some(next) = centers.get(b + 1) {
+                        // row i fetches its share of the next chip's footprint (2 reach + 1 rows)
+                        let span = 2 * reach + 1;
+                        sampler.prefetch_square(*next, reach as f64, i * span / size..(i + 1) * span / size);
+                    }
+                    sampler.row_dispatch(row(i), out, ok);
                 });
             Ok(())
         })?;
