@@ -21,7 +21,7 @@
 use rayon::prelude::*;
 
 use super::fft2::{fast_len, Cpx, Fft2, Real};
-use super::rotate::{rotate_template, Rotated};
+use super::rotate::{Canvas, Rotated};
 use crate::error::{fmt_shape, BevlocError, Result};
 
 /// Relative tolerance of the overlap threshold (FFT sums carry ~1e-6 relative rounding).
@@ -143,7 +143,8 @@ pub fn dense_scan(
         Method::Auto => choose(c, side, hh, ww, u, v),
         m => m,
     };
-    let job = Job { c, side, hh, ww, u, v, tmpl: &tmpl, tmask: template_mask, h, w, targ: &targ, tgmask: target_mask, params };
+    let canvas = Canvas::new(&tmpl, template_mask, c, h, w, side);
+    let job = Job { c, side, hh, ww, u, v, canvas, targ: &targ, tgmask: target_mask, params };
     let scores = crate::parallel::install("dense_scan", || match method {
         Method::Fft => Ok(job.fft(yaws)),
         _ => Ok(job.direct(yaws)),
@@ -217,10 +218,8 @@ struct Job<'a> {
     ww: usize,
     u: usize,
     v: usize,
-    tmpl: &'a [f32],
-    tmask: &'a [f32],
-    h: usize,
-    w: usize,
+    /// The template on its canvas, rotated per yaw.
+    canvas: Canvas,
     targ: &'a [f32],
     tgmask: &'a [f32],
     params: &'a ScanParams,
@@ -240,7 +239,7 @@ struct Sums {
 
 impl<'a> Job<'a> {
     fn rotate(&self, yaw: f64) -> Rotated {
-        rotate_template(self.tmpl, self.tmask, self.c, self.h, self.w, self.side, yaw)
+        self.canvas.rotate(yaw)
     }
 
     fn score(&self, s: &Sums, total: f64) -> f32 {

@@ -21,5 +21,5 @@ pub mod stats;
 
 pub use chip::chip_scores;
 pub use dense::{dense_scan, DenseScan, Method, Normalize, ScanParams};
-pub use rotate::{rotate_template, split_yaw, Rotated};
+pub use rotate::{rotate_template, split_yaw, Canvas, Rotated};
 pub use stats::{volume_stats, VolumeStats};

@@ -42,105 +42,142 @@ pub fn split_yaw(yaw: f64) -> (usize, f64) {
 /// Shapes and parity must have been validated by the caller (`S >= h, w`, `S - h` and `S - w`
 /// even); masks are weights in `[0, 1]`, features may hold anything where the mask is 0.
 pub fn rotate_template(features: &[f32], mask: &[f32], c: usize, h: usize, w: usize, side: usize, yaw: f64) -> Rotated {
-    let s = side;
-    let (oi, oj) = ((s - h) / 2, (s - w) / 2);
-    // Canvas with weighted features m*f and weights m.
-    let mut mf = vec![0.0f32; c * s * s];
-    let mut m = vec![0.0f32; s * s];
-    for i in 0..h {
-        for j in 0..w {
-            let wt = mask[i * w + j];
-            if wt <= 0.0 {
-                continue;
-            }
-            let dst = (i + oi) * s + (j + oj);
-            m[dst] = wt;
-            for ch in 0..c {
-                mf[ch * s * s + dst] = wt * features[ch * h * w + i * w + j];
-            }
-        }
-    }
-    let (k, residual) = split_yaw(yaw);
-    if residual != 0.0 {
-        let (mf2, m2) = rotate_bilinear(&mf, &m, c, s, residual);
-        mf = mf2;
-        m = m2;
-    }
-    for _ in 0..k {
-        mf = rot90_stack(&mf, c, s);
-        m = rot90_stack(&m, 1, s);
-    }
-    // Normalise: features = (m f) / m where the weight is positive.
-    let mut feats = mf;
-    for ch in 0..c {
-        let plane = &mut feats[ch * s * s..(ch + 1) * s * s];
-        for (v, &wt) in plane.iter_mut().zip(&m) {
-            *v = if wt > 0.0 { *v / wt } else { 0.0 };
-        }
-    }
-    Rotated { side: s, features: feats, weight: m }
+    Canvas::new(features, mask, c, h, w, side).rotate(yaw)
 }
 
-/// One exact CCW quarter turn of each `S x S` plane: `out[i][j] = in[j][S - 1 - i]`.
-fn rot90_stack(a: &[f32], planes: usize, s: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; a.len()];
-    for p in 0..planes {
-        let src = &a[p * s * s..(p + 1) * s * s];
-        let dst = &mut out[p * s * s..(p + 1) * s * s];
-        for i in 0..s {
-            for j in 0..s {
-                dst[i * s + j] = src[j * s + (s - 1 - i)];
-            }
-        }
-    }
-    out
+/// A template placed on its square canvas as weighted features `m·f` and weights `m`: the same
+/// for every yaw of a scan, so it is built once and rotated per yaw.
+#[derive(Debug, Clone)]
+pub struct Canvas {
+    c: usize,
+    s: usize,
+    mf: Vec<f32>,
+    m: Vec<f32>,
 }
 
-/// Bilinear CCW rotation by `angle` of weighted features `mf (C, S, S)` and weights `m (S, S)`
-/// about the canvas centre; samples outside the canvas are 0.
-fn rotate_bilinear(mf: &[f32], m: &[f32], c: usize, s: usize, angle: f64) -> (Vec<f32>, Vec<f32>) {
-    let ctr = (s as f64 - 1.0) / 2.0;
-    let (sn, cs) = angle.sin_cos();
-    let mut out_mf = vec![0.0f32; mf.len()];
-    let mut out_m = vec![0.0f32; m.len()];
-    let at = |i: i64, j: i64| -> Option<usize> {
-        if i >= 0 && j >= 0 && (i as usize) < s && (j as usize) < s {
-            Some(i as usize * s + j as usize)
-        } else {
-            None
-        }
-    };
-    for i in 0..s {
-        for j in 0..s {
-            let (di, dj) = (i as f64 - ctr, j as f64 - ctr);
-            // Source = centre + R(-angle) d.
-            let si = ctr + cs * di + sn * dj;
-            let sj = ctr - sn * di + cs * dj;
-            let (i0, j0) = (floor_i64(si), floor_i64(sj));
-            let (fi, fj) = ((si - i0 as f64) as f32, (sj - j0 as f64) as f32);
-            let taps = [
-                (i0, j0, (1.0 - fi) * (1.0 - fj)),
-                (i0, j0 + 1, (1.0 - fi) * fj),
-                (i0 + 1, j0, fi * (1.0 - fj)),
-                (i0 + 1, j0 + 1, fi * fj),
-            ];
-            let dst = i * s + j;
-            let mut acc_m = 0.0f32;
-            for &(ti, tj, wt) in &taps {
-                if wt == 0.0 {
+impl Canvas {
+    /// Place `features (C, h, w)` with `mask (h, w)` at the centre of an `S x S` canvas (same
+    /// preconditions as [`rotate_template`]).
+    pub fn new(features: &[f32], mask: &[f32], c: usize, h: usize, w: usize, side: usize) -> Self {
+        let s = side;
+        let (oi, oj) = ((s - h) / 2, (s - w) / 2);
+        let mut mf = vec![0.0f32; c * s * s];
+        let mut m = vec![0.0f32; s * s];
+        for i in 0..h {
+            for j in 0..w {
+                let wt = mask[i * w + j];
+                if wt <= 0.0 {
                     continue;
                 }
-                if let Some(src) = at(ti, tj) {
-                    acc_m += wt * m[src];
-                    for ch in 0..c {
-                        out_mf[ch * s * s + dst] += wt * mf[ch * s * s + src];
-                    }
+                let dst = (i + oi) * s + (j + oj);
+                m[dst] = wt;
+                for ch in 0..c {
+                    mf[ch * s * s + dst] = wt * features[ch * h * w + i * w + j];
                 }
             }
-            out_m[dst] = acc_m;
+        }
+        Self { c, s, mf, m }
+    }
+
+    /// The canvas rotated by `yaw` (rad, CCW): the residual angle interpolated, the quarter
+    /// turns as an index permutation, then normalised (`features = (m f) / m` where `m > 0`).
+    ///
+    /// Each output cell is computed once, where it ends up: `k` quarter turns
+    /// (`out[i][j] = in[j][S - 1 - i]` each) bring the residual rotation's cell `q^k(i, j)` to
+    /// `(i, j)`, so that cell's bilinear sum is evaluated directly, with the same operations in
+    /// the same order as rotating first and permuting after.
+    pub fn rotate(&self, yaw: f64) -> Rotated {
+        // A fixed-size accumulator for the common channel counts (colour, colour + 1), so the
+        // per-channel loops unroll.
+        match self.c {
+            1 => self.rotate_with(yaw, [0.0f32; 1]),
+            3 => self.rotate_with(yaw, [0.0f32; 3]),
+            4 => self.rotate_with(yaw, [0.0f32; 4]),
+            c => self.rotate_with(yaw, vec![0.0f32; c]),
         }
     }
-    (out_mf, out_m)
+
+    /// [`Self::rotate`] with `acc` (`C` values) as the per-cell channel accumulator.
+    #[inline(always)]
+    fn rotate_with<A: AsMut<[f32]>>(&self, yaw: f64, mut acc: A) -> Rotated {
+        let acc = acc.as_mut();
+        let (c, s) = (self.c, self.s);
+        let n = s * s;
+        let (k, residual) = split_yaw(yaw);
+        let ctr = (s as f64 - 1.0) / 2.0;
+        let (sn, cs) = residual.sin_cos();
+        let mut features = vec![0.0f32; c * n];
+        let mut weight = vec![0.0f32; n];
+        for i in 0..s {
+            for j in 0..s {
+                let (a, b) = match k {
+                    0 => (i, j),
+                    1 => (j, s - 1 - i),
+                    2 => (s - 1 - i, s - 1 - j),
+                    _ => (s - 1 - j, i),
+                };
+                let dst = i * s + j;
+                let wt = if residual == 0.0 {
+                    let src = a * s + b;
+                    for (ch, v) in acc.iter_mut().enumerate() {
+                        *v = self.mf[ch * n + src];
+                    }
+                    self.m[src]
+                } else {
+                    self.bilinear(a, b, ctr, sn, cs, acc)
+                };
+                // `wt > 0` fails for 0 and NaN alike; features are 0 there.
+                if wt > 0.0 {
+                    weight[dst] = wt;
+                    for (ch, v) in acc.iter().enumerate() {
+                        features[ch * n + dst] = *v / wt;
+                    }
+                } else {
+                    weight[dst] = wt;
+                }
+            }
+        }
+        Rotated { side: s, features, weight }
+    }
+
+    /// The residual rotation's cell `(a, b)`: the bilinear sums of `m` (returned) and of each
+    /// channel of `m f` (into `acc`) at the source point `centre + R(-angle) (a, b) - centre`;
+    /// taps outside the canvas, or of weight exactly 0, are skipped.
+    #[inline(always)]
+    fn bilinear(&self, a: usize, b: usize, ctr: f64, sn: f64, cs: f64, acc: &mut [f32]) -> f32 {
+        let (s, n) = (self.s, self.s * self.s);
+        let (di, dj) = (a as f64 - ctr, b as f64 - ctr);
+        let si = ctr + cs * di + sn * dj;
+        let sj = ctr - sn * di + cs * dj;
+        let (i0, j0) = (floor_i64(si), floor_i64(sj));
+        let (fi, fj) = ((si - i0 as f64) as f32, (sj - j0 as f64) as f32);
+        let taps = [
+            (i0, j0, (1.0 - fi) * (1.0 - fj)),
+            (i0, j0 + 1, (1.0 - fi) * fj),
+            (i0 + 1, j0, fi * (1.0 - fj)),
+            (i0 + 1, j0 + 1, fi * fj),
+        ];
+        acc.iter_mut().for_each(|v| *v = 0.0);
+        let mut acc_m = 0.0f32;
+        // all four taps on the canvas (most cells): no per-tap bounds tests
+        let inside = i0 >= 0 && j0 >= 0 && ((i0 + 1) as usize) < s && ((j0 + 1) as usize) < s;
+        for (ti, tj, wt) in taps {
+            if wt == 0.0 || !(inside || (ti >= 0 && tj >= 0 && (ti as usize) < s && (tj as usize) < s)) {
+                continue;
+            }
+            let src = ti as usize * s + tj as usize;
+            let m = self.m[src];
+            if m == 0.0 {
+                // `mf` is 0 wherever `m` is (placement writes both only where the mask is > 0)
+                continue;
+            }
+            acc_m += wt * m;
+            for (ch, v) in acc.iter_mut().enumerate() {
+                *v += wt * self.mf[ch * n + src];
+            }
+        }
+        acc_m
+    }
 }
 
 /// `x.floor() as i64` for `|x| < 2^52`, inlined: the baseline x86-64 target has no rounding
@@ -158,7 +195,141 @@ fn floor_i64(x: f64) -> i64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
     use std::f64::consts::PI;
+
+    // The definition: place, rotate the residual bilinearly, then quarter turns as copies,
+    // then normalise (the implementation before the one-pass `Canvas::rotate`).
+    /// Rotate `features (C, h, w)` with `mask (h, w)` by `yaw` (rad, CCW) onto an `S x S` canvas.
+    /// Shapes and parity must have been validated by the caller (`S >= h, w`, `S - h` and `S - w`
+    /// even); masks are weights in `[0, 1]`, features may hold anything where the mask is 0.
+    fn rotate_reference(features: &[f32], mask: &[f32], c: usize, h: usize, w: usize, side: usize, yaw: f64) -> Rotated {
+        let s = side;
+        let (oi, oj) = ((s - h) / 2, (s - w) / 2);
+        // Canvas with weighted features m*f and weights m.
+        let mut mf = vec![0.0f32; c * s * s];
+        let mut m = vec![0.0f32; s * s];
+        for i in 0..h {
+            for j in 0..w {
+                let wt = mask[i * w + j];
+                if wt <= 0.0 {
+                    continue;
+                }
+                let dst = (i + oi) * s + (j + oj);
+                m[dst] = wt;
+                for ch in 0..c {
+                    mf[ch * s * s + dst] = wt * features[ch * h * w + i * w + j];
+                }
+            }
+        }
+        let (k, residual) = split_yaw(yaw);
+        if residual != 0.0 {
+            let (mf2, m2) = rotate_bilinear(&mf, &m, c, s, residual);
+            mf = mf2;
+            m = m2;
+        }
+        for _ in 0..k {
+            mf = rot90_stack(&mf, c, s);
+            m = rot90_stack(&m, 1, s);
+        }
+        // Normalise: features = (m f) / m where the weight is positive.
+        let mut feats = mf;
+        for ch in 0..c {
+            let plane = &mut feats[ch * s * s..(ch + 1) * s * s];
+            for (v, &wt) in plane.iter_mut().zip(&m) {
+                *v = if wt > 0.0 { *v / wt } else { 0.0 };
+            }
+        }
+        Rotated { side: s, features: feats, weight: m }
+    }
+
+    /// One exact CCW quarter turn of each `S x S` plane: `out[i][j] = in[j][S - 1 - i]`.
+    fn rot90_stack(a: &[f32], planes: usize, s: usize) -> Vec<f32> {
+        let mut out = vec![0.0f32; a.len()];
+        for p in 0..planes {
+            let src = &a[p * s * s..(p + 1) * s * s];
+            let dst = &mut out[p * s * s..(p + 1) * s * s];
+            for i in 0..s {
+                for j in 0..s {
+                    dst[i * s + j] = src[j * s + (s - 1 - i)];
+                }
+            }
+        }
+        out
+    }
+
+    /// Bilinear CCW rotation by `angle` of weighted features `mf (C, S, S)` and weights `m (S, S)`
+    /// about the canvas centre; samples outside the canvas are 0.
+    fn rotate_bilinear(mf: &[f32], m: &[f32], c: usize, s: usize, angle: f64) -> (Vec<f32>, Vec<f32>) {
+        let ctr = (s as f64 - 1.0) / 2.0;
+        let (sn, cs) = angle.sin_cos();
+        let mut out_mf = vec![0.0f32; mf.len()];
+        let mut out_m = vec![0.0f32; m.len()];
+        let at = |i: i64, j: i64| -> Option<usize> {
+            if i >= 0 && j >= 0 && (i as usize) < s && (j as usize) < s {
+                Some(i as usize * s + j as usize)
+            } else {
+                None
+            }
+        };
+        for i in 0..s {
+            for j in 0..s {
+                let (di, dj) = (i as f64 - ctr, j as f64 - ctr);
+                // Source = centre + R(-angle) d.
+                let si = ctr + cs * di + sn * dj;
+                let sj = ctr - sn * di + cs * dj;
+                let (i0, j0) = (floor_i64(si), floor_i64(sj));
+                let (fi, fj) = ((si - i0 as f64) as f32, (sj - j0 as f64) as f32);
+                let taps = [
+                    (i0, j0, (1.0 - fi) * (1.0 - fj)),
+                    (i0, j0 + 1, (1.0 - fi) * fj),
+                    (i0 + 1, j0, fi * (1.0 - fj)),
+                    (i0 + 1, j0 + 1, fi * fj),
+                ];
+                let dst = i * s + j;
+                let mut acc_m = 0.0f32;
+                for &(ti, tj, wt) in &taps {
+                    if wt == 0.0 {
+                        continue;
+                    }
+                    if let Some(src) = at(ti, tj) {
+                        acc_m += wt * m[src];
+                        for ch in 0..c {
+                            out_mf[ch * s * s + dst] += wt * mf[ch * s * s + src];
+                        }
+                    }
+                }
+                out_m[dst] = acc_m;
+            }
+        }
+        (out_mf, out_m)
+    }
+
+
+    #[test]
+    fn one_pass_rotation_equals_the_definition_bit_for_bit() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(17);
+        for trial in 0..300 {
+            let c = rng.random_range(1..5);
+            let (h, w) = (rng.random_range(1..14), rng.random_range(1..14));
+            let side = h.max(w) + 2 * rng.random_range(0..3);
+            if (side - h) % 2 == 1 || (side - w) % 2 == 1 {
+                continue; // h and w of different parity: no canvas centres both
+            }
+            let f: Vec<f32> = (0..c * h * w).map(|_| rng.random_range(-2.0..2.0)).collect();
+            let m: Vec<f32> = (0..h * w).map(|_| match rng.random_range(0..4) { 0 => 0.0, 1 => 1.0, _ => rng.random_range(0.0..1.0) }).collect();
+            let yaw = match trial % 3 {
+                0 => rng.random_range(-7.0..7.0),
+                1 => FRAC_PI_2 * rng.random_range(-4..=4) as f64,
+                _ => FRAC_PI_2 * rng.random_range(-4..=4) as f64 + rng.random_range(-0.1..0.1),
+            };
+            let (got, want) = (rotate_template(&f, &m, c, h, w, side, yaw), rotate_reference(&f, &m, c, h, w, side, yaw));
+            assert_eq!(got.side, want.side);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got.weight), bits(&want.weight), "trial {trial}: weights, yaw {yaw}");
+            assert_eq!(bits(&got.features), bits(&want.features), "trial {trial}: features, yaw {yaw}");
+        }
+    }
 
     #[test]
     fn split_yaw_covers_the_quadrants() {
