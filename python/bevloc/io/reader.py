@@ -9,8 +9,8 @@ colour images without one are dropped and counted. Stamps are header stamps, sec
 record time for images whose header stamp is zero).
 
 Exact duplicates are dropped and counted (``stats.duplicates_dropped``): a colour or depth message
-with the same topic, the same stamp and the same payload (header frame, encoding/format, size and
-data bytes) as one already read, as in two merged copies of a bag. Two different images with one
+with the same topic, the same stamp and the same payload (header frame, encoding/format, size, and
+the data bytes' length and CRC-32) as one already read, as in two merged copies of a bag. Two different images with one
 stamp are not duplicates: both are delivered, and the localizer refuses the second ("frames must
 come in increasing time order"). Odometry and GPS are indexed by stamp and interpolated, so exact
 copies there change nothing and are kept.
@@ -18,9 +18,9 @@ copies there change nothing and are kept.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import math
+import zlib
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,15 +84,15 @@ def camera_model(msg: Any, topic: str, use_projection: bool) -> CameraModel:
     return CameraModel(K, D, int(msg.width), int(msg.height), str(msg.header.frame_id), use_projection)
 
 
-def _payload_digest(msg: Any) -> bytes:
-    """Digest of an Image / CompressedImage payload: frame, encoding or format, size, data bytes."""
-    h = hashlib.blake2b(digest_size=16)
+def _payload_digest(msg: Any) -> tuple:
+    """Key of an Image / CompressedImage payload: frame, encoding or format, size, and the data's
+    length and CRC-32. Only messages of the same topic and stamp are compared, so a checksum is
+    enough (a cryptographic hash of every image cost about a millisecond per frame)."""
     meta = (getattr(msg.header, "frame_id", ""), getattr(msg, "encoding", None), getattr(msg, "format", None),
             getattr(msg, "height", None), getattr(msg, "width", None), getattr(msg, "step", None))
-    h.update(repr(meta).encode())
     data = getattr(msg, "data", b"")
-    h.update(memoryview(np.ascontiguousarray(data)) if isinstance(data, np.ndarray) else bytes(data))
-    return h.digest()
+    view = memoryview(np.ascontiguousarray(data)).cast("B") if isinstance(data, np.ndarray) else memoryview(bytes(data))
+    return (*meta, view.nbytes, zlib.crc32(view))
 
 
 def _same_aspect(a: tuple[int, ...], b: tuple[int, ...]) -> bool:
@@ -231,7 +231,7 @@ class BagReader:
         depths: deque[tuple[float, RawMessage]] = deque(maxlen=self.max_pending)
         last_depth = last_color = -math.inf
         wanted = [image] + ([depth_topic] if depth_topic else [])
-        seen: OrderedDict[tuple[str, float], set[bytes]] = OrderedDict()  # recent (topic, stamp) -> payload digests
+        seen: OrderedDict[tuple[str, float], set[tuple]] = OrderedDict()  # recent (topic, stamp) -> payload digests
         for m in self.source.messages(wanted):
             t = stamp_of(m.msg) or m.timestamp * 1e-9  # drivers that leave the header unstamped
             digests = seen.setdefault((m.topic, t), set())
