@@ -126,14 +126,12 @@ impl Canvas {
                 } else {
                     self.bilinear(a, b, ctr, sn, cs, acc)
                 };
-                // `wt > 0` fails for 0 and NaN alike; features are 0 there.
+                weight[dst] = wt;
+                // `wt > 0` fails for 0 and NaN alike; features stay 0 there.
                 if wt > 0.0 {
-                    weight[dst] = wt;
                     for (ch, v) in acc.iter().enumerate() {
                         features[ch * n + dst] = *v / wt;
                     }
-                } else {
-                    weight[dst] = wt;
                 }
             }
         }
@@ -198,30 +196,12 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use std::f64::consts::PI;
 
-    // The definition: place, rotate the residual bilinearly, then quarter turns as copies,
-    // then normalise (the implementation before the one-pass `Canvas::rotate`).
-    /// Rotate `features (C, h, w)` with `mask (h, w)` by `yaw` (rad, CCW) onto an `S x S` canvas.
-    /// Shapes and parity must have been validated by the caller (`S >= h, w`, `S - h` and `S - w`
-    /// even); masks are weights in `[0, 1]`, features may hold anything where the mask is 0.
+    /// The definition (the implementation before the one-pass `Canvas::rotate`): the same
+    /// placement, then the residual rotated bilinearly into new planes, the quarter turns as
+    /// copies, then the normalisation.
     fn rotate_reference(features: &[f32], mask: &[f32], c: usize, h: usize, w: usize, side: usize, yaw: f64) -> Rotated {
         let s = side;
-        let (oi, oj) = ((s - h) / 2, (s - w) / 2);
-        // Canvas with weighted features m*f and weights m.
-        let mut mf = vec![0.0f32; c * s * s];
-        let mut m = vec![0.0f32; s * s];
-        for i in 0..h {
-            for j in 0..w {
-                let wt = mask[i * w + j];
-                if wt <= 0.0 {
-                    continue;
-                }
-                let dst = (i + oi) * s + (j + oj);
-                m[dst] = wt;
-                for ch in 0..c {
-                    mf[ch * s * s + dst] = wt * features[ch * h * w + i * w + j];
-                }
-            }
-        }
+        let Canvas { mut mf, mut m, .. } = Canvas::new(features, mask, c, h, w, side);
         let (k, residual) = split_yaw(yaw);
         if residual != 0.0 {
             let (mf2, m2) = rotate_bilinear(&mf, &m, c, s, residual);
