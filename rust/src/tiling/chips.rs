@@ -295,18 +295,21 @@ pub fn extract_chips<T: Lanes>(image: &ImageView<'_, T>, centers: &[[f64; 2]], y
                     let (out, ok) = (init(out, 0.0), init(ok, false));
                     let (b, i) = (r / size, r % size);
                     let (sin, cos) = yaws[b].sin_cos();
+                    let x = (i as f64 + 0.5 - half) * scale;
                     let y0 = (0.5 - half) * scale;
                     // world offset R(yaw) [x, y]; u grows east, v grows south.
-                    let row = |i: usize| {
-                        let x = (i as f64 + 0.5 - half) * scale;
-                        RowLine { u0: centers[b][0] + cos * x - sin * y0, v0: centers[b][1] - (sin * x + cos * y0), du: -sin * scale, dv: -cos * scale }
+                    let line = RowLine {
+                        u0: centers[b][0] + cos * x - sin * y0,
+                        v0: centers[b][1] - (sin * x + cos * y0),
+                        du: -sin * scale,
+                        dv: -cos * scale,
                     };
                     if let Some(next) = centers.get(b + 1) {
                         // row i fetches its share of the next chip's footprint (2 reach + 1 rows)
                         let span = 2 * reach + 1;
                         sampler.prefetch_square(*next, reach as f64, i * span / size..(i + 1) * span / size);
                     }
-                    sampler.row_dispatch(row(i), out, ok);
+                    sampler.row_dispatch(line, out, ok);
                 });
             Ok(())
         })?;
