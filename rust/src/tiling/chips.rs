@@ -282,8 +282,9 @@ pub fn extract_chips<T: Lanes>(image: &ImageView<'_, T>, centers: &[[f64; 2]], y
         let sampler = Sampler::new(image);
         let half = size as f64 / 2.0;
         let min_rows = (4096 / (size * ch)).max(1);
-        // Half the diagonal of a chip, in map pixels: every sample lies within it of the centre.
-        let reach = (half * scale * std::f64::consts::SQRT_2).ceil() as usize + 1;
+        // Half the diagonal of a chip, in map pixels (every sample lies within it of the centre),
+        // at most the image's larger side: only that much of a footprint can be in the image.
+        let reach = ((half * scale * std::f64::consts::SQRT_2).ceil() + 1.0).min(image.width().max(image.height()) as f64) as usize;
         let (cells, flags) = (&mut data.spare_capacity_mut()[..total], &mut valid.spare_capacity_mut()[..samples]);
         parallel::install("extract_chips", || {
             cells

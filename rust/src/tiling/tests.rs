@@ -211,3 +211,24 @@ fn all_paths_match_the_definition() {
         }
     }
 }
+
+#[test]
+fn far_and_huge_chips_are_invalid_and_do_not_disturb_their_neighbours() {
+    // The next chip's footprint is prefetched while a chip is sampled: a neighbour far off the
+    // map, or one of an enormous scale, must change nothing and overflow nothing.
+    let (h, w, c) = (40, 50, 3);
+    let data = ramp(h, w, c);
+    let img = ImageView::new(&data, h, w, c).unwrap();
+    let near = [25.3, 19.7];
+    let alone = extract_chips(&img, &[near], &[0.4], 8, 1.0).unwrap();
+    for (far, scale) in [([1e15, -1e15], 1.0), ([-3e9, 7e9], 1.0), (near, 1e12)] {
+        let out = extract_chips(&img, &[near, far, near], &[0.4, 1.0, 0.4], 8, scale).unwrap();
+        let n = 8 * 8;
+        if scale == 1.0 {
+            assert!(out.valid[n..2 * n].iter().all(|&v| !v) && out.data[n * c..2 * n * c].iter().all(|&x| x == 0.0));
+            for b in [0, 2] {
+                assert_eq!(&out.data[b * n * c..(b + 1) * n * c], &alone.data[..]);
+            }
+        }
+    }
+}
