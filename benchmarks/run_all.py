@@ -78,11 +78,20 @@ def run_benchmarks(quick: bool, data: Path | None = None) -> list[dict]:
 
 
 def read_bench_json(path: Path) -> list[dict]:
-    return [json.loads(ln) for ln in Path(path).read_text().splitlines() if ln.strip()]
+    """The benchmark lines of a file, their commands' paths as ``_shown`` prints them (a file
+    written before may hold absolute ones)."""
+    benches = [json.loads(ln) for ln in Path(path).read_text().splitlines() if ln.strip()]
+    return [{**b, "command": " ".join(_shown(x) for x in b["command"].split(" "))} if "command" in b else b for b in benches]
+
+
+def _shown(arg: str) -> str:
+    """``arg`` as the reports print it: an absolute path relative to the checkout (no machine's
+    folders in BENCHMARKS.md or README), anything else unchanged."""
+    return os.path.relpath(arg, ROOT) if os.path.isabs(arg) else arg
 
 
 def _rel(cmd: list[str]) -> str:
-    return " ".join(["python" if c == sys.executable else os.path.relpath(c, ROOT) if c.startswith(str(ROOT)) else c for c in cmd])
+    return " ".join(["python" if c == sys.executable else _shown(c) for c in cmd])
 
 
 def quick_world(out: Path) -> Path:
@@ -257,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--readme", default=None, help="README to update (default README.md; --quick: none)")
     ap.add_argument("--benchmarks-md", default=None, help="where to write BENCHMARKS.md (default the repo's; --quick: OUT/BENCHMARKS.md)")
     a = ap.parse_args(argv)
-    command = "python benchmarks/run_all.py" + ("".join(f" {shlex.quote(x)}" for x in (argv if argv is not None else sys.argv[1:])))
+    command = "python benchmarks/run_all.py" + ("".join(f" {shlex.quote(_shown(x))}" for x in (argv if argv is not None else sys.argv[1:])))
     out = Path(a.out or (ROOT / "out" / ("eval-quick" if a.quick else "eval")))
     needs_data = not (a.eval_results and a.bench_json)
     data = Path(a.data) if a.data else None
@@ -283,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
             cmd += ["--max-frames", "12", "--max-queries", "2", "--quiet"]
         subprocess.run(cmd, check=True, env=_env(), cwd=ROOT)
         results = json.loads((out / "results.json").read_text())
+    results = {**results, "data": _shown(str(results["data"]))}
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     bm = Path(a.benchmarks_md) if a.benchmarks_md else (out / "BENCHMARKS.md" if a.quick else ROOT / "BENCHMARKS.md")
     write_bytes_atomic(bm, render_benchmarks(benches, results, machine(), command, date).encode())

@@ -7,6 +7,8 @@ import csv
 import importlib.util
 import json
 import math
+import os
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -349,6 +351,16 @@ def test_run_all_quick_renders_benchmarks_and_readme(evaluated, world, checkpoin
     with pytest.raises(SystemExit, match="markers"):
         mod.main([str(world), "--quick", "--out", str(evaluated), "--bench-json", str(canned), "--eval-results",
                   str(evaluated / "results.json"), "--readme", str(readme), "--benchmarks-md", str(bm)])
+
+
+def test_run_all_prints_paths_relative_to_the_checkout():
+    # BENCHMARKS.md and the README name no folder of the machine that made them
+    mod = _run_all()
+    assert mod._shown(str(ROOT / "data" / "standard")) == os.path.join("data", "standard")
+    assert mod._shown("/somewhere/else/standard") == os.path.relpath("/somewhere/else/standard", ROOT)
+    assert mod._shown("--quick") == "--quick" and mod._shown("data/standard") == "data/standard"
+    assert mod._rel([sys.executable, str(ROOT / "benchmarks" / "bench_vo.py"), "/x/data"]) == (
+        f"python {os.path.join('benchmarks', 'bench_vo.py')} {os.path.relpath('/x/data', ROOT)}")
 
 
 @needs_renderer
