@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
 
 from ..types import Estimate, Registration
 
@@ -57,19 +58,21 @@ class Matcher(Protocol):
 
 
 class StackBuffer:
-    """``np.stack`` into one buffer kept between calls: a window's per-frame BEVs are stacked at
-    every registration, and a fresh array of that size each time costs hundreds of page faults
-    (the allocator hands such blocks back to the system between calls). The returned array is
-    overwritten by the next ``stack``: read it before calling again."""
+    """Arrays kept between calls: a window's per-frame BEVs are stacked (and warped) at every
+    registration, and a fresh array of that size each time costs hundreds of page faults (the
+    allocator hands such blocks back to the system between calls). What ``array`` or ``stack``
+    returns is overwritten by the next call: read it before calling again."""
 
     def __init__(self) -> None:
         self._buf: np.ndarray | None = None
 
+    def array(self, shape: tuple[int, ...], dtype: npt.DTypeLike) -> np.ndarray:
+        """The kept array, uninitialised; a new one when ``shape`` or ``dtype`` changes."""
+        if self._buf is None or self._buf.shape != tuple(shape) or self._buf.dtype != np.dtype(dtype):
+            self._buf = np.empty(shape, dtype)
+        return self._buf
+
     def stack(self, arrays: Sequence[np.ndarray]) -> np.ndarray:
-        """``np.stack(arrays)``, written into the kept buffer (reallocated when the shape or
-        dtype changes)."""
+        """``np.stack(arrays)``, written into the kept array."""
         first = np.asarray(arrays[0])
-        shape = (len(arrays), *first.shape)
-        if self._buf is None or self._buf.shape != shape or self._buf.dtype != first.dtype:
-            self._buf = np.empty(shape, first.dtype)
-        return np.stack(arrays, out=self._buf)
+        return np.stack(arrays, out=self.array((len(arrays), *first.shape), first.dtype))

@@ -84,7 +84,7 @@ class LocalBev:
         self.min_frames = int(min_frames)  #: frames needed before ``ready()`` (the localizer's ``min_window_frames``)
         self._frames: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.window_frames)
         self._stack = StackBuffer()  # the window's BEVs, stacked at every render
-        self._warped: np.ndarray | None = None  # and warped into the newest frame (the same buffer each time)
+        self._warped = StackBuffer()  # and warped into the newest frame
 
     def add(self, frame, odom: np.ndarray) -> None:
         """Add a ``bevloc.io.Frame`` at odometry pose ``odom`` (3,) (``GroundWindow``)."""
@@ -119,9 +119,8 @@ class LocalBev:
         bevs = self._stack.stack([b for b, _ in self._frames])
         poses = np.stack([p for _, p in self._frames])
         b, c, nx, ny = bevs.shape
-        if self._warped is None or self._warped.shape != (b * c, nx, ny):
-            self._warped = np.empty((b * c, nx, ny), np.float32)
-        stack = geometry.temporal_stack(bevs, poses, self.cfg.grid, out=self._warped).reshape(b, c, nx, ny)
+        out = self._warped.array((b * c, nx, ny), np.float32)
+        stack = geometry.temporal_stack(bevs, poses, self.cfg.grid, out=out).reshape(b, c, nx, ny)
         wsum = stack[:, 3].sum(axis=0)
         colour = stack[:, :3].sum(axis=0) / np.maximum(wsum, 1e-6)
         return colour.astype(np.float32), np.clip(wsum, 0.0, 1.0).astype(np.float32)
