@@ -456,6 +456,7 @@ def test_bad_inputs_raise_typed_errors():
         ({"confirm_travel_m": -1.0}, "confirm_travel_m"),
         ({"confirm_odom_drift": -0.1}, "confirm_odom_drift"),
         ({"confirm_probability": 1.0}, "confirm_probability"),
+        ({"cross_check_probability": 0.0}, "cross_check_probability"),
     ],
 )
 def test_config_validation(kwargs, field):

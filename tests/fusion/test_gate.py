@@ -1,10 +1,10 @@
-"""The registration gate and the motion confirmation (``bevloc.fusion.gate``) on their own."""
+"""The registration gate, the motion confirmation and the cross-check (``bevloc.fusion.gate``)."""
 
 import math
 
 import numpy as np
 
-from bevloc.fusion.gate import HeldRegistration, InnovationScale, MahalanobisGate, MotionConfirmation
+from bevloc.fusion.gate import HeldRegistration, InnovationScale, MahalanobisGate, MotionConfirmation, cross_check
 
 
 def test_distance_is_the_mahalanobis_square():
@@ -105,3 +105,44 @@ def test_the_graph_trusts_an_inconsistent_source_less():
     scaled = [r.covariance[0] for r in g1.registrations if r.source == "bad"][10:]
     kept = [r.covariance[0] for r in g1.registrations if r.source == "good"][10:]
     assert min(scaled) > 10 * max(kept)  # the factor covariances record the scale (the 0.5 m floor included)
+
+
+def test_cross_check_refuses_both_of_a_disagreeing_pair_and_nothing_else():
+    eye = np.eye(2)
+    # a and b 1 m apart under a summed variance of 2 m^2 (d2 0.5) agree; c is 10 m from both (d2 50)
+    z = [np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([0.0, 10.0])]
+    out = cross_check(z[:2], [eye, eye], ["a", "b"], threshold=11.62)
+    assert out == [None, None]
+    out = cross_check(z, [eye, eye, eye], ["a", "b", "c"], threshold=11.62)
+    assert out[0].startswith("disagrees with c by 10.0 m") and out[1].startswith("disagrees with c by 10.0 m")
+    assert out[2].startswith("disagrees with a by 10.0 m")  # the first pair it fails names the other
+    # one the matcher refused takes no part; no threshold: no check
+    assert cross_check([z[0], None], [eye, None], ["a", "b"], 11.62) == [None, None]
+    assert cross_check(z, [eye] * 3, ["a", "b", "c"], None) == [None, None, None]
+    # the distance is under the summed covariances: the same 10 m agree at 100 m^2 each
+    assert cross_check([z[0], z[2]], [eye * 100, eye * 100], ["a", "c"], 11.62) == [None, None]
+
+
+def test_the_graph_keeps_disagreeing_registrations_of_one_frame_out():
+    from bevloc.fusion import FusionConfig
+    from bevloc.fusion.graph import FusionGraph
+    from bevloc.fusion.initial import WorldFix as Fix
+    from bevloc.types import Registration
+
+    g = FusionGraph(FusionConfig(gps_mode="first", gate_probability=None))
+    g.add_frame(0.0, np.zeros(3), gps=Fix(0.0, np.array([0.0, 0.0]), np.eye(2) * 0.01))
+    g.add_frame(0.2, np.array([0.2, 0.0, 0.0]))
+    good = Registration(0.2, 0.2, 0.0, 0.0, np.eye(2) * 0.01, None, 1.0, True)
+    far = Registration(0.2, 0.2, 6.0, 0.0, np.eye(2) * 0.01, None, 1.0, True)  # 6 m off: d2 ~ 70 with the 0.5 m floors
+    refused = Registration.rejected(0.2, np.array([0.2, 0.0]), 0.0, "coverage")
+    assert g.cross_check([(good, "classical"), (refused, "dense")]) == [None, None]
+    verdict = g.cross_check([(good, "classical"), (far, "dense")])
+    assert all(v is not None for v in verdict)
+    recs = [g.add_registration(r, s, 0.0, c) for (r, s), c in zip([(good, "classical"), (far, "dense")], verdict)]
+    assert [r.accepted for r in recs] == [False, False]
+    assert recs[0].reason.startswith("conflict: disagrees with dense by 6.0 m") and recs[0].mahalanobis2 is not None
+    assert g.stats()["registration_outcomes"] == {"conflict": 2}
+    assert g._gate.consecutive == 0  # not counted as gate refusals
+    off = FusionGraph(FusionConfig(gps_mode="first", cross_check_probability=None))
+    off.add_frame(0.0, np.zeros(3), gps=Fix(0.0, np.array([0.0, 0.0]), np.eye(2) * 0.01))
+    assert off.cross_check([(good, "classical"), (far, "dense")]) == [None, None]

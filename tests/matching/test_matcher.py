@@ -113,8 +113,9 @@ def test_the_combined_mode_gates_each_source_on_its_own():
 
     m = _map()
     start = (60.0, 60.0)
-    cfg = LocalizerConfig(fusion=FusionConfig(gps_mode="none", initial_position=start, initial_yaw=0.0, registration_rate_hz=5.0))
-    loc = Localizer(cfg, m)
+    fusion = FusionConfig(gps_mode="none", initial_position=start, initial_yaw=0.0, registration_rate_hz=5.0,
+                          cross_check_probability=None)  # the cross-check: the next test
+    loc = Localizer(LocalizerConfig(fusion=fusion), m)
     good, stuck = FakeMatcher(), StuckMatcher()
     loc.sources = [_Source("classical", FakeWindow(), good, "colour_bev", 0.0), _Source("learned", FakeWindow(), stuck, "ground_frame", 5.0)]
     results = [loc.step(_frame(k, [0.1 * k, 0.0, 0.0])) for k in range(40)]
@@ -129,6 +130,25 @@ def test_the_combined_mode_gates_each_source_on_its_own():
     assert not any(x.accepted for x in by_source["learned"])  # 20+ m off: gated, or held and never confirmed
     e = results[-1].estimate
     assert abs(e.y - start[1]) < 0.5 and e.x > start[0] + 3.0  # the stuck registrations did not pull it
+
+
+def test_the_combined_mode_keeps_a_disagreeing_pair_out():
+    """With the cross-check (the default), the stuck matcher's registrations, 20+ m from the good
+    ones of the same frames, keep both out of the graph."""
+    from bevloc.localize.localizer import _Source
+
+    m = _map()
+    start = (60.0, 60.0)
+    cfg = LocalizerConfig(fusion=FusionConfig(gps_mode="none", initial_position=start, initial_yaw=0.0, registration_rate_hz=5.0))
+    loc = Localizer(cfg, m)
+    good, stuck = FakeMatcher(), StuckMatcher()
+    loc.sources = [_Source("classical", FakeWindow(), good, "colour_bev", 0.0), _Source("learned", FakeWindow(), stuck, "ground_frame", 5.0)]
+    results = [loc.step(_frame(k, [0.1 * k, 0.0, 0.0])) for k in range(40)]
+    tried = [r for r in results if r.registrations]
+    assert tried and all(st.startswith("conflict: disagrees with") for r in tried for _, _, st in r.registrations)
+    assert loc.graph.stats()["registration_outcomes"] == {"conflict": 2 * len(tried)}
+    e = results[-1].estimate
+    assert abs(e.y - start[1]) < 0.5 and e.x > start[0] + 3.0  # odometry alone carried it
 
 
 def test_modes_and_their_models():

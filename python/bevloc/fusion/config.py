@@ -104,6 +104,12 @@ class FusionConfig:
     #: alone reads None as off
     innovation_window: int | None = None
     innovation_max_scale: float = 100.0  #: the largest covariance scale (100 = 10x the std-dev)
+    #: cross-check of the registrations several matchers make of one frame (combined mode; beyond
+    #: the paper; ``gate.cross_check``): two whose positions disagree beyond this chi-square 2-dof
+    #: probability under their summed covariances both stay out of the graph. None = off. 0.8
+    #: (d^2 3.22), not a gate's 0.997: the dense matcher's covariances are wide, and at 0.9 no
+    #: pair of the real development drives disagreed (README "Modes on real imagery")
+    cross_check_probability: float | None = 0.8
 
     # --- GPS ---
     gps_mode: str = "every:10"  #: "every:SECONDS", "all", "first" or "none" (paper: a fix every 10 s, semi-open loop)
@@ -152,6 +158,8 @@ class FusionConfig:
             raise ConfigError(f"robust_kernel: expected one of {ROBUST_KERNELS} or None, got {self.robust_kernel!r}")
         if self.gate_probability is not None:
             chi2_2dof_threshold(self.gate_probability)
+        if self.cross_check_probability is not None:
+            chi2_2dof_threshold(self.cross_check_probability, "cross_check_probability")
         if self.confirm_travel_m is not None and not (math.isfinite(self.confirm_travel_m) and 0.0 <= self.confirm_travel_m < self.confirm_max_travel_m):
             raise ConfigError(f"confirm_travel_m: expected None or 0 <= confirm_travel_m < confirm_max_travel_m "
                               f"({self.confirm_max_travel_m!r}), got {self.confirm_travel_m!r}")
@@ -191,6 +199,13 @@ class FusionConfig:
     def gate_threshold(self) -> float | None:
         """The squared Mahalanobis distance a registration must stay below, or None (no gate)."""
         return None if self.gate_probability is None else chi2_2dof_threshold(self.gate_probability)
+
+    @property
+    def cross_check_threshold(self) -> float | None:
+        """The largest squared Mahalanobis distance between two registrations of one frame that
+        agree (``cross_check_probability``), or None (no cross-check)."""
+        p = self.cross_check_probability
+        return None if p is None else chi2_2dof_threshold(p, "cross_check_probability")
 
     @property
     def confirm_threshold(self) -> float:

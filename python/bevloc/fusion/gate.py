@@ -19,6 +19,11 @@ and a later ``j`` agree when ``r = (z_j - z_i) - R(phi) (o_j - o_i)`` passes a c
 estimate's heading minus the odometry's (the odometry-to-world rotation). Pairs are compared only
 when the robot travelled ``confirm_travel_m`` to ``confirm_max_travel_m`` between them, so that a
 registration stuck on one place of the map cannot agree with its own repetitions.
+
+Cross-check (several matchers registering one frame, the combined mode): registrations ``a`` and
+``b`` of the same keyframe disagree when ``(z_a - z_b)^T (C_a + C_b)^-1 (z_a - z_b)`` exceeds a
+chi-square 2-dof bound (``C`` with the floor, before any innovation scaling). They cannot both be
+right, and which one is wrong is unknown at run time, so neither becomes a factor.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["HeldRegistration", "InnovationScale", "MahalanobisGate", "MotionConfirmation", "RegistrationRecord"]
+__all__ = ["HeldRegistration", "InnovationScale", "MahalanobisGate", "MotionConfirmation", "RegistrationRecord", "cross_check"]
 
 
 @dataclass(frozen=True)
@@ -150,3 +155,25 @@ class MotionConfirmation:
             if float(r @ np.linalg.solve(S, r)) <= self.threshold:
                 out.append(h)
         return out
+
+
+def cross_check(positions: Sequence[np.ndarray | None], covariances: Sequence[np.ndarray | None], names: Sequence[str],
+                threshold: float | None) -> list[str | None]:
+    """The cross-check of one frame's registrations (module doc): for each, None, or why it
+    disagrees with another. ``positions[i]`` (2,) world m and ``covariances[i]`` (2, 2) m^2 (with
+    the floor) of registration ``i`` made by matcher ``names[i]``; None for one the matcher
+    refused (it takes no part). ``threshold``: the largest squared distance of two that agree
+    (None: no check)."""
+    out: list[str | None] = [None] * len(positions)
+    if threshold is None:
+        return out
+    live = [i for i, z in enumerate(positions) if z is not None and covariances[i] is not None]
+    for n, i in enumerate(live):
+        for j in live[n + 1:]:
+            r = np.asarray(positions[i], dtype=np.float64) - np.asarray(positions[j], dtype=np.float64)
+            d2 = MahalanobisGate.distance2(r, np.asarray(covariances[i]) + np.asarray(covariances[j]))
+            if d2 > threshold:
+                sep = float(np.hypot(*r))
+                for a, b in ((i, j), (j, i)):
+                    out[a] = out[a] or f"disagrees with {names[b]} by {sep:.1f} m (mahalanobis^2 {d2:.2f} > {threshold:.2f})"
+    return out

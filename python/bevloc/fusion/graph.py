@@ -35,7 +35,7 @@ from .factors import (
     position_factor,
     yaw_factor,
 )
-from .gate import HeldRegistration, InnovationScale, MahalanobisGate, MotionConfirmation, RegistrationRecord
+from .gate import HeldRegistration, InnovationScale, MahalanobisGate, MotionConfirmation, RegistrationRecord, cross_check
 from .initial import GpsLike, InitialPose, InitialPoseFinder, ToWorld, WorldFix, gps_to_world
 from .online import OnlineSmoother
 from .schedule import GpsSchedule, RateLimiter
@@ -150,12 +150,31 @@ class FusionGraph:
         """Whether the matcher should run for the frame at ``stamp`` (configured rate, after P0)."""
         return self.initialized and self._rate.due(float(stamp))
 
-    def add_registration(self, reg: Registration, source: str = "", confirm_travel_m: float | None = None) -> RegistrationRecord:
+    def _position_covariance(self, reg: Registration) -> np.ndarray:
+        """(2, 2) m^2: a registration's position covariance with the floor (finite position checked)."""
+        if not (math.isfinite(reg.x) and math.isfinite(reg.y)):
+            raise InvalidValueError(f"registration: position must be finite, got ({reg.x}, {reg.y})")
+        return as_covariance(reg.covariance, "registration.covariance", 2) + np.eye(2) * self.config.registration_sigma_floor_m**2
+
+    def cross_check(self, regs: list[tuple[Registration, str]]) -> list[str | None]:
+        """``gate.cross_check`` of one frame's (registration, source) pairs: for each, None or why
+        it disagrees with another (pass it to ``add_registration`` as ``conflict``). Registrations
+        the matcher refused take no part."""
+        live = [r.accepted for r, _ in regs]
+        return cross_check([np.array([r.x, r.y]) if ok else None for (r, _), ok in zip(regs, live)],
+                           [self._position_covariance(r) if ok else None for (r, _), ok in zip(regs, live)],
+                           [s or "another matcher" for _, s in regs], self.config.cross_check_threshold)
+
+    def add_registration(self, reg: Registration, source: str = "", confirm_travel_m: float | None = None,
+                         conflict: str | None = None) -> RegistrationRecord:
         """Gate a registration and, if it passes, add it as a world-frame position factor.
 
         ``source`` names the matcher that made it: each source has its own motion confirmation,
         over ``confirm_travel_m`` (None: ``FusionConfig.confirm_travel_m``); the gate is shared, so
-        its reset counts refusals since a registration of any source was admitted."""
+        its reset counts refusals since a registration of any source was admitted. ``conflict``:
+        the ``cross_check`` verdict of this frame's registrations; one that disagrees is refused
+        ("conflict: ..."), its distance still counted in its source's innovation scale but not in
+        the gate's refusals."""
         cfg = self.config
         self._rate.mark(float(reg.stamp))
         key = self._key_at(float(reg.stamp))
@@ -164,9 +183,7 @@ class FusionGraph:
             return self._record(reg, key, ok, why, d2, source, cov)
         if not reg.accepted:
             return rec(key, False, f"matcher: {reg.reason or 'rejected'}", None)
-        if not (math.isfinite(reg.x) and math.isfinite(reg.y)):
-            raise InvalidValueError(f"registration: position must be finite, got ({reg.x}, {reg.y})")
-        cov = as_covariance(reg.covariance, "registration.covariance", 2) + np.eye(2) * cfg.registration_sigma_floor_m**2
+        cov = self._position_covariance(reg)
         yaw_sigma = None
         if cfg.use_registration_yaw and reg.yaw_variance is not None and math.isfinite(reg.yaw):
             if not (math.isfinite(reg.yaw_variance) and reg.yaw_variance >= 0.0):
@@ -182,6 +199,8 @@ class FusionGraph:
         k = scale.scale()  # from its predecessors' distances (gate.InnovationScale)
         cov, yaw_sigma = cov * k, None if yaw_sigma is None else yaw_sigma * math.sqrt(k)
         scale.add(d2)
+        if conflict is not None:
+            return rec(key, False, f"conflict: {conflict}", d2, cov)
         if not self._gate.admit(d2):
             return rec(key, False, f"gate: mahalanobis^2 {d2:.2f} > {self._gate.threshold:.2f}", d2, cov)
         held = HeldRegistration(key, z, cov, float(reg.yaw), yaw_sigma, len(self.registrations))

@@ -243,18 +243,25 @@ class Localizer:
                 "(wrong map for this bag, or a map in another CRS?)"
             )
 
-    def _register(self, src: _Source, prior: Estimate) -> tuple[str, Registration, str]:
-        """Register ``src``'s window around ``prior`` and offer it to the graph, keeping the
-        matcher's stage timings; (source, registration, the graph's verdict)."""
+    def _match(self, src: _Source, prior: Estimate) -> Registration:
+        """Register ``src``'s window around ``prior``, keeping the matcher's stage timings."""
         reg = src.matcher.register(src.window, prior)
         for name, seconds in reg.diagnostics.seconds.items():
             self._add_time(name, seconds)
-        status = self._timed("gate", self.graph.add_registration, reg, src.name, src.confirm_travel_m).reason
-        return src.name, reg, status
+        return reg
+
+    def _offer(self, srcs: list[_Source], regs: list[Registration]) -> tuple[tuple[str, Registration, str], ...]:
+        """Offer one frame's registrations to the graph, cross-checked against each other
+        (``FusionGraph.cross_check``) when several matchers made them; (source, registration, the
+        graph's verdict) each."""
+        conflicts = self._timed("gate", self.graph.cross_check, [(r, s.name) for s, r in zip(srcs, regs)]) if len(regs) > 1 else [None]
+        return tuple((s.name, r, self._timed("gate", self.graph.add_registration, r, s.name, s.confirm_travel_m, c).reason)
+                     for s, r, c in zip(srcs, regs, conflicts))
 
     def step(self, frame: Frame) -> StepResult:
         """Process one frame: odometry, the graph, the windows and, when due, the registrations
-        (all sources against the same prior: the estimate before this frame's registrations)."""
+        (all sources against the same prior: the estimate before this frame's registrations,
+        then cross-checked against each other and offered to the graph)."""
         odom, odom_cov, inc_cov, fallback = self._timed("odometry", self._odometry, frame)
         key = self._timed("graph", self.graph.add_frame, frame.stamp, odom, odom_covariance=odom_cov, gps=frame.gps,
                           increment_covariance=inc_cov)
@@ -268,7 +275,7 @@ class Localizer:
         ready = [s for s in self.sources if s.window.ready()]
         if ready and self.graph.registration_due(frame.stamp):
             prior = self._timed("estimate", self.graph.estimate)
-            tried = tuple(self._register(s, prior) for s in ready)
+            tried = self._offer(ready, [self._match(s, prior) for s in ready])
         shown = next((t for t in tried if t[2] == "ok"), tried[-1] if tried else (None, None, None))
         scans = [(t[0], t[1].diagnostics.scan) for t in (shown, *tried) if t[1] is not None and t[1].diagnostics.scan is not None]
         if scans:  # the shown registration's scan, else another one of this frame's
