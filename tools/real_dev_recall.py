@@ -2,7 +2,7 @@
 the development places of a real-orthophoto set (``bevloc synth --preset real``), per place and
 pooled over all queries.
 
-    python tools/real_dev_recall.py data/real --out out/real_recall [--checkpoint CKPT ...] [--dense MODEL ...] [--max-queries 60]
+    python tools/real_dev_recall.py data/real --out out/real_recall [--checkpoint CKPT ...] [--dense MODEL ...] [--max-queries 60] [--only METHOD ...]
 
 The metric is ``bevloc eval``'s (``bevloc.eval.coarse``): an 11 x 11-cell crop around the ground
 truth, cells of the ground BEV's footprint, hit at k when one of the k best cells contains the
@@ -56,6 +56,9 @@ def main() -> None:
     ap.add_argument("--dense", action="append", default=[], help="an extra dense model (repeatable): LABEL=PATH or PATH")
     ap.add_argument("--max-queries", type=int, default=60, help="query windows per place (default 60)")
     ap.add_argument("--places", nargs="*", default=None, help="only these development places")
+    ap.add_argument("--only", nargs="*", default=None, metavar="METHOD",
+                    help="only these methods: classical, shipped (the chip model), dense (the shipped dense model) or "
+                         "an extra one's label ('dense LABEL' for a --dense model); default: all")
     args = ap.parse_args()
     cfg = EvalConfig(max_queries=args.max_queries)
     ckpts = {"shipped": Path(default_checkpoint()), **_labelled(args.checkpoint, lambda p: p.parent.name)}
@@ -72,7 +75,7 @@ def main() -> None:
     table: dict[str, dict[str, dict]] = {}
     for place in dev:
         world = read_worlds(args.data / "places" / place, ("test",))[0]
-        for name in ["classical", *models, *dense]:
+        for name in [n for n in ("classical", *models, *dense) if args.only is None or n in args.only]:
             f = per_dir / f"{place}.{name.replace(' ', '_')}.json"
             key = {"checkpoint": str(ckpts.get(name, dense_paths.get(name, ""))), "max_queries": cfg.max_queries, "cells": cfg.cells_per_axis}
             done = json.loads(f.read_text()) if f.is_file() else {}
