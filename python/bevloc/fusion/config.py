@@ -107,8 +107,8 @@ class FusionConfig:
     #: cross-check of the registrations several matchers make of one frame (combined mode; beyond
     #: the paper; ``gate.cross_check``): two whose positions disagree beyond this chi-square 2-dof
     #: probability under their summed covariances both stay out of the graph. None = off. 0.8
-    #: (d^2 3.22), not a gate's 0.997: the dense matcher's covariances are wide, and at 0.9 no
-    #: pair of the real development drives disagreed (README "Modes on real imagery")
+    #: (d^2 3.22), not a gate's 0.997: the dense matcher's covariances are wide, and at 0.997 no
+    #: pair of the 17 real development drives disagreed (README "Modes on real imagery")
     cross_check_probability: float | None = 0.8
 
     # --- GPS ---
