@@ -229,6 +229,9 @@ fn far_and_huge_chips_are_invalid_and_do_not_disturb_their_neighbours() {
             for b in [0, 2] {
                 assert_eq!(&out.data[b * n * c..(b + 1) * n * c], &alone.data[..]);
             }
+        } else {
+            // every sample of a 1e12-pixel chip lies off the 50 x 40 image
+            assert!(out.valid.len() == 3 * n && out.valid.iter().all(|&v| !v));
         }
     }
 }
